@@ -1,0 +1,15 @@
+//! Geometry: Lie groups (SO(3)/SE(3)), symmetry sets, meshes and their file formats, object
+//! models, pinhole intrinsics. Everything here is in metres and radians; millimetres appear
+//! only in [`models_info`] and [`mesh_io`] at the BOP boundary.
+
+pub mod lie;
+pub mod mesh;
+pub mod mesh_io;
+pub mod model;
+pub mod models_info;
+pub mod pinhole;
+pub mod symmetry;
+
+pub use mesh::{MeshError, TriMesh};
+pub use pinhole::Intrinsics;
+pub use symmetry::SymmetrySet;

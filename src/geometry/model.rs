@@ -1,0 +1,1 @@
+//! Object models (placeholder, being written).

@@ -1,0 +1,1 @@
+//! LINE-2D (placeholder, being written).

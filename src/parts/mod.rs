@@ -1,0 +1,1 @@
+//! Procedural part library (placeholder, being written).

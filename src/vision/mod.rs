@@ -1,0 +1,1 @@
+//! Image operations (placeholder, being written).
