@@ -1,1 +1,10 @@
+//! glint's integration tests: one binary (`autotests = false`), one module per area.
+//! Heavy end-to-end checks are named `e2e_*` and kept small.
 
+mod bgmm;
+mod icp;
+mod linemod;
+mod mesh_io;
+mod parts;
+mod render;
+mod support;

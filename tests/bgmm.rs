@@ -1,0 +1,1 @@
+//! Integration tests: bgmm (being written).
