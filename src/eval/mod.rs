@@ -1,0 +1,10 @@
+//! Evaluation (DESIGN.md §8): ADD / ADD-S pose errors, one-to-one matching of estimates to
+//! ground truth, precision / recall / accuracy of ADD-S(0.1d), BOP results CSV.
+
+pub mod matching;
+pub mod pose_error;
+pub mod results_csv;
+
+pub use matching::{evaluate, Counts, EvalReport, GtInstance, MatchParams, ObjectEval};
+pub use pose_error::AddsEvaluator;
+pub use results_csv::{read_results_csv, write_results_csv, Estimate};
