@@ -18,4 +18,5 @@ pub mod linemod;
 pub mod parts;
 pub mod reasoning;
 pub mod render;
+pub mod sim;
 pub mod vision;

@@ -7,4 +7,5 @@ mod linemod;
 mod mesh_io;
 mod parts;
 mod render;
+mod sim;
 mod support;

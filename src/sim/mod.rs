@@ -1,0 +1,1 @@
+//! Simulated totes (placeholder, being written).
