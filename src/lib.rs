@@ -12,6 +12,7 @@
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]
 
+pub mod bop;
 pub mod eval;
 pub mod geometry;
 pub mod linemod;

@@ -1,0 +1,9 @@
+//! The BOP dataset format (reference/algorithms.md §7), glint's interchange format for
+//! scenes, models and results: scene JSON files, depth and mask PNGs, and a dataset reader.
+//! Millimetres appear only in the file-level types (`*Mm`); typed poses are metres.
+
+pub mod dataset;
+pub mod images;
+pub mod scene;
+
+pub use dataset::{BopDataset, BopError};
