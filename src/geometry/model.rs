@@ -320,9 +320,11 @@ impl VoxelGrid {
     ///
     /// Scanlines along +z through every (x, y) column of centres collect the crossings with
     /// the triangles (2-D point-in-triangle with the top-left fill rule and antisymmetric edge
-    /// functions, so a column through a shared edge or vertex is counted exactly once), each
-    /// signed by the triangle's facing; a centre is inside when the winding number of the
-    /// crossings above it is non-zero. The grid is centred on the bounding box and covers it.
+    /// functions, so a column through a shared edge or vertex is counted exactly once, and a
+    /// column grazing a silhouette edge twice or never); a centre is inside when an odd number
+    /// of crossings lies above it (ray parity). Parity ignores triangle orientation, so
+    /// meshes with misoriented patches (shared model 4 has some) voxelize correctly. The grid
+    /// is centred on the bounding box and covers it.
     ///
     /// # Errors
     /// [`ModelError::BadPitch`], [`ModelError::TooManyVoxels`].
@@ -353,7 +355,7 @@ impl VoxelGrid {
             return Err(ModelError::TooManyVoxels { dims, pitch_m, limit: MAX_VOXELS });
         }
         let [nx, ny, nz] = dims;
-        let mut hits: Vec<Vec<(f64, i32)>> = vec![Vec::new(); nx * ny];
+        let mut hits: Vec<Vec<f64>> = vec![Vec::new(); nx * ny];
         for t in 0..mesh.triangles.len() {
             let [a3, mut b3, mut c3] = mesh.corners(t);
             let (mut b, mut c) = (Vector2::new(b3.x, b3.y), Vector2::new(c3.x, c3.y));
@@ -362,8 +364,6 @@ impl VoxelGrid {
             if area2 == 0.0 || !area2.is_finite() {
                 continue; // vertical in projection: its neighbours carry the crossing
             }
-            // Facing up (+z normal) means the ray leaves the solid here going +z.
-            let sign = if area2 > 0.0 { 1 } else { -1 };
             if area2 < 0.0 {
                 std::mem::swap(&mut b, &mut c);
                 std::mem::swap(&mut b3, &mut c3);
@@ -392,24 +392,21 @@ impl VoxelGrid {
                     let (w0, w1, w2) = (edge(&b, &c, &p), edge(&c, &a, &p), edge(&a, &b, &p));
                     if covers(w0, &b, &c) && covers(w1, &c, &a) && covers(w2, &a, &b) {
                         let z = (w0 * a3.z + w1 * b3.z + w2 * c3.z) / area2;
-                        hits[i * ny + j].push((z, sign));
+                        hits[i * ny + j].push(z);
                     }
                 }
             }
         }
         let mut occupied = vec![false; total];
         occupied.par_chunks_mut(nz).zip(hits.par_iter_mut()).for_each(|(column, col_hits)| {
-            col_hits.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
-            let total_winding: i32 = col_hits.iter().map(|h| h.1).sum();
-            let mut below = 0;
+            col_hits.sort_unstable_by(f64::total_cmp);
             let mut next = 0;
             for (k, cell) in column.iter_mut().enumerate() {
                 let z = origin_m.z + k as f64 * pitch_m;
-                while next < col_hits.len() && col_hits[next].0 < z {
-                    below += col_hits[next].1;
+                while next < col_hits.len() && col_hits[next] < z {
                     next += 1;
                 }
-                *cell = total_winding - below != 0;
+                *cell = (col_hits.len() - next) % 2 == 1;
             }
         });
         Ok(Self { origin_m, pitch_m, dims, occupied })
@@ -677,9 +674,9 @@ mod tests {
         let g = VoxelGrid::from_mesh(&b, 0.0007).unwrap();
         let want = 0.04 * 0.02 * 0.03;
         assert!((g.volume_m3() / want - 1.0).abs() < 0.03, "{}", g.volume_m3());
-        // Reversed orientation gives the same occupancy (non-zero winding).
+        // Reversed orientation, even of some faces only, gives the same occupancy (parity).
         let mut inv = b.clone();
-        inv.triangles.iter_mut().for_each(|t| t.swap(1, 2));
+        inv.triangles.iter_mut().step_by(3).for_each(|t| t.swap(1, 2));
         assert_eq!(VoxelGrid::from_mesh(&inv, 0.0007).unwrap().occupied, g.occupied);
     }
 

@@ -120,7 +120,9 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
                         let slot = &mut vertex_normal[v as usize];
                         if *slot == NO_NORMAL {
                             *slot = n;
-                        } else if *slot != n && normals_in[*slot as usize] != normals_in[n as usize]
+                        } else if *slot != CONFLICTING_NORMAL
+                            && *slot != n
+                            && normals_in.get(*slot as usize) != normals_in.get(n as usize)
                         {
                             *slot = CONFLICTING_NORMAL;
                         }
@@ -226,6 +228,16 @@ mod tests {
         assert_eq!(m.triangles.len(), 3);
         assert_eq!(m.triangles[2], [0, 2, 3]);
         assert_eq!(m.normals.as_ref().unwrap()[3], Vector3::z());
+    }
+
+    #[test]
+    fn conflicting_corner_normals_drop_vertex_normals() {
+        // Vertex 1 is used with normals 1, 2 and then 1 again (found by the fuzz test: the
+        // third use once indexed the normals with the "conflicting" marker).
+        let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvn 0 1 0\n\
+                    f 1//1 2//1 3//1\nf 1//2 3//1 2//1\nf 1//1 2//1 3//1\n";
+        let m = read_obj(text.as_bytes(), "c.obj").unwrap();
+        assert!(m.normals.is_none());
     }
 
     #[test]

@@ -284,8 +284,8 @@ impl<'a> Body<'a> {
             }
             Ok(v as f64)
         } else {
-            let v: f64 = token.parse().map_err(|_| bad())?;
-            Ok(if ty == Scalar::F32 { f64::from(v as f32) } else { v })
+            // Text keeps its full precision even for `float` properties.
+            token.parse().map_err(|_| bad())
         }
     }
 
