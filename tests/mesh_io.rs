@@ -56,7 +56,7 @@ fn consistently_oriented_volume(mesh: &TriMesh) -> f64 {
         let mut queue = VecDeque::from([seed]);
         let mut component = 0.0;
         while let Some(t) = queue.pop_front() {
-            let tri = tris[t].unwrap();
+            let Some(tri) = tris[t] else { continue };
             let [a, b, c] = tri.map(|i| mesh.vertices[i as usize].coords);
             component += a.dot(&b.cross(&c)) / 6.0;
             for k in 0..3 {
@@ -80,12 +80,12 @@ fn consistently_oriented_volume(mesh: &TriMesh) -> f64 {
 }
 
 /// A mesh with every attribute, awkward coordinates (not representable in f32) included.
-fn attributed_mesh() -> TriMesh {
-    let mut m = read_mesh(&fixture("cube_quads_ascii.ply")).unwrap();
+fn attributed_mesh() -> Result<TriMesh, MeshIoError> {
+    let mut m = read_mesh(&fixture("cube_quads_ascii.ply"))?;
     for (i, v) in m.vertices.iter_mut().enumerate() {
         *v = Point3::from(v.coords * 0.1 + Vector3::new(1e-9 * i as f64, 1.0 / 3.0, -0.7));
     }
-    m
+    Ok(m)
 }
 
 #[test]
@@ -128,11 +128,7 @@ fn malformed_fixtures_fail_naming_file_and_place() {
     let cases: [(&str, Check, &str); 14] = [
         ("bad_no_end_header.ply", |e| matches!(e, MeshIoError::Header { .. }), "end_header"),
         ("bad_format.ply", |e| matches!(e, MeshIoError::Unsupported { .. }), "middle"),
-        (
-            "bad_property_type.ply",
-            |e| matches!(e, MeshIoError::Header { line: 4, .. }),
-            "float128",
-        ),
+        ("bad_property_type.ply", |e| matches!(e, MeshIoError::Header { line: 4, .. }), "float128"),
         (
             "bad_truncated_binary.ply",
             |e| matches!(e, MeshIoError::PlyData { index: 3, .. }),
@@ -142,11 +138,7 @@ fn malformed_fixtures_fail_naming_file_and_place() {
         ("bad_absurd_list.ply", |e| matches!(e, MeshIoError::PlyData { index: 0, .. }), "255"),
         ("bad_nan.ply", |e| matches!(e, MeshIoError::PlyData { index: 1, .. }), "`y`"),
         ("bad_index.ply", |e| matches!(e, MeshIoError::IndexOutOfRange { index: 3, .. }), "face 0"),
-        (
-            "bad_index.obj",
-            |e| matches!(e, MeshIoError::IndexOutOfRange { index: 9, .. }),
-            "line 5",
-        ),
+        ("bad_index.obj", |e| matches!(e, MeshIoError::IndexOutOfRange { index: 9, .. }), "line 5"),
         ("bad_nan.obj", |e| matches!(e, MeshIoError::NonFinite { .. }), "line 2"),
         ("bad_syntax.obj", |e| matches!(e, MeshIoError::Syntax { line: 5, .. }), "vn"),
         ("bad_truncated.stl", |e| matches!(e, MeshIoError::Truncated { .. }), "5 triangles"),
@@ -165,7 +157,7 @@ fn malformed_fixtures_fail_naming_file_and_place() {
 
 #[test]
 fn ply_round_trips_every_format_exactly() {
-    let mesh = attributed_mesh();
+    let mesh = attributed_mesh().unwrap();
     let dir = tempfile::tempdir().unwrap();
     for format in [PlyFormat::Ascii, PlyFormat::BinaryLittleEndian, PlyFormat::BinaryBigEndian] {
         let path = dir.path().join(format!("{format:?}.ply"));
@@ -181,7 +173,7 @@ fn ply_round_trips_every_format_exactly() {
 
 #[test]
 fn obj_and_stl_round_trip() {
-    let mut mesh = attributed_mesh();
+    let mut mesh = attributed_mesh().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.obj");
     write_obj(&path, &mesh).unwrap();
@@ -227,8 +219,8 @@ fn generated_malformations_are_errors() {
     assert!(e.to_string().contains("truncated"), "{e}");
     // Same for ascii: 10⁹ vertices in a few hundred bytes.
     let ascii = String::from_utf8(ply_bytes(&mesh, PlyFormat::Ascii)).unwrap();
-    let e = read_ply(ascii.replace("vertex 4", "vertex 1000000000").as_bytes(), "gen.ply")
-        .unwrap_err();
+    let e =
+        read_ply(ascii.replace("vertex 4", "vertex 1000000000").as_bytes(), "gen.ply").unwrap_err();
     assert!(matches!(e, MeshIoError::AbsurdCount { count: 1_000_000_000, .. }), "{e}");
     // No faces at all.
     let no_faces = ascii.replace("element face 4", "element face 0");
@@ -253,13 +245,16 @@ fn generated_malformations_are_errors() {
     assert_eq!(read_mesh(&p).unwrap(), read_ply(&bin, "x").unwrap());
 }
 
+/// A format reader.
+type Reader = fn(&[u8], &str) -> Result<TriMesh, MeshIoError>;
+
 /// Fuzz-style: truncate and corrupt a valid binary PLY (and STL, OBJ) at many seeded
 /// positions. Every result is an error or a mesh that validates; nothing panics.
 #[test]
 fn corrupted_files_never_panic() {
-    let mesh = attributed_mesh();
+    let mesh = attributed_mesh().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(2025);
-    let inputs: [(Vec<u8>, fn(&[u8], &str) -> Result<TriMesh, MeshIoError>); 5] = [
+    let inputs: [(Vec<u8>, Reader); 5] = [
         (ply_bytes(&mesh, PlyFormat::BinaryLittleEndian), read_ply),
         (ply_bytes(&mesh, PlyFormat::BinaryBigEndian), read_ply),
         (ply_bytes(&mesh, PlyFormat::Ascii), read_ply),
@@ -284,7 +279,8 @@ fn corrupted_files_never_panic() {
                 let i = rng.random_range(0..b.len());
                 b[i] = rng.random();
             }
-            let cut = if rng.random::<f64>() < 0.3 { rng.random_range(0..b.len()) } else { b.len() };
+            let cut =
+                if rng.random::<f64>() < 0.3 { rng.random_range(0..b.len()) } else { b.len() };
             match read(&b[..cut], "fuzz") {
                 Ok(m) => {
                     m.validate().unwrap();
@@ -298,6 +294,22 @@ fn corrupted_files_never_panic() {
         }
     }
     assert!(errors > 1000 && oks > 100, "errors {errors}, oks {oks}");
+    // A real model as binary PLY: every 5th truncation is an error, corruptions never panic.
+    let real = read_mesh(&shared_models().join("obj_000001.ply")).unwrap();
+    let bytes = ply_bytes(&real, PlyFormat::BinaryLittleEndian);
+    for cut in (0..bytes.len()).step_by(5) {
+        assert!(read_ply(&bytes[..cut], "fuzz").is_err(), "cut at {cut} parsed");
+    }
+    for _ in 0..500 {
+        let mut b = bytes.clone();
+        for _ in 0..rng.random_range(1..8) {
+            let i = rng.random_range(0..b.len());
+            b[i] = rng.random();
+        }
+        if let Ok(m) = read_ply(&b, "fuzz") {
+            m.validate().unwrap();
+        }
+    }
 }
 
 #[test]
