@@ -1,1 +1,103 @@
-fn main() {}
+//! The `glint` binary: the appliance's command line. `anyhow` lives here only; library
+//! modules return their own error types.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+/// glint: 6-D pose of shiny metal parts in a tote, from a low-cost RGB-D camera.
+#[derive(Parser, Debug)]
+#[command(name = "glint", version, about)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// The main job on the embedded default: part library as BOP models + pictures.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "demo")]
+        out: PathBuf,
+    },
+    /// The procedural part library.
+    Parts {
+        #[command(subcommand)]
+        command: PartsCommand,
+    },
+    /// Load a mesh file (PLY/OBJ/STL) and print what it is (or what is wrong with it).
+    Mesh {
+        /// The mesh file.
+        file: PathBuf,
+        /// Millimetres in the file (BOP models) rather than metres.
+        #[arg(long)]
+        mm: bool,
+    },
+    /// Evaluate a BOP results CSV against a BOP dataset's ground truth (ADD-S < 0.1·d).
+    Eval {
+        /// BOP dataset root (with models/ and split folders).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Results CSV (`scene_id,im_id,obj_id,score,R,t,time`).
+        #[arg(long)]
+        results: PathBuf,
+        /// Only this split (default: all).
+        #[arg(long)]
+        split: Option<String>,
+        /// Use ADD for non-symmetric parts instead of ADD-S for all (BOP "ad").
+        #[arg(long)]
+        add_for_asymmetric: bool,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum PartsCommand {
+    /// List the parts with their sizes and symmetries.
+    List,
+    /// Write the library as a BOP `models/` folder (obj_XXXXXX.ply in mm + models_info.json).
+    Export {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Render every part from several viewpoints to PNG pictures.
+    Render {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Demo { out } => cli::demo(&out),
+        Command::Parts { command } => match command {
+            PartsCommand::List => cli::parts_list(),
+            PartsCommand::Export { out } => cli::parts_export(&out).map(|_| ()),
+            PartsCommand::Render { out } => cli::parts_render(&out),
+        },
+        Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
+        Command::Eval { dataset, results, split, add_for_asymmetric, json } => {
+            cli::eval(&dataset, &results, split.as_deref(), add_for_asymmetric, json)
+                .with_context(|| format!("evaluating {}", results.display()))
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("glint: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -3,6 +3,7 @@
 //! Millimetres appear only in the file-level types (`*Mm`); typed poses are metres.
 
 pub mod dataset;
+pub mod evaluate;
 pub mod images;
 pub mod scene;
 

@@ -1,0 +1,73 @@
+//! Subcommand implementations of the `glint` binary (glue over the library).
+
+use std::path::Path;
+
+use anyhow::Context;
+
+use glint::bop::evaluate::evaluate_dataset;
+use glint::bop::BopDataset;
+use glint::eval::{read_results_csv, Counts, MatchParams};
+use glint::geometry::mesh_io::read_mesh;
+use glint::geometry::model::diameter;
+use glint::geometry::models_info::MM_PER_M;
+
+mod parts;
+
+pub use parts::{demo, parts_export, parts_list, parts_render};
+
+/// `glint mesh FILE`.
+pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {
+    let mesh = read_mesh(file)?;
+    let mesh = if mm { mesh.scaled(1.0 / MM_PER_M) } else { mesh };
+    let topo = mesh.topology();
+    let (lo, hi) = mesh.bounding_box().context("mesh has no vertices")?;
+    let size = hi - lo;
+    println!("{}", file.display());
+    println!("  vertices      {}", mesh.vertices.len());
+    println!("  triangles     {}", mesh.triangles.len());
+    println!("  normals       {}", if mesh.normals.is_some() { "yes" } else { "no" });
+    println!("  colours       {}", if mesh.colors.is_some() { "yes" } else { "no" });
+    println!("  size (mm)     {:.3} x {:.3} x {:.3}", size.x * MM_PER_M, size.y * MM_PER_M, size.z * MM_PER_M);
+    println!("  diameter (mm) {:.4}", diameter(&mesh.vertices) * MM_PER_M);
+    println!("  area (mm²)    {:.2}", mesh.area() * MM_PER_M * MM_PER_M);
+    println!("  volume (mm³)  {:.2}", mesh.signed_volume() * MM_PER_M.powi(3));
+    println!(
+        "  watertight    {} (boundary edges {}, non-manifold {}, misoriented {}, degenerate triangles {})",
+        topo.is_watertight(),
+        topo.boundary_edges,
+        topo.non_manifold_edges,
+        topo.misoriented_edges,
+        topo.degenerate_triangles
+    );
+    Ok(())
+}
+
+fn row(name: &str, c: &Counts) -> String {
+    format!("{name:>8} {:>6} {:>6} {:>9} {:>10.2} {:>8.2}", c.n_gt, c.n_est, c.n_correct, c.precision, c.recall)
+}
+
+/// `glint eval`.
+pub fn eval(dataset: &Path, results: &Path, split: Option<&str>, add_for_asymmetric: bool, json: bool) -> anyhow::Result<()> {
+    let ds = BopDataset::open(dataset)?;
+    let estimates = read_results_csv(results)?;
+    let params = MatchParams { adds_for_all: !add_for_asymmetric, ..MatchParams::default() };
+    let report = evaluate_dataset(&ds, split, &estimates, &params)?;
+    if json {
+        let per_object: serde_json::Map<String, serde_json::Value> = report
+            .per_object
+            .iter()
+            .map(|(k, v)| Ok((k.to_string(), serde_json::to_value(v)?)))
+            .collect::<Result<_, serde_json::Error>>()?;
+        let obj = serde_json::json!({ "overall": report.overall, "per_object": per_object });
+        println!("{}", serde_json::to_string_pretty(&obj)?);
+    } else {
+        let metric = if add_for_asymmetric { "ADD(-S)" } else { "ADD-S" };
+        println!("{metric} < {:.2}·diameter", params.correct_fraction);
+        println!("{:>8} {:>6} {:>6} {:>9} {:>10} {:>8}", "obj_id", "n_gt", "n_est", "n_correct", "precision%", "recall%");
+        for (id, c) in &report.per_object {
+            println!("{}", row(&id.to_string(), c));
+        }
+        println!("{}", row("all", &report.overall));
+    }
+    Ok(())
+}
