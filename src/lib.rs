@@ -13,6 +13,7 @@
 #![deny(unsafe_op_in_unsafe_fn)]
 
 pub mod bop;
+pub mod camera;
 pub mod eval;
 pub mod geometry;
 pub mod linemod;

@@ -2,6 +2,7 @@
 //! Heavy end-to-end checks are named `e2e_*` and kept small.
 
 mod bgmm;
+mod camera;
 mod icp;
 mod linemod;
 mod mesh_io;
