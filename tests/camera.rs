@@ -28,23 +28,28 @@ use nalgebra::Point3;
 
 use crate::support::test_data;
 
+type TestResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// The Python-built calibration blobs (`tests/data/camera/make_fixtures.py`). Panics with
+/// the path if missing: a fixture test must never pass without its fixture.
 fn fixture(name: &str) -> Vec<u8> {
-    std::fs::read(test_data().join("camera").join(name)).unwrap()
+    let path = test_data().join("camera").join(name);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn coefficients() -> CoefficientsTable {
-    CoefficientsTable::parse(&fixture("d415_coefficients_table.bin")).unwrap()
+fn coefficients() -> TestResult<CoefficientsTable> {
+    Ok(CoefficientsTable::parse(&fixture("d415_coefficients_table.bin"))?)
 }
 
-fn rgb_table() -> RgbCalibrationTable {
-    RgbCalibrationTable::parse(&fixture("d415_rgb_calibration_table.bin")).unwrap()
+fn rgb_table() -> TestResult<RgbCalibrationTable> {
+    Ok(RgbCalibrationTable::parse(&fixture("d415_rgb_calibration_table.bin"))?)
 }
 
 // ---------------------------------------------------------------- calibration tables
 
 #[test]
 fn python_built_tables_parse_with_layout_fields() {
-    let c = coefficients();
+    let c = coefficients().unwrap();
     assert_eq!(c.header.version, 0x0201);
     assert_eq!(c.header.table_type, 25);
     assert_eq!(c.header.table_size, 560);
@@ -52,9 +57,9 @@ fn python_built_tables_parse_with_layout_fields() {
     assert_eq!(c.brown_model, 1);
     assert_eq!(c.intrinsic_left.at(0, 2), 0.01, "column-major float3x3");
     assert_eq!(c.rect_params[3], RectParams { fx: 421.0, fy: 421.0, ppx: 424.5, ppy: 238.2398 });
-    let r = rgb_table();
+    let r = rgb_table().unwrap();
     assert_eq!((r.calib_width, r.calib_height), (1920, 1080));
-    assert_eq!(r.distortion[0], 0.180086836);
+    assert_eq!(r.distortion[0], TD_COEFFS[0] as f32);
     assert_eq!(r.translation_rect_mm, [-14.7, 0.1, 0.3]);
     assert_eq!(r.rotation_matrix_rect.at(1, 0), 0.0099998);
     // Encoding reproduces the Python bytes exactly (layout, header, CRC).
@@ -87,7 +92,7 @@ fn corrupt_tables_are_refused_with_reasons() {
         Err(CalibrationError::SizeMismatch { table_size: 600, .. })
     ));
     // A non-finite field behind a valid CRC is still refused.
-    let mut t = rgb_table();
+    let mut t = rgb_table().unwrap();
     t.distortion[2] = f32::NAN;
     assert!(matches!(
         RgbCalibrationTable::parse(&t.encode()),
@@ -107,7 +112,7 @@ const TD_COEFFS: [f64; 5] =
 
 #[test]
 fn color_intrinsics_reproduce_test_distortion_vector() {
-    let k = color_intrinsics(&rgb_table(), 1280, 720).unwrap();
+    let k = color_intrinsics(&rgb_table().unwrap(), 1280, 720).unwrap();
     let p = &k.pinhole;
     assert!((p.fx - TD_FX).abs() < 1e-3, "fx {}", p.fx);
     assert!((p.fy - TD_FY).abs() < 1e-3, "fy {}", p.fy);
@@ -144,7 +149,7 @@ fn deproject_project_roundtrip_test_distortion() {
 fn color_aspect_rule_matches_d435i_vectors() {
     // d435i.py: colour fx 227.0222 at 320x180 becomes 454.04 at 640x360 and 302.70 at
     // 320x240. Build a table whose 320x180 fx is exactly that.
-    let mut t = rgb_table();
+    let mut t = rgb_table().unwrap();
     t.intrinsic.0[0] = (227.0222 / 160.0) as f32;
     let t = RgbCalibrationTable::parse(&t.encode()).unwrap();
     let fx = |w, h| color_intrinsics(&t, w, h).unwrap().pinhole.fx;
@@ -165,7 +170,7 @@ fn color_aspect_rule_matches_d435i_vectors() {
 
 #[test]
 fn depth_rules_848x100_256x144_and_unlisted() {
-    let c = coefficients();
+    let c = coefficients().unwrap();
     let k = |w, h| depth_intrinsics(&c, &[], w, h).unwrap();
     // d435i.py: ppy 238.2398 at 848x480, 48.2398 at 848x100.
     assert!((k(848, 480).pinhole.cy - 238.2398).abs() < 1e-4);
@@ -197,13 +202,13 @@ fn rec_params_take_precedence() {
         ppx: 420.0,
         ppy: 240.0,
     };
-    let k = depth_intrinsics(&coefficients(), &[item], 848, 480).unwrap().pinhole;
+    let k = depth_intrinsics(&coefficients().unwrap(), &[item], 848, 480).unwrap().pinhole;
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (430.0, 431.0, 420.0, 240.0));
 }
 
 #[test]
 fn depth_to_color_is_inverse_of_color_to_depth() {
-    let t = rgb_table();
+    let t = rgb_table().unwrap();
     let d_c = depth_t_color(&t);
     let c_d = color_t_depth(&t);
     assert!((d_c.translation_m.x - 0.0147).abs() < 1e-7, "t = −0.001·translation_rect");
@@ -218,54 +223,54 @@ fn depth_to_color_is_inverse_of_color_to_depth() {
 // ---------------------------------------------------------------- discovery
 
 #[cfg(unix)]
-fn fake_sysfs(root: &Path) {
+fn fake_sysfs(root: &Path) -> std::io::Result<()> {
     use std::os::unix::fs::symlink;
     let usb = root.join("sys/devices/pci0000:00/0000:00:14.0/usb2/2-1");
-    let put = |p: &Path, name: &str, v: &str| std::fs::write(p.join(name), v).unwrap();
-    std::fs::create_dir_all(&usb).unwrap();
-    put(&usb, "busnum", "2\n");
-    put(&usb, "devnum", "5\n");
-    put(&usb, "devpath", "1\n");
-    put(&usb, "serial", "0123456789AB\n");
-    put(&usb, "version", " 3.20\n");
+    let put = |p: &Path, name: &str, v: &str| std::fs::write(p.join(name), v);
+    std::fs::create_dir_all(&usb)?;
+    put(&usb, "busnum", "2\n")?;
+    put(&usb, "devnum", "5\n")?;
+    put(&usb, "devpath", "1\n")?;
+    put(&usb, "serial", "0123456789AB\n")?;
+    put(&usb, "version", " 3.20\n")?;
     let class = root.join("sys/class/video4linux");
-    std::fs::create_dir_all(&class).unwrap();
+    std::fs::create_dir_all(&class)?;
     // D415: depth, depth-md, IR, IR-md under 2-1:1.0; colour, colour-md under 2-1:1.3.
     for (idir_name, iface, nodes) in
         [("2-1:1.0", "00", [2u32, 3, 4, 5].as_slice()), ("2-1:1.3", "03", [6, 7].as_slice())]
     {
         let idir = usb.join(idir_name);
-        std::fs::create_dir_all(&idir).unwrap();
-        put(&idir, "modalias", "usb:v8086p0AD3d5013dcEFdsc02dp01ic0Eisc01ip00in00\n");
-        put(&idir, "bInterfaceNumber", &format!("{iface}\n"));
+        std::fs::create_dir_all(&idir)?;
+        put(&idir, "modalias", "usb:v8086p0AD3d5013dcEFdsc02dp01ic0Eisc01ip00in00\n")?;
+        put(&idir, "bInterfaceNumber", &format!("{iface}\n"))?;
         for n in nodes {
             let vdir = idir.join(format!("video4linux/video{n}"));
-            std::fs::create_dir_all(&vdir).unwrap();
-            symlink("../..", vdir.join("device")).unwrap();
-            symlink(&vdir, class.join(format!("video{n}"))).unwrap();
+            std::fs::create_dir_all(&vdir)?;
+            symlink("../..", vdir.join("device"))?;
+            symlink(&vdir, class.join(format!("video{n}")))?;
         }
     }
     // A webcam (other vendor) and a virtual loopback node: both ignored.
     let cam = root.join("sys/devices/pci0000:00/0000:00:14.0/usb1/1-4/1-4:1.0");
     let vdir = cam.join("video4linux/video0");
-    std::fs::create_dir_all(&vdir).unwrap();
-    put(&cam, "modalias", "usb:v046Dp0825d0010dcEFdsc02dp01ic0Eisc01ip00in00\n");
-    put(&cam, "bInterfaceNumber", "00\n");
-    symlink("../..", vdir.join("device")).unwrap();
-    symlink(&vdir, class.join("video0")).unwrap();
+    std::fs::create_dir_all(&vdir)?;
+    put(&cam, "modalias", "usb:v046Dp0825d0010dcEFdsc02dp01ic0Eisc01ip00in00\n")?;
+    put(&cam, "bInterfaceNumber", "00\n")?;
+    symlink("../..", vdir.join("device"))?;
+    symlink(&vdir, class.join("video0"))?;
     let virt = root.join("sys/devices/virtual/video4linux/video9");
-    std::fs::create_dir_all(&virt).unwrap();
-    put(&virt, "modalias", "usb:v8086p0AD3\n");
-    put(&virt, "bInterfaceNumber", "00\n");
-    symlink(&virt, virt.join("device")).unwrap();
-    symlink(&virt, class.join("video9")).unwrap();
+    std::fs::create_dir_all(&virt)?;
+    put(&virt, "modalias", "usb:v8086p0AD3\n")?;
+    put(&virt, "bInterfaceNumber", "00\n")?;
+    symlink(&virt, virt.join("device"))?;
+    symlink(&virt, class.join("video9"))
 }
 
 #[cfg(unix)]
 #[test]
 fn discovery_classifies_d415_nodes_from_fake_sysfs() {
     let tmp = tempfile::tempdir().unwrap();
-    fake_sysfs(tmp.path());
+    fake_sysfs(tmp.path()).unwrap();
     let dev_root = Path::new("/dev");
     let found = discover(&tmp.path().join("sys"), dev_root).unwrap();
     assert_eq!(found.len(), 1, "{found:#?}");
@@ -331,7 +336,8 @@ impl FakeTransport {
     }
 
     fn dev(&self) -> std::sync::MutexGuard<'_, FakeDevice> {
-        self.0.lock().unwrap()
+        // A panicking test thread poisons the lock; the data is still usable.
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// Queues one depth (plane at `RAW_DEPTH_MM`, pixel 0 missing) + colour pair.
@@ -409,7 +415,10 @@ impl UvcTransport for FakeTransport {
         assert_eq!((unit, selector, data.len()), (3, 1, 1024), "HWM over the depth XU");
         let cmd = HwmCommand::decode(data).map_err(|e| TransportError::Rejected(e.to_string()))?;
         d.commands.push(cmd.opcode);
-        let ok = |payload: &[u8]| encode_xu_reply(cmd.opcode, payload).unwrap();
+        let reply = |echo: u32, payload: &[u8]| {
+            encode_xu_reply(echo, payload).map_err(|e| TransportError::Rejected(e.to_string()))
+        };
+        let ok = |payload: &[u8]| reply(cmd.opcode, payload);
         d.reply = match cmd.opcode {
             x if x == Opcode::Gvd as u32 => ok(&gvd_payload(d.firmware)),
             x if x == Opcode::AdvancedModeQuery as u32 => {
@@ -424,11 +433,11 @@ impl UvcTransport for FakeTransport {
             x if x == Opcode::GetIntCal as u32 => match cmd.params[0] {
                 COEFFICIENTS_TABLE_ID => ok(&d.coefficients.clone()),
                 RGB_CALIBRATION_TABLE_ID => ok(&d.rgb.clone()),
-                _ => encode_xu_reply((-2i32) as u32, &[]).unwrap(),
+                _ => reply((-2i32) as u32, &[]),
             },
             // This firmware does not know RECPARAMSGET: error code -1.
-            _ => encode_xu_reply((-1i32) as u32, &[]).unwrap(),
-        };
+            _ => reply((-1i32) as u32, &[]),
+        }?;
         Ok(())
     }
 
@@ -609,4 +618,70 @@ fn advanced_mode_depth_units_and_bad_calibration() {
     let source = std::error::Error::source(&err).unwrap().to_string();
     assert!(source.contains("d400_rgb_calibration_table") && source.contains("CRC32"), "{source}");
     assert_eq!(cam.state(), CameraState::Idle);
+}
+
+// ---------------------------------------------------------------- replay
+
+#[test]
+fn replay_serves_a_bop_folder_in_order_and_loops() {
+    use glint::bop::images::{write_depth_png, DepthImage};
+    use glint::bop::scene::{write_scene_camera, CameraEntryMm, SceneCamera};
+    use glint::camera::replay::{ReplayCamera, ReplayConfig};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = tmp.path().join("test/000001");
+    std::fs::create_dir_all(scene.join("rgb")).unwrap();
+    std::fs::create_dir_all(scene.join("depth")).unwrap();
+    let (w, h) = (4u32, 3u32);
+    let mut cams = SceneCamera::new();
+    for im_id in [0u32, 5] {
+        cams.insert(
+            im_id,
+            CameraEntryMm {
+                cam_k: vec![500.0 + f64::from(im_id), 0.0, 1.5, 0.0, 500.0, 1.0, 0.0, 0.0, 1.0],
+                depth_scale: 0.1,
+                cam_r_w2c: None,
+                cam_t_w2c: None,
+            },
+        );
+        let rgb = image::RgbImage::from_pixel(w, h, image::Rgb([im_id as u8, 20, 30]));
+        rgb.save(scene.join(format!("rgb/{im_id:06}.png"))).unwrap();
+        let mut depth_m = vec![0.5 + 0.1 * im_id as f32; (w * h) as usize];
+        depth_m[0] = 0.0;
+        let depth = DepthImage { width: w, height: h, depth_m };
+        write_depth_png(&scene.join(format!("depth/{im_id:06}.png")), &depth, 0.1).unwrap();
+    }
+    write_scene_camera(&scene.join("scene_camera.json"), &cams).unwrap();
+
+    let mut cfg = ReplayConfig::new("test");
+    cfg.looping = true;
+    let mut cam: Box<dyn Camera> = Box::new(ReplayCamera::new(tmp.path(), cfg));
+    assert!(matches!(cam.next_frame(TIMEOUT), Err(CameraError::InvalidState { .. })));
+    cam.open().unwrap();
+    assert!((cam.depth_scale().unwrap() - 1e-4).abs() < 1e-12);
+    assert_eq!(cam.intrinsics().unwrap().color.pinhole.fx, 500.0);
+    cam.start().unwrap();
+    let mut seen = Vec::new();
+    for _ in 0..3 {
+        let f = cam.next_frame(TIMEOUT).unwrap().unwrap();
+        assert_eq!(f.rgb.len(), (w * h * 3) as usize);
+        assert_eq!(f.depth_m[0], 0.0);
+        assert_eq!(f.depth_aligned_to_color.as_ref(), Some(&f.depth_m));
+        seen.push((f.rgb[0], f.depth_intrinsics.pinhole.fx, f.frame_counter, f.depth_m[1]));
+    }
+    assert_eq!(
+        seen.iter().map(|s| (s.0, s.1, s.2)).collect::<Vec<_>>(),
+        vec![(0, 500.0, 0), (5, 505.0, 1), (0, 500.0, 2)]
+    );
+    assert!((seen[1].3 - 1.0).abs() < 1e-4);
+
+    // Without looping the replay ends with Ok(None); a missing depth file is an error.
+    let mut once = ReplayCamera::new(tmp.path(), ReplayConfig::new("test"));
+    once.open().unwrap();
+    once.start().unwrap();
+    assert!(once.next_frame(TIMEOUT).unwrap().is_some());
+    std::fs::remove_file(scene.join("depth/000005.png")).unwrap();
+    let err = once.next_frame(TIMEOUT).unwrap_err();
+    assert!(std::error::Error::source(&err).unwrap().to_string().contains("000005.png"));
+    assert!(once.next_frame(TIMEOUT).unwrap().is_none());
 }

@@ -40,9 +40,6 @@ impl Frame {
             return None;
         }
         let i = 3 * (v as usize * k.width as usize + u as usize);
-        match self.rgb.get(i..i + 3) {
-            Some(p) => Some([p[0], p[1], p[2]]),
-            None => None,
-        }
+        self.rgb.get(i..i + 3).map(|p| [p[0], p[1], p[2]])
     }
 }

@@ -7,7 +7,7 @@
 //!   calibration tables, intrinsics, stream formats, metadata, sysfs discovery) is pure
 //!   code tested on byte fixtures; the V4L2 I/O plugs in behind
 //!   [`realsense::UvcTransport`].
-
+//! - [`replay::ReplayCamera`]: serves a BOP folder's images in order.
 //!
 //! A frame timeout is `Ok(None)`, never an error: the design has no timeout variant.
 
@@ -16,7 +16,7 @@ pub mod frame;
 pub mod intrinsics;
 pub mod realsense;
 pub mod reconnect;
-// replay added later
+pub mod replay;
 
 use std::time::Duration;
 

@@ -67,13 +67,11 @@ pub fn rect_index(width: u32, height: u32) -> Option<usize> {
     RECT_RESOLUTIONS.iter().find(|&&(_, w, h)| w == width && h == height).map(|&(i, _, _)| i)
 }
 
+/// Builds validated intrinsics from `[fx, fy, ppx, ppy]`.
 fn stream(
     width: u32,
     height: u32,
-    fx: f64,
-    fy: f64,
-    ppx: f64,
-    ppy: f64,
+    [fx, fy, ppx, ppy]: [f64; 4],
     model: DistortionModel,
     coeffs: [f64; 5],
 ) -> Result<StreamIntrinsics, IntrinsicsError> {
@@ -117,10 +115,12 @@ pub fn depth_intrinsics(
         return stream(
             width,
             height,
-            f64::from(r.fx) * sx,
-            f64::from(r.fy) * sy,
-            f64::from(r.ppx) * sx,
-            f64::from(r.ppy) * sy,
+            [
+                f64::from(r.fx) * sx,
+                f64::from(r.fy) * sy,
+                f64::from(r.ppx) * sx,
+                f64::from(r.ppy) * sy,
+            ],
             DistortionModel::BrownConrady,
             [0.0; 5],
         );
@@ -128,10 +128,7 @@ pub fn depth_intrinsics(
     stream(
         width,
         height,
-        f64::from(fx),
-        f64::from(fy),
-        f64::from(ppx),
-        f64::from(ppy),
+        [fx, fy, ppx, ppy].map(f64::from),
         DistortionModel::BrownConrady,
         [0.0; 5],
     )
@@ -174,10 +171,7 @@ pub fn color_intrinsics(
     stream(
         width,
         height,
-        fxn * w / 2.0,
-        fyn * h / 2.0,
-        (1.0 + pxn) * w / 2.0,
-        (1.0 + pyn) * h / 2.0,
+        [fxn * w / 2.0, fyn * h / 2.0, (1.0 + pxn) * w / 2.0, (1.0 + pyn) * h / 2.0],
         DistortionModel::InverseBrownConrady,
         coeffs,
     )
