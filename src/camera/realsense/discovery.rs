@@ -289,4 +289,19 @@ mod tests {
         assert_eq!(D4xxProduct::from_product_id(0x0AD3), Some(D4xxProduct::D415));
         assert_eq!(D4xxProduct::from_product_id(0x0ADB), None);
     }
+
+    #[test]
+    fn nodes_pair_capture_with_next_number() {
+        let dev = Path::new("/dev");
+        let pairs = pair_nodes(&[0, 1, 2, 3, 4, 5], dev);
+        assert_eq!(pairs.len(), 3);
+        assert_eq!(pairs[2].capture, dev.join("video4"));
+        assert_eq!(pairs[2].metadata, Some(dev.join("video5")));
+        // A capture node without metadata partner (old kernel) stays alone.
+        let pairs = pair_nodes(&[2, 4, 5], dev);
+        assert_eq!(pairs[0], StreamNodes { capture: dev.join("video2"), metadata: None });
+        assert_eq!(pairs[1].metadata, Some(dev.join("video5")));
+        assert_eq!(D4xxProduct::D405.color_interface(), DEPTH_INTERFACE);
+        assert_eq!(D4xxProduct::D405.default_depth_scale_m(), 1e-4);
+    }
 }

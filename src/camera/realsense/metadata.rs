@@ -289,6 +289,20 @@ mod tests {
     }
 
     #[test]
+    fn unknown_blocks_are_skipped() {
+        let mut b = encode_d4xx_metadata(1, 2, &timing(5));
+        // Insert a 12-byte depth-control block before the capture timing.
+        let header_end = UVC_HEADER_OFFSET + 12;
+        let mut block = MD_DEPTH_CONTROL_ID.to_le_bytes().to_vec();
+        block.extend_from_slice(&12u32.to_le_bytes());
+        block.extend_from_slice(&[0xAA; 4]);
+        b.splice(header_end..header_end, block);
+        let md = parse_metadata(&b).unwrap();
+        assert_eq!(md.block_ids, vec![MD_DEPTH_CONTROL_ID, MD_CAPTURE_TIMING_ID]);
+        assert_eq!(md.frame_counter(), Some(5));
+    }
+
+    #[test]
     fn uvch_only_and_malformed() {
         let mut b = vec![0u8; 10];
         b.extend_from_slice(&[6, 0x04, 10, 0, 0, 0]);
