@@ -11,7 +11,8 @@ pub struct Frame {
     /// Depth along +Z in metres, row-major, `depth.width × depth.height`; `0.0` = missing.
     pub depth_m: Vec<f32>,
     /// Depth registered into the colour image (colour size), `0.0` = missing; `None` when
-    /// alignment is off.
+    /// alignment is off. Values are the depth camera's Z, as librealsense's `align` keeps
+    /// them (see [`super::align`]).
     pub depth_aligned_to_color: Option<Vec<f32>>,
     /// Intrinsics of the colour image.
     pub color_intrinsics: StreamIntrinsics,
