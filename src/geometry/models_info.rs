@@ -1,6 +1,6 @@
 //! BOP `models_info.json` (reference/algorithms.md §7): per object the diameter and bounding
 //! box in millimetres and the optional discrete / continuous symmetries. Millimetres exist only
-//! here, at the file boundary; [`ModelInfo`] converts to metres for the rest of glint.
+//! here, at the file boundary; [`crate::geometry::symmetry::SymmetrySet::from_bop`] converts to metres.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
