@@ -16,8 +16,10 @@ const SAMPLES: usize = 3000;
 /// A claimed symmetry must move no sample farther than this from the surface (m). Exact
 /// discrete symmetries give ~1e-15; continuous ones the chord sagitta of the rings (≤ 10 µm).
 const ON_SURFACE_TOL_M: f64 = 2e-5;
-/// An unclaimed rotation must move some sample at least this far off the surface (m).
-const OFF_SURFACE_MIN_M: f64 = 1e-4;
+/// An unclaimed rotation must move some sample at least this far off the surface (m); 3× the
+/// on-surface tolerance (the tightest case, the screw turned 5° where only its socket differs,
+/// measures 0.13 mm).
+const OFF_SURFACE_MIN_M: f64 = 6e-5;
 /// Continuous symmetries are checked at this discretization step (rad).
 const CHECK_STEP_RAD: f64 = 0.37;
 /// Grid cell of the triangle index (m); queries never look farther than one cell.
@@ -181,21 +183,25 @@ fn in_group(part: &Part, t: &Isometry3<f64>) -> bool {
     })
 }
 
-fn check_claimed(part: &Part) {
+/// Every element of the claimed group (continuous ones sampled) maps the surface onto itself.
+fn check_claimed(part: &Part) -> Result<(), String> {
     let samples = sample_surface(&part.mesh, SAMPLES, 7);
     let grid = TriangleGrid::new(&part.mesh);
     let set = part.symmetry_set(CHECK_STEP_RAD).unwrap();
     for (i, s) in set.transforms().iter().enumerate() {
         let d = grid.max_distance(&samples, s);
-        assert!(
-            d < ON_SURFACE_TOL_M,
-            "{}: claimed symmetry {i} ({s:?}) moves a sample {d:.2e} m off",
-            part.name
-        );
+        if d >= ON_SURFACE_TOL_M {
+            return Err(format!(
+                "{}: claimed symmetry {i} ({s:?}) moves a sample {d:.2e} m off",
+                part.name
+            ));
+        }
     }
+    Ok(())
 }
 
-fn check_complete(part: &Part) {
+/// No probe rotation outside the claimed group maps the surface onto itself.
+fn check_complete(part: &Part) -> Result<(), String> {
     let samples = sample_surface(&part.mesh, SAMPLES, 11);
     let grid = TriangleGrid::new(&part.mesh);
     let mut probed = 0;
@@ -205,13 +211,17 @@ fn check_complete(part: &Part) {
         }
         probed += 1;
         let d = grid.max_distance(&samples, &t);
-        assert!(
-            d > OFF_SURFACE_MIN_M,
-            "{}: {what} is not claimed but maps the part onto itself (max {d:.2e} m)",
-            part.name
-        );
+        if d <= OFF_SURFACE_MIN_M {
+            return Err(format!(
+                "{}: {what} is not claimed but maps the part onto itself (max {d:.2e} m)",
+                part.name
+            ));
+        }
     }
-    assert!(probed > 0, "{}: nothing probed", part.name);
+    if probed == 0 {
+        return Err(format!("{}: nothing probed", part.name));
+    }
+    Ok(())
 }
 
 #[test]
@@ -231,14 +241,14 @@ fn every_part_is_a_watertight_solid_of_realistic_size() {
 #[test]
 fn claimed_symmetries_map_every_part_onto_itself() {
     for part in parts::library().unwrap() {
-        check_claimed(&part);
+        check_claimed(&part).unwrap();
     }
 }
 
 #[test]
 fn claimed_groups_are_complete_against_probe_rotations() {
     for part in parts::library().unwrap() {
-        check_complete(&part);
+        check_complete(&part).unwrap();
     }
 }
 
@@ -247,8 +257,29 @@ fn gear_without_keyway_has_the_dihedral_group() {
     let part =
         parts::gear(&GearParams { keyway: None, teeth: 17, ..GearParams::default() }).unwrap();
     assert_eq!(part.symmetry_set(0.1).unwrap().len(), 34);
-    check_claimed(&part);
-    check_complete(&part);
+    check_claimed(&part).unwrap();
+    check_complete(&part).unwrap();
+}
+
+#[test]
+fn wrong_symmetry_claims_are_detected() {
+    use glint::parts::PartSymmetry;
+    // Too much: the screw's socket end is not flippable; the keyed gear is not 20-fold.
+    let mut screw = parts::by_name("screw").unwrap();
+    screw.symmetry = PartSymmetry::dihedral_z(6);
+    assert!(check_claimed(&screw).is_err());
+    let mut gear = parts::by_name("gear").unwrap();
+    gear.symmetry = PartSymmetry::cyclic_z(20);
+    assert!(check_claimed(&gear).is_err());
+    // Too little: the washer's continuous symmetry, the nut's 6-fold, the zigzag's half-turn.
+    for name in ["washer", "hex_nut", "zigzag"] {
+        let mut part = parts::by_name(name).unwrap();
+        part.symmetry = PartSymmetry::none();
+        assert!(check_complete(&part).is_err(), "{name}");
+    }
+    let mut nut = parts::by_name("hex_nut").unwrap();
+    nut.symmetry = PartSymmetry::cyclic_z(6);
+    assert!(check_complete(&nut).is_err(), "hex nut without its flips");
 }
 
 #[test]
