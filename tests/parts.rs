@@ -99,7 +99,7 @@ struct TriangleGrid<'a> {
 
 impl<'a> TriangleGrid<'a> {
     fn new(mesh: &'a TriMesh) -> Self {
-        let (lo, hi) = mesh.bounding_box().unwrap();
+        let (lo, hi) = mesh.bounding_box().unwrap_or_default();
         let lo = lo - Vector3::repeat(2.0 * GRID_CELL_M);
         let hi = hi + Vector3::repeat(2.0 * GRID_CELL_M);
         let dims = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / GRID_CELL_M).ceil() as usize + 1);
@@ -174,11 +174,15 @@ fn probe_rotations() -> Vec<(String, Isometry3<f64>)> {
     out
 }
 
-/// True when `t` is (within half a fine discretization step) an element of the part's group.
-fn in_group(part: &Part, t: &Isometry3<f64>) -> bool {
-    let fine = part.symmetry_set(std::f64::consts::PI / 360.0).unwrap();
+/// Membership tolerance (rad) against the group discretized at [`MEMBERSHIP_STEP_RAD`].
+const MEMBERSHIP_TOL_RAD: f64 = 0.01;
+/// Discretization of continuous symmetries for the membership test (0.5°).
+const MEMBERSHIP_STEP_RAD: f64 = std::f64::consts::PI / 360.0;
+
+/// True when `t` is (within [`MEMBERSHIP_TOL_RAD`]) an element of the finely discretized group.
+fn in_group(fine: &SymmetrySet, t: &Isometry3<f64>) -> bool {
     fine.transforms().iter().any(|s| {
-        (s.inverse() * t).rotation.angle() < 0.01
+        (s.inverse() * t).rotation.angle() < MEMBERSHIP_TOL_RAD
             && (s.translation.vector - t.translation.vector).norm() < 1e-6
     })
 }
@@ -187,7 +191,7 @@ fn in_group(part: &Part, t: &Isometry3<f64>) -> bool {
 fn check_claimed(part: &Part) -> Result<(), String> {
     let samples = sample_surface(&part.mesh, SAMPLES, 7);
     let grid = TriangleGrid::new(&part.mesh);
-    let set = part.symmetry_set(CHECK_STEP_RAD).unwrap();
+    let set = part.symmetry_set(CHECK_STEP_RAD).map_err(|e| e.to_string())?;
     for (i, s) in set.transforms().iter().enumerate() {
         let d = grid.max_distance(&samples, s);
         if d >= ON_SURFACE_TOL_M {
@@ -204,9 +208,10 @@ fn check_claimed(part: &Part) -> Result<(), String> {
 fn check_complete(part: &Part) -> Result<(), String> {
     let samples = sample_surface(&part.mesh, SAMPLES, 11);
     let grid = TriangleGrid::new(&part.mesh);
+    let fine = part.symmetry_set(MEMBERSHIP_STEP_RAD).map_err(|e| e.to_string())?;
     let mut probed = 0;
     for (what, t) in probe_rotations() {
-        if in_group(part, &t) {
+        if in_group(&fine, &t) {
             continue;
         }
         probed += 1;

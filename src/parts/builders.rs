@@ -546,10 +546,21 @@ mod tests {
             ),
             holes: vec![circle2(Point2::origin(), 0.5, 24, 0.0)],
         };
-        let m = extrude(&poly, 0.0, 0.1, |u, v, w| Point3::new(u, v, w)).unwrap();
+        let m = extrude(&poly, 0.0, 0.1, Point3::new).unwrap();
         check(&m);
-        // Rounded square area minus hole polygon, times height.
-        assert!(m.signed_volume() > 0.1 * (4.0 - 0.2 * 0.2 * 4.0 - std::f64::consts::PI * 0.25));
+        // Outer polygon area minus hole polygon area (shoelace), times height.
+        let shoelace = |l: &[Point2<f64>]| {
+            (0..l.len())
+                .map(|i| {
+                    let (a, b) = (l[i], l[(i + 1) % l.len()]);
+                    0.5 * (a.x * b.y - b.x * a.y)
+                })
+                .sum::<f64>()
+        };
+        let expected = 0.1 * (shoelace(&poly.outer) - shoelace(&poly.holes[0]));
+        assert!((m.signed_volume() - expected).abs() < 1e-12);
+        // The rounded corners remove about (4 − π)·r² from the square.
+        assert!((shoelace(&poly.outer) - (4.0 - (4.0 - std::f64::consts::PI) * 0.04)).abs() < 1e-2);
     }
 
     #[test]
@@ -560,8 +571,8 @@ mod tests {
         assert_eq!(outline.len(), 2 * p.points.len());
         // Arc samples are at radius 0.5 ± 0.1 from the arc centre (1, 0.5).
         let c = Point2::new(1.0, 0.5);
-        for k in 2..=9 {
-            assert!(((outline[k] - c).norm() - 0.6).abs() < 1e-12);
+        for q in &outline[2..=9] {
+            assert!(((q - c).norm() - 0.6).abs() < 1e-12);
         }
     }
 
