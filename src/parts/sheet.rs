@@ -1,9 +1,10 @@
 //! Sheet-like parts: the zigzag bracket (a Z-bent strip: the thickened bend line extruded
-//! across the strip width) and the spoon (a thick height field over a spoon outline).
+//! across the strip width, with a hole through each flange) and the spoon (a thick height
+//! field over a spoon outline).
 
 use nalgebra::{Point2, Point3, Vector3};
 
-use super::builders::{centred_on_bbox, extrude, MeshBuilder, Path2, Polygon2, Station};
+use super::builders::{angles, centred_on_bbox, BuildError, MeshBuilder, Path2, Station};
 use super::{make_part, Check, Part, PartSymmetry, PartsError};
 
 /// Zigzag bracket: a strip bent twice in opposite directions (a "Z"), bend lines along the
@@ -25,6 +26,11 @@ pub struct ZigzagParams {
     pub bend_angle_rad: f64,
     /// Arc segments per bend; default 12.
     pub bend_segments: usize,
+    /// Radius of the round hole in the middle of each flange (`None`: no holes); default
+    /// 2.75 mm (M5 clearance).
+    pub hole_radius_m: Option<f64>,
+    /// Samples on each hole (even, so the half-turn maps samples to samples); default 24.
+    pub hole_segments: usize,
 }
 
 impl Default for ZigzagParams {
@@ -37,6 +43,8 @@ impl Default for ZigzagParams {
             bend_radius_m: 0.002,
             bend_angle_rad: std::f64::consts::FRAC_PI_2,
             bend_segments: 12,
+            hole_radius_m: Some(0.00275),
+            hole_segments: 24,
         }
     }
 }
@@ -71,10 +79,66 @@ pub fn zigzag(p: &ZigzagParams) -> Result<Part, PartsError> {
     let mid = nalgebra::center(&first, &last);
     let outer: Vec<Point2<f64>> =
         path.thickened(p.thickness_m).into_iter().map(|q| Point2::from(q - mid)).collect();
-    let poly = Polygon2 { outer, holes: Vec::new() };
     let hw = 0.5 * p.width_m;
     // Profile plane (u, v) = model (x, z); extrusion w = −y keeps the map proper.
-    let mesh = extrude(&poly, -hw, hw, |u, v, w| Point3::new(u, -w, v));
+    let to_3d = |q: &Point2<f64>, w: f64| Point3::new(q.x, -w, q.y);
+    let m = path.points.len();
+    let n = outer.len();
+    let mut b = MeshBuilder::new();
+    let side0: Vec<u32> = outer.iter().map(|q| b.push(to_3d(q, -hw))).collect();
+    let side1: Vec<u32> = outer.iter().map(|q| b.push(to_3d(q, hw))).collect();
+    let w_dir = Vector3::new(0.0, -1.0, 0.0);
+    // Outline edges of the flange faces: (bottom face, top face) per flange. The right side
+    // runs over outline indices 0..m, the left side back over m..2m.
+    let flanges = [(0, 2 * m - 2), (m - 2, m)];
+    let holes = match p.hole_radius_m {
+        None => false,
+        Some(r) => {
+            c.positive("hole_radius_m", r)?;
+            c.below("hole_radius_m", 2.0 * r, p.width_m.min(p.flange_length_m), "the flange")?;
+            c.count("hole_segments", p.hole_segments, 6, 512)?;
+            if p.hole_segments % 2 != 0 {
+                return Err(c.bad("hole_segments", format!("{} must be even", p.hole_segments)));
+            }
+            true
+        }
+    };
+    let mesh = (|| -> Result<_, BuildError> {
+        for i in 0..n {
+            let j = (i + 1) % n;
+            if !(holes && flanges.iter().any(|&(lo, hi)| i == lo || i == hi)) {
+                b.quad(side0[i], side0[j], side1[j], side1[i]);
+            }
+        }
+        if let (true, Some(r)) = (holes, p.hole_radius_m) {
+            for &(bottom, top) in &flanges {
+                // Hole axis: model z through the middle of the flange face.
+                let face = |i: usize| {
+                    let (a, z) = (outer[i], outer[(i + 1) % n]);
+                    (
+                        nalgebra::center(&a, &z),
+                        [side0[i], side0[(i + 1) % n], side1[(i + 1) % n], side1[i]],
+                    )
+                };
+                let (c_top, quad_top) = face(top);
+                let (c_bot, quad_bot) = face(bottom);
+                let circle = |centre: &Point2<f64>| -> Vec<Point3<f64>> {
+                    angles(p.hole_segments)
+                        .iter()
+                        .map(|&t| Point3::new(centre.x + r * t.cos(), r * t.sin(), centre.y))
+                        .collect()
+                };
+                let h_top = b.push_loop(&circle(&c_top));
+                let h_bot = b.push_loop(&circle(&c_bot));
+                b.cap(&quad_top, &[&h_top], &Vector3::z())?;
+                b.cap(&quad_bot, &[&h_bot], &(-Vector3::z()))?;
+                b.bridge(&Station::Ring(h_top), &Station::Ring(h_bot))?;
+            }
+        }
+        b.cap(&side0, &[], &(-w_dir))?;
+        b.cap(&side1, &[], &w_dir)?;
+        b.finish()
+    })();
     make_part("zigzag", mesh, PartSymmetry::half_turn(Vector3::y()))
 }
 
