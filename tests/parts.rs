@@ -321,3 +321,43 @@ fn models_info_round_trips_through_bop_json() {
         }
     }
 }
+
+#[test]
+fn parameter_variants_build_closed_solids_with_valid_symmetries() {
+    use glint::parts::{
+        DinParams, EyeBoltParams, HexNutParams, ScrewParams, TubeFittingParams, ZigzagParams,
+    };
+    let variants = [
+        parts::gear(&GearParams { teeth: 32, module_m: 0.0015, ..GearParams::default() }),
+        parts::screw(&ScrewParams {
+            shank_length_m: 0.025,
+            segments: 48,
+            ..ScrewParams::default()
+        }),
+        parts::hex_nut(&HexNutParams { segments: 36, ..HexNutParams::default() }),
+        parts::zigzag(&ZigzagParams {
+            hole_radius_m: None,
+            bend_angle_rad: 60f64.to_radians(),
+            ..ZigzagParams::default()
+        }),
+        parts::din_connector(&DinParams {
+            pin_angles_rad: vec![0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::PI],
+            ..DinParams::default()
+        }),
+        parts::tube_fitting(&TubeFittingParams { segments: 36, ..TubeFittingParams::default() }),
+        parts::eye_bolt(&EyeBoltParams { neck_cells: 2, ..EyeBoltParams::default() }),
+    ];
+    for part in variants {
+        let part = part.unwrap();
+        let topo = part.mesh.topology();
+        assert!(topo.is_watertight() && topo.degenerate_triangles == 0, "{}: {topo:?}", part.name);
+        assert!(part.mesh.signed_volume() > 0.0, "{}", part.name);
+        check_claimed(&part).unwrap();
+    }
+    // Parameters that cannot make a solid are errors naming the field.
+    let e = parts::screw(&ScrewParams { segments: 40, ..ScrewParams::default() }).unwrap_err();
+    assert!(e.to_string().contains("segments"), "{e}");
+    let e = parts::eye_bolt(&EyeBoltParams { collar_radius_m: 0.005, ..EyeBoltParams::default() })
+        .unwrap_err();
+    assert!(e.to_string().contains("neck_cells"), "{e}");
+}
