@@ -147,6 +147,85 @@ impl<'a> TriangleGrid<'a> {
     fn max_distance(&self, samples: &[Point3<f64>], t: &Isometry3<f64>) -> f64 {
         samples.iter().map(|p| self.distance_capped(&(t * p))).fold(0.0, f64::max)
     }
+
+    /// Triangles whose grid cells overlap the box `lo..hi` (may repeat).
+    fn triangles_near(&self, lo: &Point3<f64>, hi: &Point3<f64>) -> Vec<u32> {
+        let cell = |p: &Point3<f64>, k: usize| {
+            (((p[k] - self.lo[k]) / GRID_CELL_M).max(0.0) as usize).min(self.dims[k] - 1)
+        };
+        let mut out = Vec::new();
+        for x in cell(lo, 0)..=cell(hi, 0) {
+            for y in cell(lo, 1)..=cell(hi, 1) {
+                for z in cell(lo, 2)..=cell(hi, 2) {
+                    out.extend_from_slice(&self.cells[(x * self.dims[1] + y) * self.dims[2] + z]);
+                }
+            }
+        }
+        out
+    }
+
+    /// Mesh edges that pierce the interior of a triangle they do not touch. A closed surface
+    /// that crosses itself always has such an edge, so zero means no self-intersection (up to
+    /// exactly coplanar overlaps, which the builders' planar caps cannot produce).
+    fn self_intersections(&self) -> usize {
+        let m = self.mesh;
+        let mut edges: Vec<(u32, u32)> = m
+            .triangles
+            .iter()
+            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        edges.sort_unstable();
+        edges.dedup();
+        let mut hits = 0;
+        for (a, b) in edges {
+            let (p, q) = (m.vertices[a as usize], m.vertices[b as usize]);
+            let mut near = self.triangles_near(&p.inf(&q), &p.sup(&q));
+            near.sort_unstable();
+            near.dedup();
+            for t in near {
+                let tri = m.triangles[t as usize];
+                if tri.contains(&a) || tri.contains(&b) {
+                    continue;
+                }
+                let [x, y, z] = m.corners(t as usize);
+                if segment_pierces_triangle(&p, &q, &x, &y, &z) {
+                    hits += 1;
+                }
+            }
+        }
+        hits
+    }
+}
+
+/// Relative margin keeping the segment/triangle test strictly inside both.
+const PIERCE_EPS: f64 = 1e-9;
+
+/// Möller–Trumbore: the open segment `p–q` crosses the open triangle `abc`.
+fn segment_pierces_triangle(
+    p: &Point3<f64>,
+    q: &Point3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> bool {
+    let d = q - p;
+    let (e1, e2) = (b - a, c - a);
+    let h = d.cross(&e2);
+    let det = e1.dot(&h);
+    if det.abs() < PIERCE_EPS * e1.norm() * e2.norm() * d.norm() {
+        return false;
+    }
+    let s = p - a;
+    let u = s.dot(&h) / det;
+    let qv = s.cross(&e1);
+    let v = d.dot(&qv) / det;
+    let t = e2.dot(&qv) / det;
+    u > PIERCE_EPS
+        && v > PIERCE_EPS
+        && u + v < 1.0 - PIERCE_EPS
+        && t > PIERCE_EPS
+        && t < 1.0 - PIERCE_EPS
 }
 
 fn rot(axis: Vector3<f64>, deg: f64) -> Isometry3<f64> {
@@ -240,7 +319,18 @@ fn every_part_is_a_watertight_solid_of_realistic_size() {
         assert!((30.0..=80.0).contains(&d_mm), "{}: diameter {d_mm:.1} mm", part.name);
         let n = part.mesh.triangles.len();
         assert!((100..=8000).contains(&n), "{}: {n} triangles", part.name);
+        let crossings = TriangleGrid::new(&part.mesh).self_intersections();
+        assert_eq!(crossings, 0, "{}: self-intersecting surface", part.name);
     }
+}
+
+#[test]
+fn self_intersection_check_catches_overlapping_shells() {
+    let nut = parts::by_name("hex_nut").unwrap().mesh;
+    let mut two = nut.clone();
+    two.append(&nut.transformed(&Isometry3::translation(0.005, 0.0, 0.0)));
+    assert!(TriangleGrid::new(&two).self_intersections() > 0);
+    assert_eq!(TriangleGrid::new(&nut).self_intersections(), 0);
 }
 
 #[test]
