@@ -27,6 +27,7 @@ pub use fasteners::{
 };
 pub use gear::{gear, GearParams, KeywayParams};
 pub use sheet::{spoon, zigzag, SpoonParams, ZigzagParams};
+pub use triangulate::TriangulateError;
 
 use crate::geometry::mesh::TriMesh;
 use crate::geometry::models_info::{ContinuousSymmetryMm, ModelInfoMm, MM_PER_M};
