@@ -6,7 +6,9 @@ use std::process::Command;
 
 use glint::geometry::lie::{so3_exp, so3_log};
 use glint::geometry::symmetry::{SymmetrySet, DEFAULT_CONTINUOUS_STEP_RAD};
-use glint::reasoning::bgmm::{Bgmm, BgmmFit, BgmmInit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD};
+use glint::reasoning::bgmm::{
+    Bgmm, BgmmFit, BgmmInit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD, MODE_MERGE_SIGMA,
+};
 use glint::reasoning::salbgmm::{SalBgmm, So3Bgmm, So3BgmmParams};
 use nalgebra::{DMatrix, Isometry3, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -212,32 +214,37 @@ fn fig4a_rotation_vector_vs_lie_vs_sal_bgmm() {
         truth.push(i % 2);
     }
     let params = So3BgmmParams::default();
+    let (w, merge) = (EFFECTIVE_WEIGHT_THRESHOLD, MODE_MERGE_SIGMA);
     // Left: Euclidean BGMM on rotation vectors.
     let rv = DMatrix::from_fn(rots.len(), 3, |i, j| so3_log(&rots[i])[j]);
-    let plain = Bgmm::fit(&rv, &BgmmParams { n_components: params.n_components, ..BgmmParams::default() }).unwrap();
-    let plain_count = plain.effective_components(EFFECTIVE_WEIGHT_THRESHOLD);
+    let plain_params = BgmmParams { n_components: params.n_components, ..BgmmParams::default() };
+    let plain = Bgmm::fit(&rv, &plain_params).unwrap();
+    let plain_counts = (plain.effective_components(w), plain.modes(w, merge).len());
     // Mid: Lie-group BGMM without symmetry awareness.
     let lie = So3Bgmm::fit(&rots, &params).unwrap();
-    let lie_count = lie.effective_components(EFFECTIVE_WEIGHT_THRESHOLD);
+    let lie_counts = (lie.effective_components(w), lie.modes(w, merge).len());
     // Right: SaL-BGMM.
     let sal = SalBgmm::fit_rotations(&rots, &symmetry, &params).unwrap();
-    let sal_count = sal.fit.effective_components(EFFECTIVE_WEIGHT_THRESHOLD);
+    let sal_counts = (sal.fit.effective_components(w), sal.fit.modes(w, merge).len());
     let true_modes = 2;
-    println!("Fig. 4(a) reproduction: 240 samples, 2 true modes, 2-fold symmetric part, mode A at π − 0.05");
-    println!("| method                         | clusters | redundant |");
-    println!("|--------------------------------|----------|-----------|");
-    for (name, n) in [
-        ("BGMM on rotation vectors", plain_count),
-        ("Lie-group BGMM (no symmetry)", lie_count),
-        ("SaL-BGMM (full)", sal_count),
+    println!(
+        "Fig. 4(a) reproduction: 240 samples, 2 true modes of a 2-fold symmetric part, \
+         mode A at angle π − 0.05, σ = 0.06 rad"
+    );
+    println!("| method                       | components (w > {w}) | clusters (modes) | redundant |");
+    println!("|------------------------------|---------------------|------------------|-----------|");
+    for (name, (c, m)) in [
+        ("BGMM on rotation vectors", plain_counts),
+        ("Lie-group BGMM (no symmetry)", lie_counts),
+        ("SaL-BGMM (full)", sal_counts),
     ] {
-        println!("| {name:<30} | {n:>8} | {:>9} |", n.saturating_sub(true_modes));
+        println!("| {name:<28} | {c:>19} | {m:>16} | {:>9} |", m.saturating_sub(true_modes));
     }
-    assert_eq!(sal_count, true_modes, "SaL-BGMM finds the two modes");
+    assert_eq!(sal_counts.1, true_modes, "SaL-BGMM finds the two modes");
     // Without symmetry awareness each mode appears once per symmetric copy.
-    assert_eq!(lie_count, 2 * true_modes);
+    assert_eq!(lie_counts.1, 2 * true_modes);
     // Rotation vectors split the near-π copies across the ±π boundary.
-    assert!(plain_count > lie_count, "rotation-vector BGMM: {plain_count} clusters");
+    assert!(plain_counts.1 > lie_counts.1, "rotation-vector BGMM: {plain_counts:?}");
     // The SaL-BGMM means are the true modes up to symmetry.
     for m in [&mode_a, &mode_b] {
         let best = (0..sal.fit.n_components())

@@ -88,3 +88,21 @@ fn seeded_fits_are_deterministic() {
         assert_eq!(a.means(), b.means());
     }
 }
+
+/// The full PRML bound (10.70–10.77) and scikit-learn's simplified one differ by terms that
+/// are constant within a fit, and coordinate ascent never decreases the bound.
+#[test]
+fn full_elbo_is_monotone_and_offset_from_sklearn_bound() {
+    let x = blobs(&[&[0.0, 0.0, 0.0], &[2.0, 0.0, 0.0], &[0.0, 2.5, 1.0]], 60, 0.6, 21);
+    let mut prev = f64::NEG_INFINITY;
+    let mut offset = None;
+    for max_iter in 1..=12 {
+        let p = BgmmParams { max_iter, tol: 0.0, ..BgmmParams::with_components(6) };
+        let fit = Bgmm::fit(&x, &p).unwrap();
+        assert!(fit.elbo() >= prev - 1e-9, "iteration {max_iter}: {} < {prev}", fit.elbo());
+        prev = fit.elbo();
+        let off = fit.elbo() - fit.lower_bound();
+        let first = *offset.get_or_insert(off);
+        assert!((off - first).abs() < 1e-8 * first.abs().max(1.0), "offset {off} vs {first}");
+    }
+}
