@@ -26,7 +26,13 @@ fn data(n: usize) -> DMatrix<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
     let unit = Normal::new(0.0, 1.0).unwrap_or_else(|_| unreachable!());
     let centers: Vec<[f64; 3]> = (0..5)
-        .map(|_| [0.2 * unit.sample(&mut rng), 0.2 * unit.sample(&mut rng), 0.6 + 0.1 * unit.sample(&mut rng)])
+        .map(|_| {
+            [
+                0.2 * unit.sample(&mut rng),
+                0.2 * unit.sample(&mut rng),
+                0.6 + 0.1 * unit.sample(&mut rng),
+            ]
+        })
         .collect();
     DMatrix::from_fn(n, 3, |i, j| {
         let s = [0.02, 0.015, 0.01][j] * (1.0 + (i % 5) as f64 * 0.2);

@@ -61,7 +61,12 @@ fn cases() -> Vec<Case> {
         Case {
             name: "sep3d",
             x: gaussian_blobs(
-                &[vec![0.0, 0.0, 0.0], vec![4.0, 0.0, 1.0], vec![0.0, 5.0, -2.0], vec![3.0, 3.0, 3.0]],
+                &[
+                    vec![0.0, 0.0, 0.0],
+                    vec![4.0, 0.0, 1.0],
+                    vec![0.0, 5.0, -2.0],
+                    vec![3.0, 3.0, 3.0],
+                ],
                 &[0.4, 0.5, 0.3, 0.6],
                 80,
                 3,
@@ -186,12 +191,19 @@ fn bgmm_matches_sklearn() {
         }
         let sk_pred: Vec<usize> = serde_json::from_value(sk["predict"].clone()).unwrap();
         let agree = fit.predict(&c.x).unwrap().iter().zip(&sk_pred).filter(|(a, b)| a == b).count();
-        assert!(agree as f64 >= 0.99 * sk_pred.len() as f64, "{}: predict agreement {agree}", c.name);
+        assert!(
+            agree as f64 >= 0.99 * sk_pred.len() as f64,
+            "{}: predict agreement {agree}",
+            c.name
+        );
     }
 }
 
 fn rz(angle: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(nalgebra::Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 0.0, angle))
+    Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, angle),
+    )
 }
 
 /// Fig. 4(a): a part with a 2-fold symmetry about z, two true pose modes, one of them a
@@ -199,7 +211,8 @@ fn rz(angle: f64) -> Isometry3<f64> {
 /// Samples: `R_mode · exp(noise) · S` with S drawn from the symmetry group.
 #[test]
 fn fig4a_rotation_vector_vs_lie_vs_sal_bgmm() {
-    let symmetry = SymmetrySet::new(&[rz(std::f64::consts::PI)], &[], DEFAULT_CONTINUOUS_STEP_RAD).unwrap();
+    let symmetry =
+        SymmetrySet::new(&[rz(std::f64::consts::PI)], &[], DEFAULT_CONTINUOUS_STEP_RAD).unwrap();
     let mode_a = so3_exp(&(Vector3::new(1.0, 0.0, 0.0) * (std::f64::consts::PI - 0.05)));
     let mode_b = so3_exp(&Vector3::new(0.9, -0.6, 0.3));
     let mut rng = ChaCha8Rng::seed_from_u64(42);
@@ -208,7 +221,9 @@ fn fig4a_rotation_vector_vs_lie_vs_sal_bgmm() {
     let mut truth = Vec::new();
     for i in 0..240 {
         let mode = if i % 2 == 0 { &mode_a } else { &mode_b };
-        let s = symmetry.transforms()[rng.random_range(0..symmetry.len())].rotation.to_rotation_matrix();
+        let s = symmetry.transforms()[rng.random_range(0..symmetry.len())]
+            .rotation
+            .to_rotation_matrix();
         let eps = Vector3::from_fn(|_, _| noise.sample(&mut rng));
         rots.push(mode * so3_exp(&eps) * s);
         truth.push(i % 2);
@@ -231,8 +246,12 @@ fn fig4a_rotation_vector_vs_lie_vs_sal_bgmm() {
         "Fig. 4(a) reproduction: 240 samples, 2 true modes of a 2-fold symmetric part, \
          mode A at angle π − 0.05, σ = 0.06 rad"
     );
-    println!("| method                       | components (w > {w}) | clusters (modes) | redundant |");
-    println!("|------------------------------|---------------------|------------------|-----------|");
+    println!(
+        "| method                       | components (w > {w}) | clusters (modes) | redundant |"
+    );
+    println!(
+        "|------------------------------|---------------------|------------------|-----------|"
+    );
     for (name, (c, m)) in [
         ("BGMM on rotation vectors", plain_counts),
         ("Lie-group BGMM (no symmetry)", lie_counts),

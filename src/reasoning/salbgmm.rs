@@ -29,7 +29,9 @@ use crate::geometry::lie::{exp_at, log_at};
 use crate::reasoning::bgmm::vb::{self, NormScratch, Posterior, Prior, Stats};
 use crate::reasoning::bgmm::{self, BgmmError, BgmmParams};
 
-pub use karcher::{geodesic_kmeans, karcher_mean, GeodesicKMeans, KARCHER_MAX_ITER, KARCHER_TOL_RAD};
+pub use karcher::{
+    geodesic_kmeans, karcher_mean, GeodesicKMeans, KARCHER_MAX_ITER, KARCHER_TOL_RAD,
+};
 pub use pcg::{PcgCluster, PcgFit, SalBgmm, SalBgmmParams, SalRotationFit, SampledPose};
 
 /// Maximum number of components N_c (DESIGN §5.3).
@@ -161,16 +163,18 @@ impl So3Bgmm {
     ///
     /// # Errors
     /// No samples, non-finite matrices, K = 0 or an invalid parameter.
-    pub fn fit(rotations: &[Rotation3<f64>], params: &So3BgmmParams) -> Result<So3BgmmFit, SalBgmmError> {
+    pub fn fit(
+        rotations: &[Rotation3<f64>],
+        params: &So3BgmmParams,
+    ) -> Result<So3BgmmFit, SalBgmmError> {
         check_rotations(rotations)?;
         let (n, k, d) = (rotations.len(), params.n_components, 3);
         bgmm::check_shape(n, d, k)?;
         let bp = to_bgmm_params(params);
         let m0 = karcher_mean(rotations, None);
         // W0⁻¹: covariance of the data in the tangent space at m0.
-        let u0: Vec<Vec<f64>> = (0..3)
-            .map(|j| rotations.iter().map(|r| log_at(&m0, r)[j]).collect())
-            .collect();
+        let u0: Vec<Vec<f64>> =
+            (0..3).map(|j| rotations.iter().map(|r| log_at(&m0, r)[j]).collect()).collect();
         let u0_cols: Vec<&[f64]> = u0.iter().map(|c| c.as_slice()).collect();
         let (_, cov0) = bgmm::mean_and_cov_prior(&u0_cols, params.reg_covar);
         let prior = bgmm::build_prior(&bp, d, cov0)?;
@@ -217,7 +221,13 @@ impl So3Bgmm {
             for c in 0..k {
                 let cols: Vec<&[f64]> =
                     (0..3).map(|j| &state.tan[(c * 3 + j) * n..(c * 3 + j + 1) * n]).collect();
-                vb::log_rho_row(&cols, &zero, &state.post.linv[c * 9..(c + 1) * 9], consts[c], &mut w[c * n..(c + 1) * n]);
+                vb::log_rho_row(
+                    &cols,
+                    &zero,
+                    &state.post.linv[c * 9..(c + 1) * 9],
+                    consts[c],
+                    &mut w[c * n..(c + 1) * n],
+                );
             }
             let sum_r_ln_r = vb::normalize(&w, k, &mut resp, &mut scratch).sum_r_ln_r;
             state.m_step(rotations, &resp, &mut means, &m0, &prior, params, iteration)?;
@@ -292,7 +302,13 @@ impl So3State {
             self.stats.nk[c] = nk;
             for a in 0..3 {
                 for b in 0..=a {
-                    let s = vb::weighted_cross(r, &tan[a * n..(a + 1) * n], x_tilde[a], &tan[b * n..(b + 1) * n], x_tilde[b]) / nk;
+                    let s = vb::weighted_cross(
+                        r,
+                        &tan[a * n..(a + 1) * n],
+                        x_tilde[a],
+                        &tan[b * n..(b + 1) * n],
+                        x_tilde[b],
+                    ) / nk;
                     let s = if a == b { s + params.reg_covar } else { s };
                     self.stats.sk[c * 9 + a * 3 + b] = s;
                     self.stats.sk[c * 9 + b * 3 + a] = s;
@@ -324,13 +340,22 @@ impl So3BgmmFit {
         let weights = post.alpha.iter().map(|a| a / total).collect();
         let covariances: Vec<Matrix3<f64>> =
             (0..post.k).map(|c| Matrix3::from_row_slice(&post.cov[c * 9..(c + 1) * 9])).collect();
-        let chol = covariances
-            .iter()
-            .map(|m| m.cholesky().map_or(Matrix3::zeros(), |c| c.l()))
-            .collect();
+        let chol =
+            covariances.iter().map(|m| m.cholesky().map_or(Matrix3::zeros(), |c| c.l())).collect();
         let mut rho_consts = vec![0.0; post.k];
         post.log_rho_consts(&mut rho_consts);
-        Self { post, means, weights, covariances, chol, rho_consts, prior_mean, lower_bound, n_iter, converged }
+        Self {
+            post,
+            means,
+            weights,
+            covariances,
+            chol,
+            rho_consts,
+            prior_mean,
+            lower_bound,
+            n_iter,
+            converged,
+        }
     }
 
     /// Number of components (including unused ones).
@@ -429,8 +454,15 @@ impl So3BgmmFit {
         fill_tangents(&self.means, rots, &mut tan);
         let mut w = vec![0.0; k * n];
         for c in 0..k {
-            let cols: Vec<&[f64]> = (0..3).map(|j| &tan[(c * 3 + j) * n..(c * 3 + j + 1) * n]).collect();
-            vb::log_rho_row(&cols, &[0.0; 3], &self.post.linv[c * 9..(c + 1) * 9], self.rho_consts[c], &mut w[c * n..(c + 1) * n]);
+            let cols: Vec<&[f64]> =
+                (0..3).map(|j| &tan[(c * 3 + j) * n..(c * 3 + j + 1) * n]).collect();
+            vb::log_rho_row(
+                &cols,
+                &[0.0; 3],
+                &self.post.linv[c * 9..(c + 1) * 9],
+                self.rho_consts[c],
+                &mut w[c * n..(c + 1) * n],
+            );
         }
         let mut resp = vec![0.0; k * n];
         vb::normalize(&w, k, &mut resp, &mut NormScratch::new(n));

@@ -166,7 +166,8 @@ mod tests {
     #[test]
     fn separates_two_blobs_and_handles_duplicates() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let xs: Vec<f64> = (0..40).map(|i| if i < 20 { 0.0 } else { 10.0 } + 0.01 * i as f64).collect();
+        let xs: Vec<f64> =
+            (0..40).map(|i| if i < 20 { 0.0 } else { 10.0 } + 0.01 * i as f64).collect();
         let labels = kmeans_labels(&[xs], 40, 2, &mut rng);
         assert!(labels[..20].iter().all(|&l| l == labels[0]));
         assert!(labels[20..].iter().all(|&l| l == labels[20]));

@@ -1,4 +1,6 @@
 use super::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use rand_distr::Normal;
 
 fn blobs(centers: &[&[f64]], per: usize, sigma: f64, seed: u64) -> DMatrix<f64> {

@@ -144,8 +144,8 @@ impl Posterior {
                         / self.nu[k];
                 }
             }
-            let h = cholesky_inverse(cov, d, chol, &mut self.linv[k * dd..(k + 1) * dd])
-                .ok_or(k)?;
+            let h =
+                cholesky_inverse(cov, d, chol, &mut self.linv[k * dd..(k + 1) * dd]).ok_or(k)?;
             self.half_log_det_prec[k] = h;
         }
         Ok(())
@@ -173,8 +173,7 @@ impl Posterior {
         let d = self.d as f64;
         let lw = self.log_weights();
         for k in 0..self.k {
-            let psi: f64 =
-                (0..self.d).map(|i| digamma(0.5 * (self.nu[k] - i as f64))).sum::<f64>();
+            let psi: f64 = (0..self.d).map(|i| digamma(0.5 * (self.nu[k] - i as f64))).sum::<f64>();
             let log_lambda = d * 2f64.ln() + psi;
             out[k] = self.half_log_det_prec[k] - 0.5 * d * self.nu[k].ln() - 0.5 * d * LN_2PI
                 + 0.5 * (log_lambda - d / self.beta[k])
@@ -270,10 +269,11 @@ impl Posterior {
                     - prior.beta0 * quad(k, mo))
                 - 0.5 * tr_w0inv_p;
             // (10.77) with H[q(Λ_k)] = −ln B(W_k, ν_k) − (ν_k−D−1)/2 E ln|Λ_k| + ν_kD/2.
-            let ln_w = lnlam - df * 2f64.ln()
+            let ln_w = lnlam
+                - df * 2f64.ln()
                 - (0..d).map(|i| digamma(0.5 * (nu - i as f64))).sum::<f64>();
-            let entropy = -ln_wishart_b(ln_w, nu, d) - 0.5 * (nu - df - 1.0) * lnlam
-                + 0.5 * nu * df;
+            let entropy =
+                -ln_wishart_b(ln_w, nu, d) - 0.5 * (nu - df - 1.0) * lnlam + 0.5 * nu * df;
             e_qmu += 0.5 * lnlam + 0.5 * df * (beta / (2.0 * std::f64::consts::PI)).ln()
                 - 0.5 * df
                 - entropy;
@@ -282,7 +282,8 @@ impl Posterior {
         }
         e_pmu += kf * ln_b_prior + 0.5 * (prior.nu0 - df - 1.0) * sum_lnlam;
         // (10.73)
-        let e_ppi = log_dirichlet_norm(&vec![prior.alpha0; self.k]) + (prior.alpha0 - 1.0) * sum_lnpi;
+        let e_ppi =
+            log_dirichlet_norm(&vec![prior.alpha0; self.k]) + (prior.alpha0 - 1.0) * sum_lnpi;
         // (10.76)
         let e_qpi: f64 = self.alpha.iter().zip(&lw).map(|(a, l)| (a - 1.0) * l).sum::<f64>()
             + log_dirichlet_norm(&self.alpha);

@@ -75,7 +75,8 @@ pub fn geodesic_kmeans(rots: &[Rotation3<f64>], k: usize, rng: &mut ChaCha8Rng) 
         return GeodesicKMeans { labels: vec![0; n], centers: vec![Rotation3::identity(); k] };
     }
     centers.push(rots[rng.random_range(0..n)]);
-    let mut closest: Vec<f64> = rots.iter().map(|r| geodesic_distance(&centers[0], r).powi(2)).collect();
+    let mut closest: Vec<f64> =
+        rots.iter().map(|r| geodesic_distance(&centers[0], r).powi(2)).collect();
     let trials = 2 + (k as f64).ln().floor() as usize;
     let mut dist = vec![0.0; n];
     let mut best_dist = vec![0.0; n];

@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 
-use super::{check_rotations, pick_weighted, So3Bgmm, So3BgmmFit, So3BgmmParams, SalBgmmError};
+use super::{check_rotations, pick_weighted, SalBgmmError, So3Bgmm, So3BgmmFit, So3BgmmParams};
 use crate::geometry::symmetry::SymmetrySet;
 use crate::reasoning::bgmm::{Bgmm, BgmmFit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD};
 
@@ -145,7 +145,8 @@ impl SalBgmm {
         let labels = fit.predict(&aligned);
         let mut clusters = Vec::new();
         for component in 0..fit.n_components() {
-            let members: Vec<usize> = (0..poses.len()).filter(|&i| labels[i] == component).collect();
+            let members: Vec<usize> =
+                (0..poses.len()).filter(|&i| labels[i] == component).collect();
             if members.is_empty() {
                 continue;
             }

@@ -8,9 +8,7 @@ use std::f64::consts::PI;
 
 fn noisy(mean: &Rotation3<f64>, n: usize, sigma: f64, rng: &mut ChaCha8Rng) -> Vec<Rotation3<f64>> {
     let normal = Normal::new(0.0, sigma).unwrap_or_else(|_| unreachable!());
-    (0..n)
-        .map(|_| mean * so3_exp(&Vector3::from_fn(|_, _| normal.sample(rng))))
-        .collect()
+    (0..n).map(|_| mean * so3_exp(&Vector3::from_fn(|_, _| normal.sample(rng)))).collect()
 }
 
 fn effective_means(fit: &So3BgmmFit) -> Vec<Rotation3<f64>> {
@@ -82,7 +80,10 @@ fn degenerate_inputs_stay_finite() {
 
 fn four_fold_z() -> SymmetrySet {
     let rz = |a: f64| {
-        Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 0.0, a))
+        Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, a),
+        )
     };
     SymmetrySet::new(&[rz(PI / 2.0), rz(PI), rz(1.5 * PI)], &[], DEFAULT_CONTINUOUS_STEP_RAD)
         .unwrap_or_else(|_| unreachable!())
@@ -126,7 +127,8 @@ fn pcg_fit_samples_and_bounds() {
         let (r, t) = if i % 2 == 0 { (ra, ta) } else { (rb, tb) };
         let r = noisy(&r, 1, 0.04, &mut rng)[0];
         let t = t + Vector3::from_fn(|_, _| tn.sample(&mut rng));
-        let pose = Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
+        let pose =
+            Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
         poses.push(pose * sym.transforms()[i % 4]);
     }
     let fit = SalBgmm::fit_poses(&poses, &sym, &SalBgmmParams::default()).unwrap();
