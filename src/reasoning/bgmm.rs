@@ -276,15 +276,7 @@ impl Bgmm {
             let prev = lower_bound;
             // E-step (10.46–10.49).
             post.log_rho_consts(&mut consts);
-            for c in 0..k {
-                vb::log_rho_row(
-                    &cols,
-                    &post.means[c * d..(c + 1) * d],
-                    &post.linv[c * d * d..(c + 1) * d * d],
-                    consts[c],
-                    &mut w[c * n..(c + 1) * n],
-                );
-            }
+            vb::log_rho_rows(&cols, &post.means, &post.linv, &consts, &mut w);
             sum_r_ln_r = vb::normalize(&w, k, &mut resp, &mut scratch).sum_r_ln_r;
             // M-step (10.51–10.63).
             m_step(&mut post, &mut stats, &mut xbar, &mut chol, &resp, iteration)?;
@@ -466,16 +458,7 @@ impl BgmmFit {
         if n == 0 {
             return Ok(w);
         }
-        let cols = columns(x);
-        for c in 0..k {
-            vb::log_rho_row(
-                &cols,
-                &self.post.means[c * d..(c + 1) * d],
-                &self.post.linv[c * d * d..(c + 1) * d * d],
-                consts[c],
-                &mut w[c * n..(c + 1) * n],
-            );
-        }
+        vb::log_rho_rows(&columns(x), &self.post.means, &self.post.linv, consts, &mut w);
         Ok(w)
     }
 

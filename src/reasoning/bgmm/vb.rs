@@ -7,12 +7,17 @@
 //! samples: `w[k·n + i]` is the weighted log-probability of sample `i` under component `k`,
 //! data coordinate `j` of sample `i` is `cols[j][i]`.
 
+use rayon::prelude::*;
+
 use super::special::{digamma, exp_nonpositive, ln_gamma};
 
 /// scikit-learn adds `10·eps` to every N_k so empty components stay finite.
 pub const NK_EPS: f64 = 10.0 * f64::EPSILON;
 /// `ln 2π`.
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
+/// Problems with at least this many responsibility cells (N·K) run the per-component loops
+/// on the rayon pool; smaller ones stay on the calling thread (fork-join costs more).
+pub const PAR_MIN_CELLS: usize = 1 << 14;
 /// Reduction lanes (independent partial sums so the compiler can vectorize).
 const LANES: usize = 4;
 
@@ -499,23 +504,69 @@ pub fn euclidean_stats(
 ) {
     let d = cols.len();
     let n = resp.len() / k.max(1);
-    for c in 0..k {
+    let one = |c: usize, nk_out: &mut f64, diff: &mut [f64], sk: &mut [f64], xb: &mut [f64]| {
         let r = &resp[c * n..(c + 1) * n];
         let nk = plain_sum(r) + NK_EPS;
-        stats.nk[c] = nk;
+        *nk_out = nk;
         for j in 0..d {
             let m = weighted_sum(r, cols[j]) / nk;
-            xbar[c * d + j] = m;
-            stats.diff[c * d + j] = m - mean0[j];
+            xb[j] = m;
+            diff[j] = m - mean0[j];
         }
         for i in 0..d {
             for j in 0..=i {
-                let s = weighted_cross(r, cols[i], xbar[c * d + i], cols[j], xbar[c * d + j]) / nk;
+                let s = weighted_cross(r, cols[i], xb[i], cols[j], xb[j]) / nk;
                 let s = if i == j { s + reg_covar } else { s };
-                stats.sk[c * d * d + i * d + j] = s;
-                stats.sk[c * d * d + j * d + i] = s;
+                sk[i * d + j] = s;
+                sk[j * d + i] = s;
             }
         }
+    };
+    let dd = d * d;
+    if n * k >= PAR_MIN_CELLS {
+        stats
+            .nk
+            .par_iter_mut()
+            .zip(stats.diff.par_chunks_mut(d))
+            .zip(stats.sk.par_chunks_mut(dd))
+            .zip(xbar.par_chunks_mut(d))
+            .enumerate()
+            .for_each(|(c, (((nk, diff), sk), xb))| one(c, nk, diff, sk, xb));
+    } else {
+        for (c, (((nk, diff), sk), xb)) in stats
+            .nk
+            .iter_mut()
+            .zip(stats.diff.chunks_mut(d))
+            .zip(stats.sk.chunks_mut(dd))
+            .zip(xbar.chunks_mut(d))
+            .enumerate()
+        {
+            one(c, nk, diff, sk, xb);
+        }
+    }
+}
+
+/// E-step rows of all components: `w[c·n + i] = consts[c] − ½|L_c⁻¹(x_i − m_c)|²`, in
+/// parallel over components when the problem is large (results do not depend on threads).
+pub fn log_rho_rows(cols: &[&[f64]], means: &[f64], linv: &[f64], consts: &[f64], w: &mut [f64]) {
+    let d = cols.len();
+    let n = cols.first().map_or(0, |c| c.len());
+    if n == 0 {
+        return;
+    }
+    let row = |(c, out): (usize, &mut [f64])| {
+        log_rho_row(
+            cols,
+            &means[c * d..(c + 1) * d],
+            &linv[c * d * d..(c + 1) * d * d],
+            consts[c],
+            out,
+        )
+    };
+    if w.len() >= PAR_MIN_CELLS {
+        w.par_chunks_mut(n).enumerate().for_each(row);
+    } else {
+        w.chunks_mut(n).enumerate().for_each(row);
     }
 }
 
