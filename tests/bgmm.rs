@@ -33,7 +33,7 @@ struct Case {
 fn gaussian_blobs(centers: &[Vec<f64>], sigmas: &[f64], per: usize, seed: u64) -> DMatrix<f64> {
     let d = centers[0].len();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let std = Normal::new(0.0, 1.0).unwrap();
+    let std = Normal::new(0.0, 1.0).unwrap_or_else(|e| panic!("{e:?}"));
     let mut x = DMatrix::zeros(centers.len() * per, d);
     for (b, c) in centers.iter().enumerate() {
         for i in 0..per {
@@ -100,9 +100,9 @@ fn write_csv(path: &std::path::Path, m: &DMatrix<f64>) {
     let mut s = String::new();
     for i in 0..m.nrows() {
         let row: Vec<String> = (0..m.ncols()).map(|j| format!("{:.17e}", m[(i, j)])).collect();
-        writeln!(s, "{}", row.join(",")).unwrap();
+        writeln!(s, "{}", row.join(",")).unwrap_or_else(|e| panic!("{e:?}"));
     }
-    std::fs::write(path, s).unwrap();
+    std::fs::write(path, s).unwrap_or_else(|e| panic!("{e:?}"));
 }
 
 fn effective(fit_w: &[f64]) -> Vec<usize> {
@@ -110,10 +110,12 @@ fn effective(fit_w: &[f64]) -> Vec<usize> {
 }
 
 fn check_parity(name: &str, fit: &BgmmFit, sk: &serde_json::Value) {
-    let sk_w: Vec<f64> = serde_json::from_value(sk["weights"].clone()).unwrap();
-    let sk_means: Vec<Vec<f64>> = serde_json::from_value(sk["means"].clone()).unwrap();
-    let sk_lb = sk["lower_bound"].as_f64().unwrap();
-    let sk_iter = sk["n_iter"].as_u64().unwrap() as usize;
+    let sk_w: Vec<f64> =
+        serde_json::from_value(sk["weights"].clone()).unwrap_or_else(|e| panic!("{e:?}"));
+    let sk_means: Vec<Vec<f64>> =
+        serde_json::from_value(sk["means"].clone()).unwrap_or_else(|e| panic!("{e:?}"));
+    let sk_lb = sk["lower_bound"].as_f64().unwrap_or_else(|| panic!("missing field"));
+    let sk_iter = sk["n_iter"].as_u64().unwrap_or_else(|| panic!("missing field")) as usize;
     let ours = effective(fit.weights());
     let theirs = effective(&sk_w);
     assert_eq!(ours.len(), theirs.len(), "{name}: effective components differ");
@@ -131,13 +133,15 @@ fn check_parity(name: &str, fit: &BgmmFit, sk: &serde_json::Value) {
                 (t, d.sqrt())
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap();
+            .unwrap_or_else(|| panic!("{name}: no scikit-learn component left to match"));
         used[best] = true;
         assert!(dist < MEAN_TOL, "{name}: mean {c} is {dist} from scikit-learn's");
         assert!((fit.weights()[c] - sk_w[best]).abs() < WEIGHT_TOL, "{name}: weight {c}");
     }
-    let sk_score: Vec<f64> = serde_json::from_value(sk["score_samples"].clone()).unwrap();
-    let ours_score = fit.score_samples(&DMatrix::zeros(0, fit.dim())).unwrap();
+    let sk_score: Vec<f64> =
+        serde_json::from_value(sk["score_samples"].clone()).unwrap_or_else(|e| panic!("{e:?}"));
+    let ours_score =
+        fit.score_samples(&DMatrix::zeros(0, fit.dim())).unwrap_or_else(|e| panic!("{e:?}"));
     assert!(ours_score.is_empty());
     println!(
         "{name}: K_eff {} (sklearn {}), lower bound {:.10} (sklearn {:.10}, rel {:.1e}), \

@@ -583,6 +583,7 @@ impl BgmmFit {
 }
 
 /// Union-find grouping of `effective` components under the relation `close(a, b)`.
+#[allow(clippy::needless_range_loop)] // union-find over positions
 pub(crate) fn group_modes(
     effective: &[usize],
     close: impl Fn(usize, usize) -> bool,

@@ -80,14 +80,14 @@ pub(crate) fn build_prior(
     positive("weight_concentration_prior", alpha0)?;
     positive("mean_precision_prior", beta0)?;
     positive("reg_covar", params.reg_covar)?;
-    if !(params.tol >= 0.0) {
+    if params.tol.is_nan() || params.tol < 0.0 {
         return Err(BgmmError::InvalidParam {
             name: "tol",
             value: params.tol,
             reason: "must be ≥ 0",
         });
     }
-    if !(nu0 > d as f64 - 1.0) || !nu0.is_finite() {
+    if nu0.is_nan() || nu0 <= d as f64 - 1.0 || !nu0.is_finite() {
         return Err(BgmmError::InvalidParam {
             name: "degrees_of_freedom_prior",
             value: nu0,

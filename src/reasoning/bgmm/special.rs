@@ -47,9 +47,9 @@ const EXP_MIN_ARG: f64 = -708.0;
 /// 1.5·2⁵²: adding it rounds to the nearest integer and leaves the integer in the low bits.
 const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
 /// ln 2 split in a high part with trailing zero bits and the low remainder (Cody–Waite).
-const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
 /// Low part of ln 2.
-const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 
 /// `exp(x)` for `x ≤ 0` (relative error ≈ 1e-16), branch-free so loops over it vectorize:
 /// Cody–Waite reduction `x = n ln 2 + r`, |r| ≤ ln2/2, a degree-13 Taylor polynomial, and

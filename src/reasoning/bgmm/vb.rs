@@ -86,7 +86,7 @@ pub fn cholesky_inverse(a: &[f64], d: usize, l: &mut [f64], linv: &mut [f64]) ->
                 s -= l[i * d + p] * l[j * d + p];
             }
             if i == j {
-                if !(s > 0.0) || !s.is_finite() {
+                if s.is_nan() || s <= 0.0 || !s.is_finite() {
                     return None;
                 }
                 l[i * d + i] = s.sqrt();
@@ -326,6 +326,7 @@ pub fn log_rho_row(cols: &[&[f64]], mean: &[f64], linv: &[f64], c: f64, out: &mu
 }
 
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // index form mirrors the triangular algebra
 fn row_fixed<const D: usize>(cols: &[&[f64]], mean: &[f64], linv: &[f64], c: f64, out: &mut [f64]) {
     let n = out.len();
     let mut l = [[0.0; D]; D];
