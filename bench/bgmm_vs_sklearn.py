@@ -5,7 +5,8 @@ Runs `cargo bench --bench bgmm` (which writes the seeded data, glint's initial
 responsibilities and iteration counts to $BGMM_BENCH_DIR), then times scikit-learn's
 BayesianGaussianMixture(weight_concentration_prior_type='dirichlet_distribution') on the
 identical data from the identical initial responsibilities (so both run the same EM
-iterations), and prints the ratios against criterion's mean estimates.
+iterations), and prints the ratios against criterion's median estimates (scikit-learn: median wall time,
+BLAS threads limited to $BLAS_THREADS, default 1).
 
 Usage (repo root):  .venv/bin/python bench/bgmm_vs_sklearn.py [--no-cargo]
 """
@@ -21,6 +22,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "python"))
 from bgmm_sklearn import fit_case  # noqa: E402
 from sklearn.mixture import BayesianGaussianMixture  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target"))
@@ -29,18 +31,21 @@ REPEATS = {500: 15, 5000: 7}
 
 
 def best_time(f, repeats):
+    """Median wall time; BLAS limited to BLAS_THREADS (default 1: on a shared machine extra
+    BLAS threads only oversubscribe the cores and inflate scikit-learn's time)."""
     times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
+    with threadpool_limits(limits=int(os.environ.get("BLAS_THREADS", "1"))):
+        for _ in range(repeats):
+            t = time.perf_counter()
+            f()
+            times.append(time.perf_counter() - t)
     return float(np.median(times))
 
 
 def criterion_mean_s(name, n):
     path = os.path.join(TARGET, "criterion", "bgmm_fit", name, str(n), "new", "estimates.json")
     with open(path) as f:
-        return json.load(f)["mean"]["point_estimate"] * 1e-9
+        return json.load(f)["median"]["point_estimate"] * 1e-9
 
 
 def main():
