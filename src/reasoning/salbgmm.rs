@@ -103,6 +103,15 @@ pub enum SalBgmmError {
     Bgmm(#[from] BgmmError),
 }
 
+/// A rotation drawn from a [`So3BgmmFit`].
+#[derive(Debug, Clone, Copy)]
+pub struct SampledRotation {
+    /// The component it came from.
+    pub component: usize,
+    /// The rotation.
+    pub rotation: Rotation3<f64>,
+}
+
 /// The Lie-group BGMM on SO(3) (namespace of [`So3Bgmm::fit`]).
 #[derive(Debug, Clone, Copy)]
 pub struct So3Bgmm;
@@ -476,9 +485,9 @@ impl So3BgmmFit {
     }
 
     /// Draws a component by weight and a rotation `Exp_{m_k}(τ)`, `τ ~ N(0, Σ_k)`.
-    pub fn sample_one<R: Rng + ?Sized>(&self, rng: &mut R) -> (usize, Rotation3<f64>) {
-        let c = pick_weighted(&self.weights, rng);
-        (c, self.sample_component(c, rng))
+    pub fn sample_one<R: Rng + ?Sized>(&self, rng: &mut R) -> SampledRotation {
+        let component = pick_weighted(&self.weights, rng);
+        SampledRotation { component, rotation: self.sample_component(component, rng) }
     }
 
     /// A rotation from component `c` (`Exp_{m_c}(L_c z)`); the identity for a bad index.

@@ -66,7 +66,7 @@ fn degenerate_inputs_stay_finite() {
             assert!(fit.means().iter().all(|m| m.matrix().iter().all(|v| v.is_finite())));
             let heavy = fit.heaviest();
             assert!(geodesic_distance(&fit.means()[heavy], &rots[0]) < 0.3);
-            let (_, s) = fit.sample_one(&mut rng);
+            let s = fit.sample_one(&mut rng).rotation;
             assert!(s.matrix().iter().all(|v| v.is_finite()));
         }
     }
