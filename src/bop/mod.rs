@@ -5,6 +5,7 @@
 pub mod dataset;
 pub mod evaluate;
 pub mod images;
+pub mod models;
 pub mod scene;
 
 pub use dataset::{BopDataset, BopError};

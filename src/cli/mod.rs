@@ -27,7 +27,12 @@ pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {
     println!("  triangles     {}", mesh.triangles.len());
     println!("  normals       {}", if mesh.normals.is_some() { "yes" } else { "no" });
     println!("  colours       {}", if mesh.colors.is_some() { "yes" } else { "no" });
-    println!("  size (mm)     {:.3} x {:.3} x {:.3}", size.x * MM_PER_M, size.y * MM_PER_M, size.z * MM_PER_M);
+    println!(
+        "  size (mm)     {:.3} x {:.3} x {:.3}",
+        size.x * MM_PER_M,
+        size.y * MM_PER_M,
+        size.z * MM_PER_M
+    );
     println!("  diameter (mm) {:.4}", diameter(&mesh.vertices) * MM_PER_M);
     println!("  area (mm²)    {:.2}", mesh.area() * MM_PER_M * MM_PER_M);
     println!("  volume (mm³)  {:.2}", mesh.signed_volume() * MM_PER_M.powi(3));
@@ -43,11 +48,20 @@ pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {
 }
 
 fn row(name: &str, c: &Counts) -> String {
-    format!("{name:>8} {:>6} {:>6} {:>9} {:>10.2} {:>8.2}", c.n_gt, c.n_est, c.n_correct, c.precision, c.recall)
+    format!(
+        "{name:>8} {:>6} {:>6} {:>9} {:>10.2} {:>8.2}",
+        c.n_gt, c.n_est, c.n_correct, c.precision, c.recall
+    )
 }
 
 /// `glint eval`.
-pub fn eval(dataset: &Path, results: &Path, split: Option<&str>, add_for_asymmetric: bool, json: bool) -> anyhow::Result<()> {
+pub fn eval(
+    dataset: &Path,
+    results: &Path,
+    split: Option<&str>,
+    add_for_asymmetric: bool,
+    json: bool,
+) -> anyhow::Result<()> {
     let ds = BopDataset::open(dataset)?;
     let estimates = read_results_csv(results)?;
     let params = MatchParams { adds_for_all: !add_for_asymmetric, ..MatchParams::default() };
@@ -63,7 +77,10 @@ pub fn eval(dataset: &Path, results: &Path, split: Option<&str>, add_for_asymmet
     } else {
         let metric = if add_for_asymmetric { "ADD(-S)" } else { "ADD-S" };
         println!("{metric} < {:.2}·diameter", params.correct_fraction);
-        println!("{:>8} {:>6} {:>6} {:>9} {:>10} {:>8}", "obj_id", "n_gt", "n_est", "n_correct", "precision%", "recall%");
+        println!(
+            "{:>8} {:>6} {:>6} {:>9} {:>10} {:>8}",
+            "obj_id", "n_gt", "n_est", "n_correct", "precision%", "recall%"
+        );
         for (id, c) in &report.per_object {
             println!("{}", row(&id.to_string(), c));
         }
