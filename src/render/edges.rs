@@ -63,6 +63,23 @@ struct Maps<'a> {
     height: usize,
     offsets: &'a [(isize, isize)],
     edges: bool,
+    /// Window-local region that may hold instance pixels (inclusive); nothing outside.
+    region: Region,
+}
+
+/// Inclusive window-local pixel rectangle; empty when `x_lo > x_hi`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Region {
+    pub x_lo: usize,
+    pub x_hi: usize,
+    pub y_lo: usize,
+    pub y_hi: usize,
+}
+
+impl Region {
+    pub fn is_empty(&self) -> bool {
+        self.x_lo > self.x_hi || self.y_lo > self.y_hi
+    }
 }
 
 impl Maps<'_> {
@@ -79,18 +96,22 @@ impl Maps<'_> {
         bs.acc.clear();
         bs.acc.resize(n, Accum::default());
         bs.edges.clear();
+        flags.fill(EdgeFlags(0));
+        neighbour.fill(NO_INSTANCE);
         let w = self.width;
-        for ly in 0..rows {
-            let y = y0 + ly;
-            for x in 0..w {
+        let r = self.region;
+        if r.is_empty() {
+            return;
+        }
+        let four = self.offsets.len() == 4;
+        for y in y0.max(r.y_lo)..(y0 + rows).min(r.y_hi + 1) {
+            let ly = y - y0;
+            let interior_row = y > 0 && y + 1 < self.height;
+            for x in r.x_lo..=r.x_hi {
                 let idx = y * w + x;
                 let i = self.ids[idx];
                 let local = ly * w + x;
                 if i == NO_INSTANCE {
-                    if self.edges {
-                        flags[local] = EdgeFlags(0);
-                        neighbour[local] = NO_INSTANCE;
-                    }
                     continue;
                 }
                 let a = &mut bs.acc[i as usize];
@@ -101,6 +122,16 @@ impl Maps<'_> {
                 a.y_max = a.y_max.max(y as u32);
                 if !self.edges {
                     continue;
+                }
+                // Fast path: all 4-neighbours are the same instance.
+                if four && interior_row && x > 0 && x + 1 < w {
+                    let same = self.ids[idx - 1] == i
+                        && self.ids[idx + 1] == i
+                        && self.ids[idx - w] == i
+                        && self.ids[idx + w] == i;
+                    if same {
+                        continue;
+                    }
                 }
                 let (f, nb) = self.classify(x, y, i);
                 flags[local] = EdgeFlags(f);
@@ -172,6 +203,7 @@ pub(crate) fn run(
     n_bands: usize,
     parallel: bool,
     params: &RenderParams,
+    region: Region,
 ) {
     let w = out.width();
     let h = out.height();
@@ -189,6 +221,7 @@ pub(crate) fn run(
         height: h,
         offsets,
         edges: params.edges,
+        region,
     };
     let chunk = band_rows * w;
     let bands = &mut bands[..n_bands];

@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use super::edges::{self, BandScratch};
+use super::edges::{self, BandScratch, Region};
 use super::setup::{self, InstanceScratch, TriSetup, View, SUBPIXEL_BITS};
 use super::{CropWindow, RenderInput, RenderMesh, RenderOutput, RenderParams, NO_INSTANCE};
 
@@ -171,6 +171,16 @@ pub(crate) fn render(
         }
     }
     let scratch = &work.instances[..n];
+    // Union of the triangle boxes: no instance pixel lies outside it.
+    let mut region = Region { x_lo: usize::MAX, x_hi: 0, y_lo: usize::MAX, y_hi: 0 };
+    for s in scratch {
+        for t in &s.setups {
+            region.x_lo = region.x_lo.min((t.x_min - view.x_lo) as usize);
+            region.x_hi = region.x_hi.max((t.x_max - view.x_lo) as usize);
+            region.y_lo = region.y_lo.min((t.y_min - view.y_lo) as usize);
+            region.y_hi = region.y_hi.max((t.y_max - view.y_lo) as usize);
+        }
+    }
 
     let band_rows = if parallel { BAND_ROWS } else { h };
     let n_bands = h.div_ceil(band_rows);
@@ -228,7 +238,7 @@ pub(crate) fn render(
     }
 
     // Resolve: depth from inverse depth, normals of the visible triangle.
-    let resolve = Resolve { view: &view, scratch, input, width: w, normals: params.normals };
+    let resolve = Resolve { view: &view, scratch, input, width: w, region };
     if parallel {
         let (inv_z, ids, tri) = (&work.inv_z, &out.instance, &work.tri);
         let job = |b: usize, depth: &mut [f32], normals: Option<&mut [[f32; 3]]>| {
@@ -260,7 +270,17 @@ pub(crate) fn render(
         resolve.rows(0, &mut out.depth_m, normals, &work.inv_z, &out.instance, &work.tri);
     }
 
-    edges::run(out, &mut work.bands, &mut work.cursor, n, band_rows, n_bands, parallel, params);
+    edges::run(
+        out,
+        &mut work.bands,
+        &mut work.cursor,
+        n,
+        band_rows,
+        n_bands,
+        parallel,
+        params,
+        region,
+    );
 }
 
 /// What the resolve pass reads.
@@ -269,7 +289,7 @@ struct Resolve<'a> {
     scratch: &'a [InstanceScratch],
     input: &'a RenderInput<'a>,
     width: usize,
-    normals: bool,
+    region: Region,
 }
 
 impl Resolve<'_> {
@@ -283,31 +303,41 @@ impl Resolve<'_> {
         id: &[u16],
         tri: &[u32],
     ) {
-        for (j, d) in depth.iter_mut().enumerate() {
-            let inst = id[j];
-            if inst == NO_INSTANCE {
-                *d = 0.0;
-                if let Some(ns) = normals.as_deref_mut() {
-                    ns[j] = [0.0; 3];
+        depth.fill(0.0);
+        if let Some(ns) = normals.as_deref_mut() {
+            ns.fill([0.0; 3]);
+        }
+        let r = self.region;
+        if r.is_empty() || depth.is_empty() {
+            return;
+        }
+        let w = self.width;
+        let row0 = start / w;
+        let rows = depth.len() / w;
+        for y in row0.max(r.y_lo)..(row0 + rows).min(r.y_hi + 1) {
+            for x in r.x_lo..=r.x_hi {
+                let j = (y - row0) * w + x;
+                let inst = id[j];
+                if inst == NO_INSTANCE {
+                    continue;
                 }
-                continue;
-            }
-            let z = 1.0 / inv_z[j];
-            *d = z;
-            if !self.normals {
-                continue;
-            }
-            if let Some(ns) = normals.as_deref_mut() {
-                let p = start + j;
-                let u = f64::from(self.view.x_lo) + (p % self.width) as f64;
-                let v = f64::from(self.view.y_lo) + (p / self.width) as f64;
-                let ray =
-                    [(u - self.view.cx) / self.view.fx, (v - self.view.cy) / self.view.fy, 1.0];
+                let z = 1.0 / inv_z[j];
+                depth[j] = z;
+                let Some(ns) = normals.as_deref_mut() else {
+                    continue;
+                };
                 let s = &self.scratch[inst as usize];
                 let instance = &self.input.instances[inst as usize];
-                let face = s.setups[tri[j] as usize].face;
-                ns[j] =
-                    shading_normal(s, instance.mesh, &instance.cam_t_obj, face, ray, f64::from(z));
+                let setup = &s.setups[tri[j] as usize];
+                if instance.mesh.vertex_normals.is_none() {
+                    ns[j] = setup.normal;
+                    continue;
+                }
+                let u = f64::from(self.view.x_lo) + x as f64;
+                let v = f64::from(self.view.y_lo) + y as f64;
+                let ray =
+                    [(u - self.view.cx) / self.view.fx, (v - self.view.cy) / self.view.fy, 1.0];
+                ns[j] = shading_normal(s, instance.mesh, &instance.cam_t_obj, setup.face, ray, f64::from(z));
             }
         }
     }

@@ -56,6 +56,8 @@ pub(crate) struct TriSetup {
     pub iz_hi: f32,
     /// Triangle index in the mesh.
     pub face: u32,
+    /// Unit camera-frame face normal, facing the camera.
+    pub normal: [f32; 3],
 }
 
 /// Per-instance scratch, reused across renders.
@@ -88,6 +90,8 @@ struct Plane {
     pa: f64,
     pb: f64,
     pc: f64,
+    /// Unit normal facing the camera.
+    normal: [f32; 3],
 }
 
 fn plane(view: &View, a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> Option<Plane> {
@@ -108,7 +112,10 @@ fn plane(view: &View, a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> Option<Plane>
     let pa = n[0] / view.fx * inv_d;
     let pb = n[1] / view.fy * inv_d;
     let pc = (n[2] - n[0] * view.cx / view.fx - n[1] * view.cy / view.fy) * inv_d;
-    Some(Plane { pa, pb, pc })
+    // Facing the camera: n·a < 0 (the camera centre is on the side the normal points to).
+    let scale = -d.signum() / (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let normal = [(n[0] * scale) as f32, (n[1] * scale) as f32, (n[2] * scale) as f32];
+    Some(Plane { pa, pb, pc, normal })
 }
 
 /// Emits the setup of one snapped triangle if it covers pixels of the window.
@@ -168,6 +175,7 @@ fn emit<F: FnOnce() -> Option<Plane>>(
         iz_lo: iz_lo as f32,
         iz_hi: iz_hi as f32,
         face,
+        normal: pl.normal,
         ..TriSetup::default()
     };
     // Orientation is now such that the interior has E > 0 for edges a→b, b→c, c→a.
