@@ -13,6 +13,17 @@ const SUBPIXEL_CEIL: i64 = (1i64 << SUBPIXEL_BITS) - 1;
 /// space), so snapped coordinates stay below 2^28 and edge-function products below 2^59: no
 /// i64 overflow.
 const GUARD_BAND_PX: f64 = 1_048_576.0;
+/// Offset making truncation a floor for every snapped coordinate (|X| < 2^29 after the guard
+/// band), plus ½ for round-half-up; exact in f64.
+const SNAP_OFFSET: f64 = 2_147_483_648.5;
+const SNAP_OFFSET_INT: i64 = 2_147_483_648;
+
+/// Rounds a scaled coordinate to the sub-pixel grid (round half up) without a libm call.
+#[inline]
+fn snap_coord(scaled: f64) -> i64 {
+    (scaled + SNAP_OFFSET) as i64 - SNAP_OFFSET_INT
+}
+
 /// Vertex capacity of a clipped polygon: a triangle clipped by 5 planes.
 const MAX_CLIP_VERTS: usize = 8;
 
@@ -109,9 +120,10 @@ fn plane(view: &View, a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> Option<Plane>
     if !inv_d.is_finite() || d == 0.0 {
         return None;
     }
-    let pa = n[0] / view.fx * inv_d;
-    let pb = n[1] / view.fy * inv_d;
-    let pc = (n[2] - n[0] * view.cx / view.fx - n[1] * view.cy / view.fy) * inv_d;
+    let (inv_fx, inv_fy) = (1.0 / view.fx, 1.0 / view.fy);
+    let pa = n[0] * inv_fx * inv_d;
+    let pb = n[1] * inv_fy * inv_d;
+    let pc = (n[2] - n[0] * view.cx * inv_fx - n[1] * view.cy * inv_fy) * inv_d;
     // Facing the camera: n·a < 0 (the camera centre is on the side the normal points to).
     let scale = -d.signum() / (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
     let normal = [(n[0] * scale) as f32, (n[1] * scale) as f32, (n[2] * scale) as f32];
@@ -121,15 +133,13 @@ fn plane(view: &View, a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> Option<Plane>
 /// Emits the setup of one snapped triangle if it covers pixels of the window.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn emit<F: FnOnce() -> Option<Plane>>(
+fn emit<F: FnOnce() -> Option<(Plane, f64, f64)>>(
     out: &mut Vec<TriSetup>,
     view: &View,
     face: u32,
     p: [[i64; 2]; 3],
     cull: bool,
     plane_of: F,
-    iz_lo: f64,
-    iz_hi: f64,
 ) {
     let [a, mut b, mut c] = p;
     let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
@@ -156,7 +166,7 @@ fn emit<F: FnOnce() -> Option<Plane>>(
     if x_min > x_max || y_min > y_max {
         return;
     }
-    let Some(pl) = plane_of() else {
+    let Some((pl, iz_lo, iz_hi)) = plane_of() else {
         return;
     };
     if area < 0 {
@@ -197,9 +207,11 @@ fn emit<F: FnOnce() -> Option<Plane>>(
 
 #[inline]
 fn snap(view: &View, p: &[f64; 3]) -> [i64; 2] {
-    let u = (view.fx * p[0] / p[2] + view.cx).clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
-    let v = (view.fy * p[1] / p[2] + view.cy).clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
-    [(u * SUBPIXEL_SCALE).round() as i64, (v * SUBPIXEL_SCALE).round() as i64]
+    // Same arithmetic as the vertex pass, so shared vertices snap identically.
+    let inv_z = 1.0 / p[2];
+    let u = (view.fx * p[0] * inv_z + view.cx).clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
+    let v = (view.fy * p[1] * inv_z + view.cy).clamp(-GUARD_BAND_PX, GUARD_BAND_PX);
+    [snap_coord(u * SUBPIXEL_SCALE), snap_coord(v * SUBPIXEL_SCALE)]
 }
 
 /// Whether the bounding sphere may reach the window's view frustum (conservative).
@@ -288,11 +300,12 @@ pub(crate) fn prepare(
         s.cam[i] = c;
         let mut ok = false;
         if c[2] >= view.near_m {
-            let u = view.fx * c[0] / c[2] + view.cx;
-            let v = view.fy * c[1] / c[2] + view.cy;
+            let inv_z = 1.0 / c[2];
+            let u = view.fx * c[0] * inv_z + view.cx;
+            let v = view.fy * c[1] * inv_z + view.cy;
             if u.abs() <= GUARD_BAND_PX && v.abs() <= GUARD_BAND_PX {
                 s.fixed[i] =
-                    [(u * SUBPIXEL_SCALE).round() as i64, (v * SUBPIXEL_SCALE).round() as i64];
+                    [snap_coord(u * SUBPIXEL_SCALE), snap_coord(v * SUBPIXEL_SCALE)];
                 ok = true;
             }
         }
@@ -303,18 +316,11 @@ pub(crate) fn prepare(
         let [i0, i1, i2] = [tri[0] as usize, tri[1] as usize, tri[2] as usize];
         let (a, b, c) = (&cam[i0], &cam[i1], &cam[i2]);
         if ok[i0] && ok[i1] && ok[i2] {
-            let iz_lo = 1.0 / a[2].max(b[2]).max(c[2]);
-            let iz_hi = 1.0 / a[2].min(b[2]).min(c[2]);
-            emit(
-                setups,
-                view,
-                f as u32,
-                [fixed[i0], fixed[i1], fixed[i2]],
-                cull,
-                || plane(view, a, b, c),
-                iz_lo,
-                iz_hi,
-            );
+            emit(setups, view, f as u32, [fixed[i0], fixed[i1], fixed[i2]], cull, || {
+                let iz_lo = 1.0 / a[2].max(b[2]).max(c[2]);
+                let iz_hi = 1.0 / a[2].min(b[2]).min(c[2]);
+                plane(view, a, b, c).map(|p| (p, iz_lo, iz_hi))
+            });
             continue;
         }
         if a[2] < view.near_m && b[2] < view.near_m && c[2] < view.near_m {
@@ -365,9 +371,7 @@ fn clip_and_emit(out: &mut Vec<TriSetup>, view: &View, face: u32, tri: [[f64; 3]
             face,
             [snapped[0], snapped[k], snapped[k + 1]],
             cull,
-            || Some(pl),
-            1.0 / z_max,
-            1.0 / z_min,
+            || Some((pl, 1.0 / z_max, 1.0 / z_min)),
         );
     }
 }
