@@ -106,6 +106,21 @@ fn tote_poses(n: usize, rng: &mut ChaCha8Rng) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
+/// CPU time (user + system) of the calling thread, seconds, from /proc (10 ms ticks): on a
+/// shared, oversubscribed machine this measures the work, not the waiting.
+fn thread_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / CLOCK_TICKS_PER_S)
+}
+
+/// USER_HZ of Linux /proc.
+const CLOCK_TICKS_PER_S: f64 = 100.0;
+/// Renders timed by [`thread_cpu_s`] (enough for ~1 s of CPU time).
+const CPU_TIMED_RENDERS: u32 = 3000;
+
 fn benches(c: &mut Criterion) {
     let k = Intrinsics::d415_color_1280x720();
     let part = knobbly_part(4);
@@ -135,7 +150,9 @@ fn benches(c: &mut Criterion) {
         b.iter(|| renderer.render(&full, &params).map(|o| o.stats()[0].pixel_count))
     });
     g.bench_function(format!("tote_10x{}tri_1280x720_1thread", mesh.triangle_count()), |b| {
-        one_thread.install(|| b.iter(|| renderer.render(&full, &params).map(|o| o.stats()[0].pixel_count)))
+        one_thread.install(|| {
+            b.iter(|| renderer.render(&full, &params).map(|o| o.stats()[0].pixel_count))
+        })
     });
 
     // (b) a 200×200 crop centred on one part.
@@ -156,8 +173,22 @@ fn benches(c: &mut Criterion) {
             o.stats()[0].edge_count
         );
     }
+    one_thread.install(|| {
+        let t0 = thread_cpu_s();
+        for _ in 0..CPU_TIMED_RENDERS {
+            let _ = renderer.render(&crop_input, &params);
+        }
+        if let (Some(a), Some(b)) = (t0, thread_cpu_s()) {
+            eprintln!(
+                "crop_200x200_1part_1thread: {:.1} us CPU time per render ({CPU_TIMED_RENDERS} renders)",
+                (b - a) / f64::from(CPU_TIMED_RENDERS) * 1e6
+            );
+        }
+    });
     g.bench_function("crop_200x200_1part_1thread", |b| {
-        one_thread.install(|| b.iter(|| renderer.render(&crop_input, &params).map(|o| o.stats()[0].pixel_count)))
+        one_thread.install(|| {
+            b.iter(|| renderer.render(&crop_input, &params).map(|o| o.stats()[0].pixel_count))
+        })
     });
     let parallel = RenderParams { parallel_min_pixels: 0, ..params };
     g.bench_function("crop_200x200_1part_parallel_bands", |b| {
@@ -165,7 +196,9 @@ fn benches(c: &mut Criterion) {
     });
     let depth_only = RenderParams { normals: false, edges: false, ..params };
     g.bench_function("crop_200x200_1part_1thread_depth_ids_only", |b| {
-        one_thread.install(|| b.iter(|| renderer.render(&crop_input, &depth_only).map(|o| o.stats()[0].pixel_count)))
+        one_thread.install(|| {
+            b.iter(|| renderer.render(&crop_input, &depth_only).map(|o| o.stats()[0].pixel_count))
+        })
     });
     g.finish();
 }

@@ -860,3 +860,42 @@ fn instances_outside_the_window_are_rejected_cheaply_but_correctly() {
     assert_eq!(out.stats()[1].pixel_count, 0);
     assert_eq!(out.stats()[1].bbox, None);
 }
+
+#[test]
+fn reused_renderer_equals_fresh_renders_across_scenes_windows_and_params() {
+    let k = Intrinsics::d415_color_1280x720();
+    let tris = cad_meshes();
+    let meshes: Vec<RenderMesh> = tris.iter().map(|m| RenderMesh::new(m).unwrap()).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut renderer = Renderer::new();
+    let windows = [
+        Some(CropWindow { x0: 540, y0: 260, width: 200, height: 200 }),
+        Some(CropWindow { x0: 400, y0: 200, width: 200, height: 200 }),
+        None,
+        Some(CropWindow { x0: 560, y0: 300, width: 200, height: 200 }),
+    ];
+    for step in 0..16 {
+        let n = 1 + step % 4;
+        let instances: Vec<RenderInstance<'_>> = (0..n)
+            .map(|i| RenderInstance {
+                mesh: &meshes[(i + step) % 5],
+                cam_t_obj: random_pose(&mut rng, 0.4..0.6),
+            })
+            .collect();
+        let params = RenderParams {
+            normals: step % 3 != 1,
+            edges: step % 5 != 2,
+            parallel_min_pixels: if step % 2 == 0 { 0 } else { usize::MAX },
+            ..RenderParams::default()
+        };
+        let input = RenderInput { intrinsics: k, instances: &instances, window: windows[step % 4] };
+        let fresh = render::run(&input, &params).unwrap();
+        let reused = renderer.render(&input, &params).unwrap();
+        assert_eq!(reused.depth_m(), fresh.depth_m(), "step {step}");
+        assert_eq!(reused.instance_ids(), fresh.instance_ids(), "step {step}");
+        assert_eq!(reused.normals(), fresh.normals(), "step {step}");
+        assert_eq!(reused.edge_flags(), fresh.edge_flags(), "step {step}");
+        assert_eq!(reused.edge_neighbours(), fresh.edge_neighbours(), "step {step}");
+        assert_eq!(reused.stats(), fresh.stats(), "step {step}");
+    }
+}

@@ -5,6 +5,8 @@
 
 use rayon::prelude::*;
 
+use super::raster::clear_rows;
+
 use super::{
     EdgeConnectivity, EdgeFlags, EdgePixel, InstanceStats, PixelBox, RenderOutput, RenderParams,
     NO_INSTANCE,
@@ -65,6 +67,8 @@ struct Maps<'a> {
     edges: bool,
     /// Window-local region that may hold instance pixels (inclusive); nothing outside.
     region: Region,
+    /// What to clear before writing (see `raster::clear_rows`).
+    clear: Option<Region>,
 }
 
 /// Inclusive window-local pixel rectangle; empty when `x_lo > x_hi`.
@@ -96,9 +100,9 @@ impl Maps<'_> {
         bs.acc.clear();
         bs.acc.resize(n, Accum::default());
         bs.edges.clear();
-        flags.fill(EdgeFlags(0));
-        neighbour.fill(NO_INSTANCE);
         let w = self.width;
+        clear_rows(flags, w, y0, self.clear, EdgeFlags(0));
+        clear_rows(neighbour, w, y0, self.clear, NO_INSTANCE);
         let r = self.region;
         if r.is_empty() {
             return;
@@ -204,6 +208,7 @@ pub(crate) fn run(
     parallel: bool,
     params: &RenderParams,
     region: Region,
+    clear: Option<Region>,
 ) {
     let w = out.width();
     let h = out.height();
@@ -222,6 +227,7 @@ pub(crate) fn run(
         offsets,
         edges: params.edges,
         region,
+        clear,
     };
     let chunk = band_rows * w;
     let bands = &mut bands[..n_bands];
@@ -245,7 +251,10 @@ pub(crate) fn run(
             }
         }
     } else {
-        // Statistics only: one serial scan (cheap next to the raster).
+        // Statistics only: one serial scan (cheap next to the raster); the edge maps are only
+        // restored to background.
+        clear_rows(&mut out.edge_flags, w, 0, clear, EdgeFlags(0));
+        clear_rows(&mut out.edge_neighbour, w, 0, clear, NO_INSTANCE);
         if let Some(bs) = bands.first_mut() {
             maps.band(0, h, &mut [], &mut [], bs, n);
         }

@@ -23,6 +23,33 @@ pub(crate) struct Workspace {
     bins: Vec<Vec<(u16, u32)>>,
     bands: Vec<BandScratch>,
     cursor: Vec<u32>,
+    /// Buffer size and drawn region of the last render: outside that region every buffer
+    /// already holds background, so the next render of the same size clears only the region.
+    last: Option<(usize, usize, Region)>,
+}
+
+/// Restores background values in the rows `row0..` of a band buffer: everywhere (`None`) or only
+/// inside `Some(region)` (window-local).
+pub(crate) fn clear_rows<T: Copy>(
+    buf: &mut [T],
+    width: usize,
+    row0: usize,
+    clear: Option<Region>,
+    value: T,
+) {
+    match clear {
+        None => buf.fill(value),
+        Some(r) => {
+            if r.is_empty() || width == 0 {
+                return;
+            }
+            let rows = buf.len() / width;
+            for y in row0.max(r.y_lo)..(row0 + rows).min(r.y_hi + 1) {
+                let base = (y - row0) * width;
+                buf[base + r.x_lo..=base + r.x_hi].fill(value);
+            }
+        }
+    }
 }
 
 impl Workspace {
@@ -145,13 +172,13 @@ pub(crate) fn render(
     out.instance.resize(n_px, NO_INSTANCE);
     work.inv_z.resize(n_px, 0.0);
     work.tri.resize(n_px, 0);
-    if params.normals {
-        out.normals.resize(n_px, [0.0; 3]);
-    }
-    if params.edges {
-        out.edge_flags.resize(n_px, Default::default());
-        out.edge_neighbour.resize(n_px, NO_INSTANCE);
-    }
+    out.normals.resize(n_px, [0.0; 3]);
+    out.edge_flags.resize(n_px, Default::default());
+    out.edge_neighbour.resize(n_px, NO_INSTANCE);
+    let clear = match work.last {
+        Some((lw, lh, r)) if lw == w && lh == h => Some(r),
+        _ => None,
+    };
     out.normals_valid = params.normals;
     out.edges_valid = params.edges;
 
@@ -208,8 +235,8 @@ pub(crate) fn render(
             .zip(bins.par_iter())
             .enumerate()
             .for_each(|(b, (((inv_z, id), tri), bin))| {
-                inv_z.fill(0.0);
-                id.fill(NO_INSTANCE);
+                clear_rows(inv_z, w, b * band_rows, clear, 0.0);
+                clear_rows(id, w, b * band_rows, clear, NO_INSTANCE);
                 let y0 = view.y_lo + (b * band_rows) as i32;
                 let rows = inv_z.len() / w;
                 let mut band =
@@ -219,8 +246,8 @@ pub(crate) fn render(
                 }
             });
     } else {
-        work.inv_z.fill(0.0);
-        out.instance.fill(NO_INSTANCE);
+        clear_rows(&mut work.inv_z, w, 0, clear, 0.0);
+        clear_rows(&mut out.instance, w, 0, clear, NO_INSTANCE);
         let mut band = Band {
             y0: view.y_lo,
             y1: view.y_hi,
@@ -238,7 +265,10 @@ pub(crate) fn render(
     }
 
     // Resolve: depth from inverse depth, normals of the visible triangle.
-    let resolve = Resolve { view: &view, scratch, input, width: w, region };
+    let resolve = Resolve { view: &view, scratch, input, width: w, region, clear };
+    if !params.normals {
+        clear_rows(&mut out.normals, w, 0, clear, [0.0; 3]);
+    }
     if parallel {
         let (inv_z, ids, tri) = (&work.inv_z, &out.instance, &work.tri);
         let job = |b: usize, depth: &mut [f32], normals: Option<&mut [[f32; 3]]>| {
@@ -280,7 +310,9 @@ pub(crate) fn render(
         parallel,
         params,
         region,
+        clear,
     );
+    work.last = Some((w, h, region));
 }
 
 /// What the resolve pass reads.
@@ -290,6 +322,7 @@ struct Resolve<'a> {
     input: &'a RenderInput<'a>,
     width: usize,
     region: Region,
+    clear: Option<Region>,
 }
 
 impl Resolve<'_> {
@@ -303,16 +336,16 @@ impl Resolve<'_> {
         id: &[u16],
         tri: &[u32],
     ) {
-        depth.fill(0.0);
+        let w = self.width;
+        let row0 = start / w;
+        clear_rows(depth, w, row0, self.clear, 0.0);
         if let Some(ns) = normals.as_deref_mut() {
-            ns.fill([0.0; 3]);
+            clear_rows(ns, w, row0, self.clear, [0.0; 3]);
         }
         let r = self.region;
         if r.is_empty() || depth.is_empty() {
             return;
         }
-        let w = self.width;
-        let row0 = start / w;
         let rows = depth.len() / w;
         for y in row0.max(r.y_lo)..(row0 + rows).min(r.y_hi + 1) {
             for x in r.x_lo..=r.x_hi {
@@ -337,7 +370,14 @@ impl Resolve<'_> {
                 let v = f64::from(self.view.y_lo) + y as f64;
                 let ray =
                     [(u - self.view.cx) / self.view.fx, (v - self.view.cy) / self.view.fy, 1.0];
-                ns[j] = shading_normal(s, instance.mesh, &instance.cam_t_obj, setup.face, ray, f64::from(z));
+                ns[j] = shading_normal(
+                    s,
+                    instance.mesh,
+                    &instance.cam_t_obj,
+                    setup.face,
+                    ray,
+                    f64::from(z),
+                );
             }
         }
     }

@@ -304,8 +304,7 @@ pub(crate) fn prepare(
             let u = view.fx * c[0] * inv_z + view.cx;
             let v = view.fy * c[1] * inv_z + view.cy;
             if u.abs() <= GUARD_BAND_PX && v.abs() <= GUARD_BAND_PX {
-                s.fixed[i] =
-                    [snap_coord(u * SUBPIXEL_SCALE), snap_coord(v * SUBPIXEL_SCALE)];
+                s.fixed[i] = [snap_coord(u * SUBPIXEL_SCALE), snap_coord(v * SUBPIXEL_SCALE)];
                 ok = true;
             }
         }
@@ -365,13 +364,8 @@ fn clip_and_emit(out: &mut Vec<TriSetup>, view: &View, face: u32, tri: [[f64; 3]
         }
     });
     for k in 1..count - 1 {
-        emit(
-            out,
-            view,
-            face,
-            [snapped[0], snapped[k], snapped[k + 1]],
-            cull,
-            || Some((pl, 1.0 / z_max, 1.0 / z_min)),
-        );
+        emit(out, view, face, [snapped[0], snapped[k], snapped[k + 1]], cull, || {
+            Some((pl, 1.0 / z_max, 1.0 / z_min))
+        });
     }
 }
