@@ -1,5 +1,7 @@
 //! Integration tests of the CPU rasterizer against analytic geometry and an independent
 //! brute-force ray caster (Möller–Trumbore over every triangle at each pixel centre).
+// Test helpers outside `#[test]` functions panic on bad fixtures by design.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
 
@@ -575,7 +577,7 @@ fn overlapping_instances_nearer_wins_with_touching_edges() {
         // Lists, per-pixel maps and an independent recomputation agree.
         let eight = connectivity == EdgeConnectivity::Eight;
         let mut listed = 0;
-        for id in 0..2 {
+        for (id, st) in s.iter().enumerate() {
             for e in out.edges(id) {
                 let p = out.index(e.x as usize, e.y as usize);
                 assert_eq!(out.instance_ids()[p], id as u16);
@@ -583,9 +585,9 @@ fn overlapping_instances_nearer_wins_with_touching_edges() {
                 assert_eq!(out.edge_neighbours()[p], e.neighbour);
             }
             listed += out.edges(id).len();
-            let bbox = s[id].bbox.unwrap();
+            let bbox = st.bbox.unwrap();
             let mask = out.mask(id as u16);
-            assert_eq!(mask.iter().filter(|&&b| b).count() as u32, s[id].pixel_count);
+            assert_eq!(mask.iter().filter(|&&b| b).count() as u32, st.pixel_count);
             for (p, _) in mask.iter().enumerate().filter(|(_, &b)| b) {
                 let (x, y) = ((p % out.width()) as u32, (p / out.width()) as u32);
                 assert!(x >= bbox.x_min && x <= bbox.x_max && y >= bbox.y_min && y <= bbox.y_max);

@@ -464,9 +464,9 @@ pub fn run(input: &RenderInput<'_>, params: &RenderParams) -> Result<RenderOutpu
 
 fn validate(input: &RenderInput<'_>, params: &RenderParams) -> Result<CropWindow, RenderError> {
     let k = &input.intrinsics;
-    if !(k.fx.is_finite() && k.fy.is_finite() && k.fx > 0.0 && k.fy > 0.0)
-        || !(k.cx.is_finite() && k.cy.is_finite())
-    {
+    let focal_ok = k.fx.is_finite() && k.fy.is_finite() && k.fx > 0.0 && k.fy > 0.0;
+    let centre_ok = k.cx.is_finite() && k.cy.is_finite();
+    if !(focal_ok && centre_ok) {
         return Err(RenderError::Intrinsics { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy });
     }
     if k.width == 0 || k.height == 0 || k.width > MAX_IMAGE_SIDE || k.height > MAX_IMAGE_SIDE {
