@@ -1,0 +1,118 @@
+//! The two byte kernels of LINE-2D matching, with an x86_64 SSSE3 path (runtime detected)
+//! and the scalar path kept; `tests` check both give identical bytes.
+//!
+//! - [`apply_response_lut`]: response map from spread orientations through the split
+//!   nibble table (OpenCV `computeResponseMaps`, `_mm_shuffle_epi8`).
+//! - [`add_assign_u8`]: wrapping byte accumulation (OpenCV `similarity`), written as a plain
+//!   zip loop that the compiler vectorizes with SSE2 (x86_64 baseline) or NEON.
+
+/// Which implementation [`apply_response_lut`] uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// Portable per-byte table lookup.
+    Scalar,
+    /// The best the CPU supports (SSSE3 `pshufb` on x86_64 when detected, else scalar).
+    Auto,
+}
+
+/// `dst[i] = max(lo[src[i] & 15], hi[src[i] >> 4])` for every byte.
+pub fn apply_response_lut(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8], kernel: Kernel) {
+    let n = src.len().min(dst.len());
+    let (src, dst) = (&src[..n], &mut dst[..n]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if kernel == Kernel::Auto && std::arch::is_x86_feature_detected!("ssse3") {
+            // SAFETY: the `ssse3` target feature was detected at runtime just above, which is
+            // the only requirement of `lut_ssse3`.
+            unsafe { lut_ssse3(src, lo, hi, dst) };
+            return;
+        }
+    }
+    let _ = kernel;
+    lut_scalar(src, lo, hi, dst);
+}
+
+fn lut_scalar(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = lo[usize::from(s & 15)].max(hi[usize::from(s >> 4)]);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "ssse3")]
+unsafe fn lut_ssse3(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8]) {
+    use std::arch::x86_64::{
+        __m128i, _mm_and_si128, _mm_loadu_si128, _mm_max_epu8, _mm_set1_epi8, _mm_shuffle_epi8,
+        _mm_srli_epi16, _mm_storeu_si128,
+    };
+    let n = src.len().min(dst.len());
+    let chunks = n / 16;
+    // SAFETY: `lo`/`hi` are 16-byte arrays, so the unaligned 16-byte loads stay in bounds;
+    // SSSE3 is enabled for this function and guaranteed by the caller.
+    let (tlo, thi, nib) = unsafe {
+        (
+            _mm_loadu_si128(lo.as_ptr().cast::<__m128i>()),
+            _mm_loadu_si128(hi.as_ptr().cast::<__m128i>()),
+            _mm_set1_epi8(0x0f),
+        )
+    };
+    for k in 0..chunks {
+        let off = k * 16;
+        // SAFETY: off + 16 <= chunks·16 <= n <= src.len(), dst.len(), so both 16-byte
+        // unaligned accesses are inside their slices.
+        unsafe {
+            let v = _mm_loadu_si128(src.as_ptr().add(off).cast::<__m128i>());
+            let l = _mm_and_si128(v, nib);
+            let h = _mm_and_si128(_mm_srli_epi16(v, 4), nib);
+            let r = _mm_max_epu8(_mm_shuffle_epi8(tlo, l), _mm_shuffle_epi8(thi, h));
+            _mm_storeu_si128(dst.as_mut_ptr().add(off).cast::<__m128i>(), r);
+        }
+    }
+    lut_scalar(&src[chunks * 16..n], lo, hi, &mut dst[chunks * 16..n]);
+}
+
+/// `dst[i] = dst[i].wrapping_add(src[i])` over the common length (auto-vectorized).
+#[inline]
+pub fn add_assign_u8(dst: &mut [u8], src: &[u8]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d = d.wrapping_add(s);
+    }
+}
+
+/// `dst[i] |= src[i]` over the common length (auto-vectorized).
+#[inline]
+pub fn or_assign_u8(dst: &mut [u8], src: &[u8]) {
+    for (d, &s) in dst.iter_mut().zip(src) {
+        *d |= s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn simd_and_scalar_lut_agree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let src: Vec<u8> = (0..1037).map(|_| rng.random::<u8>()).collect();
+        let lo: [u8; 16] = std::array::from_fn(|_| rng.random_range(0..5));
+        let hi: [u8; 16] = std::array::from_fn(|_| rng.random_range(0..5));
+        let mut a = vec![0u8; src.len()];
+        let mut b = vec![0u8; src.len()];
+        apply_response_lut(&src, &lo, &hi, &mut a, Kernel::Scalar);
+        apply_response_lut(&src, &lo, &hi, &mut b, Kernel::Auto);
+        assert_eq!(a, b);
+        assert_eq!(a[5], lo[usize::from(src[5] & 15)].max(hi[usize::from(src[5] >> 4)]));
+    }
+
+    #[test]
+    fn byte_adds_wrap() {
+        let mut d = vec![250u8, 1, 2];
+        add_assign_u8(&mut d, &[10, 2]);
+        assert_eq!(d, vec![4, 3, 2]);
+        or_assign_u8(&mut d, &[1, 4, 8]);
+        assert_eq!(d, vec![5, 7, 10]);
+    }
+}
