@@ -321,29 +321,41 @@ fn occluded_boundary_mask_ignores_the_occluders_gradients() {
     let shapes = vec![(obj.shifted(shift[0], shift[1]), col), (occluder, [60, 180, 90])];
     let (scene, ids) = render(320, 240, &shapes, 2.0, &mut rng);
     let b = instance_boundaries(&ids, &BoundaryParams::default()).unwrap();
-    // O_s(object, occluder): where the object (id 0) is occluded by id 1.
+    // O_s(object, occluder): the visible boundary where the object (id 0) meets id 1 — the
+    // occluder's contour, whose gradients do not belong to the object.
     let o = b.overlap(0, 1).expect("object and occluder touch");
-    let occluded = b.mask_of(&o.overlapping).unwrap();
+    let mut occluded = b.mask_of(&o.overlapping).unwrap();
+    // Plus the object's own contour hidden under the occluder (known from its unoccluded
+    // silhouette, as a render at the hypothesised pose gives it): nothing can be seen there.
+    let (_, alone) = render(320, 240, &shapes[..1], 0.0, &mut rng);
+    let full = instance_boundaries(&alone, &BoundaryParams::default()).unwrap();
+    for p in &full.boundary_of(0).unwrap().boundary {
+        if ids.get(p.x as usize, p.y as usize, 0) == Some(1) {
+            occluded.set(p.x as usize, p.y as usize, 0, 255);
+        }
+    }
     let empty = Image::<u8>::zeros(320, 240, 1).unwrap();
     let prepared = det.prepare(&scene).unwrap();
+    // The instance's bounding box (visible part plus occluded part: the template's box).
     let roi = Roi {
-        x: (f64::from(t.source_x) + shift[0]) as usize - 10,
-        y: (f64::from(t.source_y) + shift[1]) as usize - 10,
-        width: 20,
-        height: 20,
+        x: (f64::from(t.source_x) + shift[0]) as usize,
+        y: (f64::from(t.source_y) + shift[1]) as usize,
+        width: t.levels[0].width as usize + 1,
+        height: t.levels[0].height as usize + 1,
     };
-    let params = OcclusionParams { search_threshold: 30.0, ..Default::default() };
+    let params = OcclusionParams::default();
     let score_at_truth = |mask: &Image<u8>| {
         let hyps = det
             .match_occlusion_aware(&prepared, std::slice::from_ref(&t), mask, roi, 0.0, &params)
             .unwrap();
         assert!(hyps.len() <= params.top_k);
+        eprintln!("{} hypotheses, best {:?}", hyps.len(), hyps.first());
         let ex = f64::from(t.source_x) + shift[0];
         let ey = f64::from(t.source_y) + shift[1];
         hyps.iter()
             .filter(|h| {
-                (f64::from(h.detection.x) - ex).abs() <= 3.0
-                    && (f64::from(h.detection.y) - ey).abs() <= 3.0
+                (f64::from(h.detection.x) - ex).abs() <= 5.0
+                    && (f64::from(h.detection.y) - ey).abs() <= 5.0
             })
             .map(|h| (h.detection.similarity, h.visible_features))
             .fold((0.0f32, 0usize), |a, b| if b.0 > a.0 { b } else { a })

@@ -20,14 +20,17 @@ use crate::vision::{dilate, Image, Roi, StructuringElement};
 pub struct OcclusionParams {
     /// Hypotheses returned (paper: top 50).
     pub top_k: usize,
-    /// Margin added around the ROI before cropping, level-0 pixels (room for spreading and
-    /// the local search).
+    /// Margin added around the ROI before cropping, level-0 pixels: room for the object's
+    /// displacement and for OpenCV's refinement, which keeps 8 cells (8·T₀ = 40 px) between
+    /// a placement and the crop edge.
     pub roi_margin_px: usize,
     /// Dilate the occluded-boundary mask by T pixels at each level (the blur and the
     /// spreading move gradients up to T pixels from the true edge); `false` uses it as is.
     pub dilate_by_t: bool,
     /// Threshold (0–100, all features counted) of the coarse-to-fine search that proposes
-    /// the hypotheses before visible-feature rescoring.
+    /// the hypotheses before visible-feature rescoring. As in OpenCV, the coarse level
+    /// keeps raw scores above 2·nf·(1 + threshold/100), so 0 already means "better than a
+    /// random image" (half the maximum response).
     pub search_threshold: f32,
     /// Hypotheses with fewer visible features than this fraction of the template's are
     /// dropped (too little evidence).
@@ -38,9 +41,9 @@ impl Default for OcclusionParams {
     fn default() -> Self {
         OcclusionParams {
             top_k: 50,
-            roi_margin_px: 16,
+            roi_margin_px: 48,
             dilate_by_t: true,
-            search_threshold: 50.0,
+            search_threshold: 0.0,
             min_visible_fraction: 0.5,
         }
     }
@@ -57,6 +60,18 @@ pub struct OcclusionMatch {
     pub visible_features: usize,
     /// Level-0 features of the template.
     pub total_features: usize,
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+fn lcm(a: usize, b: usize) -> usize {
+    a / gcd(a, b) * b
 }
 
 /// Any-pixel downsampling of a binary mask by 2ˡ (thin boundaries survive, unlike nearest).
@@ -77,7 +92,9 @@ fn max_pool(mask: &Image<u8>, factor: usize, w: usize, h: usize) -> Result<Image
 }
 
 impl Detector {
-    /// Top-K occlusion-aware hypotheses of `templates` inside `roi` (module docs).
+    /// Top-K occlusion-aware hypotheses of `templates` for an instance occupying `roi`
+    /// (its bounding box, level-0 pixels): templates are placed anywhere inside `roi` grown
+    /// by [`OcclusionParams::roi_margin_px`] (module docs).
     /// `occluded_boundary` is a one-channel level-0 mask (nonzero = occluded boundary
     /// pixel) of the prepared image's size. Results are sorted by visible score (desc).
     ///
@@ -116,12 +133,20 @@ impl Detector {
             });
         }
         let nlev = prepared.levels.len();
-        let align = 1usize << nlev.saturating_sub(1);
+        // Align the crop to every level's cell grid (T_l · 2ˡ level-0 pixels) so placements
+        // land on the same grid as a whole-image match.
+        let align = self
+            .params()
+            .t_pyramid
+            .iter()
+            .enumerate()
+            .fold(1usize, |a, (l, &t)| lcm(a, t << l));
         let grown = roi.expanded_clipped(params.roi_margin_px, w0, h0);
         let x0 = grown.x / align * align;
         let y0 = grown.y / align * align;
         let (x1, y1) = (grown.x + grown.width, grown.y + grown.height);
-        if x1 <= x0 + 2 * align || y1 <= y0 + 2 * align {
+        let coarse = 1usize << nlev.saturating_sub(1);
+        if x1 < x0 + 3 * coarse || y1 < y0 + 3 * coarse {
             return Err(LinemodError::BadInput { what: "roi", detail: format!("{roi:?} is empty") });
         }
         let mut levels = Vec::with_capacity(nlev);
@@ -156,23 +181,21 @@ impl Detector {
         }
         let mut sub = PreparedImage::default();
         sub.build_from_quantized(levels, &self.params().t_pyramid, self.kernel());
-        let local_roi = Roi {
-            x: roi.x.saturating_sub(x0),
-            y: roi.y.saturating_sub(y0),
-            width: roi.width,
-            height: roi.height,
-        };
-        let proposals =
-            self.match_templates(&sub, templates, params.search_threshold, Some(local_roi))?;
+        // The crop is the search region: placements with the whole template inside it.
+        let proposals = self.match_templates(&sub, templates, params.search_threshold, None)?;
         let (Some(mem), Some(occ)) = (sub.levels.first(), visible_mask) else {
             return Ok(Vec::new());
         };
+        // A match reports its cell corner plus OpenCV's cell offset; score the corner, which
+        // is the placement the local search evaluated.
+        let t0 = mem.t as i32;
+        let corner = t0 / 2 + (t0 % 2 - 1);
         let mut out: Vec<OcclusionMatch> = Vec::new();
         for m in proposals {
             let lv = &templates[m.template_id].levels[0];
             let (mut raw, mut visible) = (0u32, 0usize);
             for f in &lv.features {
-                let (x, y) = (m.x + f.x, m.y + f.y);
+                let (x, y) = (m.x - corner + f.x, m.y - corner + f.y);
                 let inside = x >= 0 && y >= 0 && (x as usize) < mem.width && (y as usize) < mem.height;
                 if inside && occ.data()[y as usize * occ.width() + x as usize] != 0 {
                     continue;
