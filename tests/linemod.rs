@@ -2,6 +2,8 @@
 //! (`tests/python/linemod_opencv.py`) on seeded synthetic scenes, and occlusion-aware
 //! matching (paper §III-B-1 Case 2).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
+
 use std::path::Path;
 use std::process::Command;
 
@@ -38,7 +40,8 @@ impl Shape {
                 let n = p.len();
                 for i in 0..n {
                     let (a, b) = (p[i], p[(i + n - 1) % n]);
-                    if (a[1] > y) != (b[1] > y) && x < (b[0] - a[0]) * (y - a[1]) / (b[1] - a[1]) + a[0]
+                    if (a[1] > y) != (b[1] > y)
+                        && x < (b[0] - a[0]) * (y - a[1]) / (b[1] - a[1]) + a[0]
                     {
                         inside = !inside;
                     }
@@ -157,11 +160,8 @@ fn fixture() -> Fixture {
         templ_images.push((im, mask));
     }
     let shifts = vec![[37.0, 41.0], [171.0, 26.0], [96.0, 113.0]];
-    let mut placed: Vec<(Shape, [u8; 3])> = objs
-        .iter()
-        .zip(&shifts)
-        .map(|((s, c), d)| (s.shifted(d[0], d[1]), *c))
-        .collect();
+    let mut placed: Vec<(Shape, [u8; 3])> =
+        objs.iter().zip(&shifts).map(|((s, c), d)| (s.shifted(d[0], d[1]), *c)).collect();
     // Clutter: a few random ellipses behind the objects.
     for _ in 0..4 {
         let e = Shape::Ellipse {
@@ -290,6 +290,7 @@ fn linemod_parity_with_opencv() {
         })
         .collect();
     eprintln!("matches: ours {}, OpenCV {}", ours.len(), theirs.len());
+    assert_eq!(ours.len(), theirs.len(), "number of matches");
     for (k, t) in templates.iter().enumerate() {
         let mine = ours.iter().find(|m| m.template_id == k).expect("our match");
         let cvm = theirs.iter().find(|m| m[0] as usize == k).expect("OpenCV match");
@@ -317,7 +318,8 @@ fn occluded_boundary_mask_ignores_the_occluders_gradients() {
     let t = det.extract_template(&templ_im, &mask_of(&templ_ids, 0)).unwrap();
     let shift = [80.0, 60.0];
     // The occluder: a slanted bar over the object's right part (drawn on top).
-    let occluder = Shape::Polygon(vec![[150.0, 60.0], [240.0, 60.0], [240.0, 200.0], [170.0, 200.0]]);
+    let occluder =
+        Shape::Polygon(vec![[150.0, 60.0], [240.0, 60.0], [240.0, 200.0], [170.0, 200.0]]);
     let shapes = vec![(obj.shifted(shift[0], shift[1]), col), (occluder, [60, 180, 90])];
     let (scene, ids) = render(320, 240, &shapes, 2.0, &mut rng);
     let b = instance_boundaries(&ids, &BoundaryParams::default()).unwrap();
@@ -362,7 +364,9 @@ fn occluded_boundary_mask_ignores_the_occluders_gradients() {
     };
     let (without, vis_without) = score_at_truth(&empty);
     let (with, vis_with) = score_at_truth(&occluded);
-    eprintln!("score at truth: without mask {without} ({vis_without} features), with {with} ({vis_with})");
+    eprintln!(
+        "score at truth: without mask {without} ({vis_without} features), with {with} ({vis_with})"
+    );
     assert_eq!(vis_without, 63);
     assert!(vis_with < 63, "the mask must hide some features");
     assert!(with > without + 5.0, "masked {with} vs unmasked {without}");

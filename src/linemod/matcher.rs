@@ -281,7 +281,11 @@ fn similarity_map(mem: &LevelMemory, lv: &TemplateLevel, acc: &mut [u8]) -> Opti
             continue;
         }
         let start = mem.index(f.label, f.x as usize, f.y as usize);
-        add_assign_u8(&mut acc[..positions], &mem.data[start..start + positions]);
+        // In range for features inside the template box; a hand-made template with
+        // features beyond its width/height is skipped where it would read past the end.
+        if let Some(src) = mem.data.get(start..start + positions) {
+            add_assign_u8(&mut acc[..positions], src);
+        }
     }
     Some((span_x, span_y))
 }
@@ -408,7 +412,18 @@ mod tests {
                 let ell = (dx / 28.0).powi(2) + (dy / 18.0).powi(2) < 1.0;
                 let bar = dx > -10.0 && dx < 40.0 && dy > -30.0 && dy < -12.0;
                 let inside = ell || bar;
-                im.set(x, y, 0, if ell { 200 } else if bar { 140 } else { 30 });
+                im.set(
+                    x,
+                    y,
+                    0,
+                    if ell {
+                        200
+                    } else if bar {
+                        140
+                    } else {
+                        30
+                    },
+                );
                 im.set(x, y, 1, if inside { 90 } else { 60 });
                 im.set(x, y, 2, if bar { 220 } else { 20 });
                 if inside {

@@ -62,9 +62,8 @@ impl Line2dParams {
     /// # Errors
     /// [`LinemodError::InvalidParams`] naming the field.
     pub fn validate(&self) -> Result<(), LinemodError> {
-        let bad = |field: &'static str, value: String| {
-            Err(LinemodError::InvalidParams { field, value })
-        };
+        let bad =
+            |field: &'static str, value: String| Err(LinemodError::InvalidParams { field, value });
         if !(self.weak_threshold.is_finite() && self.weak_threshold >= 0.0) {
             return bad("weak_threshold", self.weak_threshold.to_string());
         }

@@ -75,7 +75,12 @@ fn lcm(a: usize, b: usize) -> usize {
 }
 
 /// Any-pixel downsampling of a binary mask by 2ˡ (thin boundaries survive, unlike nearest).
-fn max_pool(mask: &Image<u8>, factor: usize, w: usize, h: usize) -> Result<Image<u8>, LinemodError> {
+fn max_pool(
+    mask: &Image<u8>,
+    factor: usize,
+    w: usize,
+    h: usize,
+) -> Result<Image<u8>, LinemodError> {
     let mut out = Image::<u8>::zeros(w, h, 1)?;
     for y in 0..h {
         for x in 0..w {
@@ -135,19 +140,18 @@ impl Detector {
         let nlev = prepared.levels.len();
         // Align the crop to every level's cell grid (T_l · 2ˡ level-0 pixels) so placements
         // land on the same grid as a whole-image match.
-        let align = self
-            .params()
-            .t_pyramid
-            .iter()
-            .enumerate()
-            .fold(1usize, |a, (l, &t)| lcm(a, t << l));
+        let align =
+            self.params().t_pyramid.iter().enumerate().fold(1usize, |a, (l, &t)| lcm(a, t << l));
         let grown = roi.expanded_clipped(params.roi_margin_px, w0, h0);
         let x0 = grown.x / align * align;
         let y0 = grown.y / align * align;
         let (x1, y1) = (grown.x + grown.width, grown.y + grown.height);
         let coarse = 1usize << nlev.saturating_sub(1);
         if x1 < x0 + 3 * coarse || y1 < y0 + 3 * coarse {
-            return Err(LinemodError::BadInput { what: "roi", detail: format!("{roi:?} is empty") });
+            return Err(LinemodError::BadInput {
+                what: "roi",
+                detail: format!("{roi:?} is empty"),
+            });
         }
         let mut levels = Vec::with_capacity(nlev);
         let mut visible_mask = None;
@@ -155,8 +159,8 @@ impl Detector {
             let f = 1usize << l;
             let cx = x0 >> l;
             let cy = y0 >> l;
-            let cw = ((x1 + f - 1) >> l).min(q.width()) - cx;
-            let ch = ((y1 + f - 1) >> l).min(q.height()) - cy;
+            let cw = ((x1 + f - 1) >> l).min(q.width()).saturating_sub(cx);
+            let ch = ((y1 + f - 1) >> l).min(q.height()).saturating_sub(cy);
             let mut qc = q.crop(Roi { x: cx, y: cy, width: cw, height: ch })?;
             let m0 = occluded_boundary.crop(Roi {
                 x: x0,
@@ -196,7 +200,8 @@ impl Detector {
             let (mut raw, mut visible) = (0u32, 0usize);
             for f in &lv.features {
                 let (x, y) = (m.x - corner + f.x, m.y - corner + f.y);
-                let inside = x >= 0 && y >= 0 && (x as usize) < mem.width && (y as usize) < mem.height;
+                let inside =
+                    x >= 0 && y >= 0 && (x as usize) < mem.width && (y as usize) < mem.height;
                 if inside && occ.data()[y as usize * occ.width() + x as usize] != 0 {
                     continue;
                 }
@@ -235,5 +240,23 @@ impl Detector {
             }
         }
         Ok(ranked)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_pool_keeps_thin_lines_and_grid_alignment() {
+        let mut m = Image::<u8>::zeros(8, 6, 1).unwrap();
+        for y in 0..6 {
+            m.set(3, y, 0, 255); // a one-pixel vertical line at an odd column
+        }
+        let p = max_pool(&m, 2, 4, 3).unwrap();
+        assert!((0..3).all(|y| p.get(1, y, 0) == Some(255)));
+        assert_eq!(p.data().iter().filter(|&&v| v > 0).count(), 3);
+        assert_eq!(lcm(5, 16), 80);
+        assert_eq!(lcm(4, 16), 16);
     }
 }

@@ -20,6 +20,15 @@ pub struct QuantizedGradients {
     pub magnitude_sq: Image<f32>,
 }
 
+/// Round half to even of 0 ≤ v ≤ 255 (`cvRound`/`saturate_cast<uchar>`), branch-free: adding
+/// and subtracting 2²³ leaves the f32 rounded to an integer in the default rounding mode.
+#[inline]
+fn round_half_even_small(v: f32) -> u8 {
+    /// 2²³: f32 values at or above it have no fractional bits.
+    const F32_INTEGER_LIMIT: f32 = 8_388_608.0;
+    ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT) - F32_INTEGER_LIMIT) as u8
+}
+
 /// Strongest-channel derivatives at interior/border pixel `x` of one row triple.
 #[inline]
 fn strongest(up: &[u8], mid: &[u8], down: &[u8], x: usize, w: usize, c: usize) -> (i32, i32, i32) {
@@ -28,8 +37,10 @@ fn strongest(up: &[u8], mid: &[u8], down: &[u8], x: usize, w: usize, c: usize) -
     let mut best = (0i32, 0i32, -1i32);
     for ch in 0..c {
         let p = |row: &[u8], xx: usize| i32::from(row[xx * c + ch]);
-        let dx = (p(up, xr) - p(up, xl)) + 2 * (p(mid, xr) - p(mid, xl)) + (p(down, xr) - p(down, xl));
-        let dy = (p(down, xl) - p(up, xl)) + 2 * (p(down, x) - p(up, x)) + (p(down, xr) - p(up, xr));
+        let dx =
+            (p(up, xr) - p(up, xl)) + 2 * (p(mid, xr) - p(mid, xl)) + (p(down, xr) - p(down, xl));
+        let dy =
+            (p(down, xl) - p(up, xl)) + 2 * (p(down, x) - p(up, x)) + (p(down, xr) - p(up, xr));
         let m = dx * dx + dy * dy;
         // OpenCV keeps the first channel whose magnitude is ≥ all others.
         if m > best.2 {
@@ -58,32 +69,47 @@ pub fn quantize_color_gradients(
             detail: format!("{w}x{h}x{c}: need at least 3x3 and 1-4 channels"),
         });
     }
+    let scale = BINS_360 / 360.0;
     let smoothed = gaussian_blur_7x7(image);
     let mut magnitude_sq: Image<f32> = Image::zeros(w, h, 1)?;
-    let mut raw: Image<u8> = Image::zeros(w, h, 1)?;
-    let scale = BINS_360 / 360.0;
-    magnitude_sq
-        .data_mut()
-        .par_chunks_mut(w)
-        .zip(raw.data_mut().par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(y, (mag_row, q_row))| {
+    let mut grad: Vec<[i32; 2]> = vec![[0, 0]; w * h];
+    magnitude_sq.data_mut().par_chunks_mut(w).zip(grad.par_chunks_mut(w)).enumerate().for_each(
+        |(y, (mag_row, g_row))| {
             let up = smoothed.row(y.saturating_sub(1));
             let mid = smoothed.row(y);
             let down = smoothed.row((y + 1).min(h - 1));
             for x in 0..w {
                 let (dx, dy, m) = strongest(up, mid, down, x, w, c);
                 mag_row[x] = m as f32;
-                let angle = fast_atan2_deg(dy as f32, dx as f32);
-                let q = (angle * scale).round_ties_even().clamp(0.0, 255.0) as u8;
-                let border = y == 0 || y == h - 1 || x == 0 || x == w - 1;
-                q_row[x] = if border { 0 } else { q & 7 };
+                g_row[x] = [dx, dy];
             }
-        });
+        },
+    );
     let threshold_sq = weak_threshold * weak_threshold;
+    // The bin of a pixel is only ever read by the 3×3 vote of a strong interior neighbour
+    // (or itself), so the angle is computed only there; the output is unchanged.
+    let mut raw: Image<u8> = Image::zeros(w, h, 1)?;
+    let magd = magnitude_sq.data();
+    raw.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, q_row)| {
+        if y == 0 || y == h - 1 {
+            return;
+        }
+        let strong = |yy: usize, xx: usize| magd[yy * w + xx] > threshold_sq;
+        for x in 1..w - 1 {
+            let needed = (y - 1..=y + 1).any(|yy| {
+                (x - 1..=x + 1)
+                    .any(|xx| yy > 0 && yy < h - 1 && xx > 0 && xx < w - 1 && strong(yy, xx))
+            });
+            if !needed {
+                continue;
+            }
+            let [dx, dy] = grad[y * w + x];
+            let angle = fast_atan2_deg(dy as f32, dx as f32);
+            q_row[x] = round_half_even_small(angle * scale) & 7;
+        }
+    });
     let mut quantized: Image<u8> = Image::zeros(w, h, 1)?;
     let rawd = raw.data();
-    let magd = magnitude_sq.data();
     quantized.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, out)| {
         if y == 0 || y == h - 1 {
             return;
@@ -98,9 +124,10 @@ pub fn quantize_color_gradients(
                     hist[usize::from(rawd[yy * w + xx] & 7)] += 1;
                 }
             }
+            // First bin with the most votes (OpenCV scans with a strict `<`).
             let mut best = 0usize;
-            for b in 1..8 {
-                if hist[b] > hist[best] {
+            for (b, &votes) in hist.iter().enumerate().skip(1) {
+                if votes > hist[best] {
                     best = b;
                 }
             }
@@ -192,6 +219,14 @@ mod tests {
         assert_eq!(q.quantized.get(2, 2, 0), Some(0));
         assert!(q.quantized.row(0).iter().all(|&v| v == 0));
         assert!(q.quantized.data().iter().all(|&v| v == 0 || label_of(v).is_some()));
+    }
+
+    #[test]
+    fn magic_rounding_is_half_even() {
+        for (v, r) in [(0.5f32, 0u8), (1.5, 2), (2.5, 2), (2.4999, 2), (15.6, 16), (300.0, 255)] {
+            assert_eq!(round_half_even_small(v), r, "{v}");
+            assert_eq!(round_half_even_small(v), v.round_ties_even().clamp(0.0, 255.0) as u8);
+        }
     }
 
     #[test]

@@ -16,7 +16,13 @@ pub enum Kernel {
 }
 
 /// `dst[i] = max(lo[src[i] & 15], hi[src[i] >> 4])` for every byte.
-pub fn apply_response_lut(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8], kernel: Kernel) {
+pub fn apply_response_lut(
+    src: &[u8],
+    lo: &[u8; 16],
+    hi: &[u8; 16],
+    dst: &mut [u8],
+    kernel: Kernel,
+) {
     let n = src.len().min(dst.len());
     let (src, dst) = (&src[..n], &mut dst[..n]);
     #[cfg(target_arch = "x86_64")]
@@ -71,9 +77,34 @@ unsafe fn lut_ssse3(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8]) {
     lut_scalar(&src[chunks * 16..n], lo, hi, &mut dst[chunks * 16..n]);
 }
 
-/// `dst[i] = dst[i].wrapping_add(src[i])` over the common length (auto-vectorized).
+/// `dst[i] = dst[i].wrapping_add(src[i])` over the common length: SSE2 (x86_64 baseline,
+/// no detection needed) 16 bytes at a time, scalar tail and scalar on other targets.
 #[inline]
 pub fn add_assign_u8(dst: &mut [u8], src: &[u8]) {
+    let n = dst.len().min(src.len());
+    let (dst, src) = (&mut dst[..n], &src[..n]);
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{__m128i, _mm_add_epi8, _mm_loadu_si128, _mm_storeu_si128};
+        while done + 16 <= n {
+            // SAFETY: done + 16 <= n = dst.len() = src.len(), so both unaligned 16-byte
+            // accesses are in bounds; SSE2 is part of the x86_64 baseline.
+            unsafe {
+                let a = _mm_loadu_si128(dst.as_ptr().add(done).cast::<__m128i>());
+                let b = _mm_loadu_si128(src.as_ptr().add(done).cast::<__m128i>());
+                _mm_storeu_si128(dst.as_mut_ptr().add(done).cast::<__m128i>(), _mm_add_epi8(a, b));
+            }
+            done += 16;
+        }
+    }
+    add_assign_u8_scalar(&mut dst[done..], &src[done..]);
+}
+
+/// Scalar reference of [`add_assign_u8`].
+#[inline]
+pub fn add_assign_u8_scalar(dst: &mut [u8], src: &[u8]) {
     for (d, &s) in dst.iter_mut().zip(src) {
         *d = d.wrapping_add(s);
     }
@@ -105,6 +136,17 @@ mod tests {
         apply_response_lut(&src, &lo, &hi, &mut b, Kernel::Auto);
         assert_eq!(a, b);
         assert_eq!(a[5], lo[usize::from(src[5] & 15)].max(hi[usize::from(src[5] >> 4)]));
+    }
+
+    #[test]
+    fn simd_and_scalar_adds_agree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let src: Vec<u8> = (0..1000).map(|_| rng.random::<u8>()).collect();
+        let mut a: Vec<u8> = (0..1000).map(|_| rng.random::<u8>()).collect();
+        let mut b = a.clone();
+        add_assign_u8(&mut a[3..], &src[..990]);
+        add_assign_u8_scalar(&mut b[3..], &src[..990]);
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! border at every pyramid level.
 
 use nalgebra::{Rotation3, Vector2};
+use serde::{Deserialize, Serialize};
 
 use super::quantize::{image_pyramid, label_of, quantize_color_gradients};
 use super::{Line2dParams, LinemodError};
@@ -10,7 +11,7 @@ use crate::vision::{erode, resize_nearest, Image, StructuringElement};
 
 /// One template feature: a position relative to the template's top-left corner at its
 /// pyramid level and an orientation label in 0..8.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Feature {
     /// Column at the feature's pyramid level.
     pub x: i32,
@@ -21,7 +22,7 @@ pub struct Feature {
 }
 
 /// The features of one pyramid level.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TemplateLevel {
     /// Features, in selection order.
     pub features: Vec<Feature>,
@@ -33,7 +34,7 @@ pub struct TemplateLevel {
 
 /// Per-template metadata for templates rendered from a 3-D model (filled by the renderer;
 /// `None` for templates cut from images).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TemplateMetadata {
     /// Rotation of the object in the camera frame for this view.
     pub cam_r_obj: Rotation3<f64>,
@@ -44,7 +45,7 @@ pub struct TemplateMetadata {
 }
 
 /// A LINE-2D template: one [`TemplateLevel`] per pyramid level (finest first).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Template {
     /// Levels, finest first.
     pub levels: Vec<TemplateLevel>,
@@ -64,7 +65,11 @@ struct Candidate {
 
 /// OpenCV's greedy selection: walk the candidates (strongest first), keeping one if it is
 /// at least `distance` from every kept feature; after each full pass lower `distance` by 1.
-fn select_scattered(candidates: &[Candidate], num_features: usize, mut distance: f32) -> Vec<Feature> {
+fn select_scattered(
+    candidates: &[Candidate],
+    num_features: usize,
+    mut distance: f32,
+) -> Vec<Feature> {
     let mut features: Vec<Feature> = Vec::with_capacity(num_features);
     let mut distance_sq = distance * distance;
     let mut i = 0;
@@ -245,7 +250,8 @@ mod tests {
                     // On the mask border: the pixel is inside, a 3×3 neighbour outside.
                     let (x, y) = ((f.x + t.source_x) as usize, (f.y + t.source_y) as usize);
                     assert_eq!(mask.get(x, y, 0), Some(255));
-                    let outside = (0..9).any(|k| mask.get(x + k % 3 - 1, y + k / 3 - 1, 0) == Some(0));
+                    let outside =
+                        (0..9).any(|k| mask.get(x + k % 3 - 1, y + k / 3 - 1, 0) == Some(0));
                     assert!(outside);
                 }
             }

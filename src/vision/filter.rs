@@ -82,8 +82,8 @@ pub fn gaussian_blur_7x7(src: &Image<u8>) -> Image<u8> {
         });
         for (i, o) in out.iter_mut().enumerate() {
             let mut acc = 0u32;
-            for k in 0..7 {
-                acc += GAUSSIAN7_Q8[k] * u32::from(rows[k][i]);
+            for (kv, row) in GAUSSIAN7_Q8.iter().zip(rows.iter()) {
+                acc += kv * u32::from(row[i]);
             }
             *o = ((acc + round) >> (2 * GAUSSIAN_Q_BITS)) as u8;
         }
@@ -148,21 +148,31 @@ pub fn pyr_down(
     let cols: Vec<[usize; 5]> = (0..dst_width)
         .map(|x| std::array::from_fn(|k| reflect101(2 * x as isize + k as isize - 2, w)))
         .collect();
-    dst.data_mut().par_chunks_mut(dstride).enumerate().for_each(|(y, out)| {
-        let rows: [&[u8]; 5] =
-            std::array::from_fn(|k| src.row(reflect101(2 * y as isize + k as isize - 2, h)));
+    // Horizontal pass at the output columns for every source row (exact, ≤ 16·255).
+    let mut tmp = vec![0u16; h * dstride];
+    tmp.par_chunks_mut(dstride).enumerate().for_each(|(y, out)| {
+        let row = src.row(y);
         for (x, xs) in cols.iter().enumerate() {
             for ch in 0..c {
                 let mut acc = 0u32;
-                for (ky, row) in rows.iter().enumerate() {
-                    let mut hsum = 0u32;
-                    for (kx, &sx) in xs.iter().enumerate() {
-                        hsum += PYR_KERNEL[kx] * u32::from(row[sx * c + ch]);
-                    }
-                    acc += PYR_KERNEL[ky] * hsum;
+                for (kv, &sx) in PYR_KERNEL.iter().zip(xs) {
+                    acc += kv * u32::from(row[sx * c + ch]);
                 }
-                out[x * c + ch] = ((acc + 128) >> 8) as u8;
+                out[x * c + ch] = acc as u16;
             }
+        }
+    });
+    dst.data_mut().par_chunks_mut(dstride).enumerate().for_each(|(y, out)| {
+        let rows: [&[u16]; 5] = std::array::from_fn(|k| {
+            let sy = reflect101(2 * y as isize + k as isize - 2, h);
+            &tmp[sy * dstride..(sy + 1) * dstride]
+        });
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = 0u32;
+            for (kv, row) in PYR_KERNEL.iter().zip(rows.iter()) {
+                acc += kv * u32::from(row[i]);
+            }
+            *o = ((acc + 128) >> 8) as u8;
         }
     });
     Ok(dst)
@@ -182,9 +192,8 @@ pub fn resize_nearest<T: Copy + Default + Send + Sync>(
     let mut dst = Image::zeros(dst_width, dst_height, c)?;
     let fx = src.width() as f64 / dst_width as f64;
     let fy = src.height() as f64 / dst_height as f64;
-    let xs: Vec<usize> = (0..dst_width)
-        .map(|x| ((x as f64 * fx).floor() as usize).min(src.width() - 1))
-        .collect();
+    let xs: Vec<usize> =
+        (0..dst_width).map(|x| ((x as f64 * fx).floor() as usize).min(src.width() - 1)).collect();
     for y in 0..dst_height {
         let sy = ((y as f64 * fy).floor() as usize).min(src.height() - 1);
         let srow = src.row(sy);
@@ -212,7 +221,6 @@ pub fn extract_channel(src: &Image<u8>, ch: usize) -> Result<Image<u8>, VisionEr
     Image::from_vec(src.width(), src.height(), 1, data)
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,7 +242,8 @@ mod tests {
     #[test]
     fn sobel_of_a_ramp() {
         // I(x, y) = 3x + 5y: interior dx = 8·3 = 24, dy = 8·5 = 40; replicated borders halve.
-        let data: Vec<u8> = (0..6).flat_map(|y| (0..7).map(move |x| (3 * x + 5 * y) as u8)).collect();
+        let data: Vec<u8> =
+            (0..6).flat_map(|y| (0..7).map(move |x| (3 * x + 5 * y) as u8)).collect();
         let im = Image::from_vec(7, 6, 1, data).unwrap();
         let dx = sobel_3x3(&im, SobelDirection::X);
         let dy = sobel_3x3(&im, SobelDirection::Y);
