@@ -107,8 +107,9 @@ def main():
     print(f"\nLINE-2D, 1280x720 scene, threshold {THRESHOLD}, data in {d}")
     print(f"{'templates':>9} {'cv threads':>10} {'OpenCV s':>10} {'glint s':>9} {'glint 1t s':>10}"
           f" {'ratio':>6} {'ratio 1t':>8}  matches (cv/glint, same top)")
+    cv_default_threads = cv2.getNumThreads()
     for n in counts:
-        for cv_threads in [cv2.getNumThreads(), 1]:
+        for cv_threads in [cv_default_threads, 1]:
             cv2.setNumThreads(cv_threads)
             t_cv, n_ok, cv_matches = time_opencv(d, n, args.repeats)
             t_rs = criterion_mean_s(f"detect_{n}_tdefault")

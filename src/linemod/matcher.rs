@@ -316,7 +316,7 @@ fn similarity_local(mem: &LevelMemory, lv: &TemplateLevel, cx: i32, cy: i32, dst
 fn refine_margin(levels: &[LevelMemory]) -> i32 {
     let mut m = 0;
     for (l, mem) in levels.iter().enumerate() {
-        m += (LOCAL_HALF + 1) * (mem.t as i32) << l;
+        m += ((LOCAL_HALF + 1) * (mem.t as i32)) << l;
     }
     m
 }
@@ -459,6 +459,12 @@ mod tests {
         let ps = ds.prepare(&scene_im).unwrap();
         assert_eq!(ps.levels[0].data, p.levels[0].data);
         assert_eq!(ds.match_templates(&ps, &[t], 80.0, None).unwrap(), m);
+        // Reusing a prepared image's buffers gives the same memories as a fresh one.
+        let mut reused = det.prepare(&im).unwrap();
+        det.prepare_into(&scene_im, &mut reused).unwrap();
+        assert_eq!(reused.levels[0].data, p.levels[0].data);
+        assert_eq!(reused.levels[1].data, p.levels[1].data);
+        assert_eq!(reused.quantized, p.quantized);
     }
 
     #[test]

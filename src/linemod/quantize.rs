@@ -90,17 +90,34 @@ pub fn quantize_color_gradients(
     // (or itself), so the angle is computed only there; the output is unchanged.
     let mut raw: Image<u8> = Image::zeros(w, h, 1)?;
     let magd = magnitude_sq.data();
+    // 1 on strong interior pixels, 0 elsewhere (the border never votes).
+    let strong: Vec<u8> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let interior = x > 0 && y > 0 && x < w - 1 && y < h - 1;
+            u8::from(interior && magd[i] > threshold_sq)
+        })
+        .collect();
     raw.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, q_row)| {
         if y == 0 || y == h - 1 {
             return;
         }
-        let strong = |yy: usize, xx: usize| magd[yy * w + xx] > threshold_sq;
+        let (su, sm, sd) = (
+            &strong[(y - 1) * w..y * w],
+            &strong[y * w..(y + 1) * w],
+            &strong[(y + 1) * w..(y + 2) * w],
+        );
         for x in 1..w - 1 {
-            let needed = (y - 1..=y + 1).any(|yy| {
-                (x - 1..=x + 1)
-                    .any(|xx| yy > 0 && yy < h - 1 && xx > 0 && xx < w - 1 && strong(yy, xx))
-            });
-            if !needed {
+            let needed = su[x - 1]
+                | su[x]
+                | su[x + 1]
+                | sm[x - 1]
+                | sm[x]
+                | sm[x + 1]
+                | sd[x - 1]
+                | sd[x]
+                | sd[x + 1];
+            if needed == 0 {
                 continue;
             }
             let [dx, dy] = grad[y * w + x];

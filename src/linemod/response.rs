@@ -61,20 +61,23 @@ const LUT: [[[u8; 16]; 2]; NUM_ORIENTATIONS] = similarity_lut();
 /// resized as needed.
 pub fn spread(q: &Image<u8>, t: usize, tmp: &mut Vec<u8>, dst: &mut Vec<u8>) {
     let (w, h) = (q.width(), q.height());
-    tmp.clear();
+    tmp.truncate(w * h);
+    dst.truncate(w * h);
+    // Every byte is written (the dc = 0 / dr = 0 terms are copies), so no zeroing.
     tmp.resize(w * h, 0);
-    dst.clear();
     dst.resize(w * h, 0);
     let src = q.data();
     tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let s = &src[y * w..(y + 1) * w];
-        for dc in 0..t.min(w) {
+        row.copy_from_slice(s);
+        for dc in 1..t.min(w) {
             or_assign_u8(&mut row[..w - dc], &s[dc..]);
         }
     });
     let tmp: &[u8] = tmp;
     dst.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for dr in 0..t.min(h - y) {
+        row.copy_from_slice(&tmp[y * w..(y + 1) * w]);
+        for dr in 1..t.min(h - y) {
             or_assign_u8(row, &tmp[(y + dr) * w..(y + dr + 1) * w]);
         }
     });
@@ -123,7 +126,7 @@ impl LevelMemory {
         self.mem_h = height / t;
         let cells = self.cells();
         let per_label = t * t * cells;
-        self.lin_spread.clear();
+        // Fully overwritten below: resize only (no clearing memset on reuse).
         self.lin_spread.resize(per_label, 0);
         let mem_w = self.mem_w;
         // Linearize the spread image: memory (r0, c0) holds J[r0::T, c0::T] row-major.
@@ -137,8 +140,13 @@ impl LevelMemory {
             }
         });
         let pad = LOCAL_SEARCH_CELLS * (self.mem_w + 1);
-        self.data.clear();
-        self.data.resize(NUM_ORIENTATIONS * per_label + pad, 0);
+        // The memories are fully overwritten; only the padding must be zero. Keep the
+        // buffer when its size is unchanged (the common case: same camera every frame).
+        let len = NUM_ORIENTATIONS * per_label + pad;
+        if self.data.len() != len {
+            self.data.clear();
+            self.data.resize(len, 0);
+        }
         let lin = &self.lin_spread;
         self.data[..NUM_ORIENTATIONS * per_label]
             .par_chunks_mut(per_label.max(1))
