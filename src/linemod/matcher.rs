@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::quantize::{image_pyramid, quantize_color_gradients};
 use super::response::{spread, LevelMemory, LOCAL_SEARCH_CELLS};
-use super::simd::{add_assign_u8, Kernel};
+use super::simd::{add_assign_u8, add_rows_16, Kernel};
 use super::template::{extract_template, Template, TemplateLevel};
 use super::{Line2dParams, LinemodError, MAX_FEATURES_PER_LEVEL, MAX_RESPONSE};
 use crate::vision::{Image, Roi};
@@ -293,7 +293,6 @@ fn similarity_map(mem: &LevelMemory, lv: &TemplateLevel, acc: &mut [u8]) -> Opti
 /// 16 × 16 local similarity around `(cx, cy)` (OpenCV `similarityLocal`).
 fn similarity_local(mem: &LevelMemory, lv: &TemplateLevel, cx: i32, cy: i32, dst: &mut [u8; 256]) {
     let t = mem.t as i32;
-    let n = LOCAL_SEARCH_CELLS;
     dst.fill(0);
     let ox = (cx / t - LOCAL_HALF) * t;
     let oy = (cy / t - LOCAL_HALF) * t;
@@ -303,12 +302,7 @@ fn similarity_local(mem: &LevelMemory, lv: &TemplateLevel, cx: i32, cy: i32, dst
             continue;
         }
         let start = mem.index(f.label, x as usize, y as usize);
-        for row in 0..n {
-            let s = start + row * mem.mem_w;
-            if let Some(src) = mem.data.get(s..s + n) {
-                add_assign_u8(&mut dst[row * n..(row + 1) * n], src);
-            }
-        }
+        add_rows_16(dst, &mem.data, start, mem.mem_w);
     }
 }
 

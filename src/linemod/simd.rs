@@ -102,6 +102,40 @@ pub fn add_assign_u8(dst: &mut [u8], src: &[u8]) {
     add_assign_u8_scalar(&mut dst[done..], &src[done..]);
 }
 
+/// Local-search accumulation: for row r in 0..16, `dst[16r..16r+16] += src[start + r·stride
+/// ..][..16]` (wrapping). Rows that would read past `src` are skipped. One bounds check for
+/// the common case, then 16 SSE2 adds on x86_64.
+#[inline]
+pub fn add_rows_16(dst: &mut [u8; 256], src: &[u8], start: usize, stride: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if start + 15 * stride + 16 <= src.len() {
+            use std::arch::x86_64::{__m128i, _mm_add_epi8, _mm_loadu_si128, _mm_storeu_si128};
+            for r in 0..16 {
+                // SAFETY: start + r·stride + 16 <= start + 15·stride + 16 <= src.len() (checked
+                // above) and 16·r + 16 <= 256 = dst.len(); SSE2 is x86_64 baseline.
+                unsafe {
+                    let d = dst.as_mut_ptr().add(16 * r).cast::<__m128i>();
+                    let v = _mm_loadu_si128(src.as_ptr().add(start + r * stride).cast::<__m128i>());
+                    _mm_storeu_si128(d, _mm_add_epi8(_mm_loadu_si128(d), v));
+                }
+            }
+            return;
+        }
+    }
+    add_rows_16_scalar(dst, src, start, stride);
+}
+
+/// Scalar reference of [`add_rows_16`].
+pub fn add_rows_16_scalar(dst: &mut [u8; 256], src: &[u8], start: usize, stride: usize) {
+    for r in 0..16 {
+        let s = start + r * stride;
+        if let Some(row) = src.get(s..s + 16) {
+            add_assign_u8_scalar(&mut dst[16 * r..16 * r + 16], row);
+        }
+    }
+}
+
 /// Scalar reference of [`add_assign_u8`].
 #[inline]
 pub fn add_assign_u8_scalar(dst: &mut [u8], src: &[u8]) {
@@ -147,6 +181,19 @@ mod tests {
         add_assign_u8(&mut a[3..], &src[..990]);
         add_assign_u8_scalar(&mut b[3..], &src[..990]);
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn simd_and_scalar_row_adds_agree() {
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let src: Vec<u8> = (0..2000).map(|_| rng.random::<u8>()).collect();
+        for start in [0usize, 17, 1500, 1900] {
+            let mut a = [7u8; 256];
+            let mut b = [7u8; 256];
+            add_rows_16(&mut a, &src, start, 31);
+            add_rows_16_scalar(&mut b, &src, start, 31);
+            assert_eq!(a, b, "start {start}");
+        }
     }
 
     #[test]
