@@ -87,6 +87,11 @@ pub fn add_assign_u8(dst: &mut [u8], src: &[u8]) {
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     {
+        if n >= 64 && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 was detected at runtime just above, the only requirement of
+            // `add_avx2`.
+            done = unsafe { add_avx2(dst, src) };
+        }
         use std::arch::x86_64::{__m128i, _mm_add_epi8, _mm_loadu_si128, _mm_storeu_si128};
         while done + 16 <= n {
             // SAFETY: done + 16 <= n = dst.len() = src.len(), so both unaligned 16-byte
@@ -100,6 +105,26 @@ pub fn add_assign_u8(dst: &mut [u8], src: &[u8]) {
         }
     }
     add_assign_u8_scalar(&mut dst[done..], &src[done..]);
+}
+
+/// Adds the longest multiple-of-32 prefix with AVX2; returns its length.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_avx2(dst: &mut [u8], src: &[u8]) -> usize {
+    use std::arch::x86_64::{__m256i, _mm256_add_epi8, _mm256_loadu_si256, _mm256_storeu_si256};
+    let n = dst.len().min(src.len());
+    let mut i = 0;
+    while i + 32 <= n {
+        // SAFETY: i + 32 <= n <= dst.len(), src.len(): both unaligned 32-byte accesses are
+        // in bounds; AVX2 is enabled for this function and guaranteed by the caller.
+        unsafe {
+            let a = _mm256_loadu_si256(dst.as_ptr().add(i).cast::<__m256i>());
+            let b = _mm256_loadu_si256(src.as_ptr().add(i).cast::<__m256i>());
+            _mm256_storeu_si256(dst.as_mut_ptr().add(i).cast::<__m256i>(), _mm256_add_epi8(a, b));
+        }
+        i += 32;
+    }
+    i
 }
 
 /// Local-search accumulation: for row r in 0..16, `dst[16r..16r+16] += src[start + r·stride
