@@ -31,7 +31,10 @@ fn load_gray(path: &Path) -> Image<u8> {
 }
 
 /// A seeded stand-in when no data directory is given: ellipses on a noisy background.
-fn synthetic(n: usize) -> (Image<u8>, Vec<(Image<u8>, Image<u8>)>) {
+/// Template views: (image, object mask) pairs.
+type Views = Vec<(Image<u8>, Image<u8>)>;
+
+fn synthetic(n: usize) -> (Image<u8>, Views) {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let draw = |im: &mut Image<u8>,
                 mask: Option<&mut Image<u8>>,
