@@ -106,7 +106,7 @@ def main():
                        cwd=ROOT, env=e, check=True)
     print(f"\nLINE-2D, 1280x720 scene, threshold {THRESHOLD}, data in {d}")
     print(f"{'templates':>9} {'cv threads':>10} {'OpenCV s':>10} {'glint s':>9} {'glint 1t s':>10}"
-          f" {'ratio':>6} {'ratio 1t':>8}  matches (cv/glint, same top)")
+          f" {'ratio':>6} {'ratio 1t':>8}  matches (cv/glint)")
     cv_default_threads = cv2.getNumThreads()
     for n in counts:
         for cv_threads in [cv_default_threads, 1]:
@@ -123,9 +123,13 @@ def main():
                 b = next((m for m in rs_matches if m[0] == k), None)
                 if b and abs(a[1] - b[1]) <= 1 and abs(a[2] - b[2]) <= 1 and abs(a[3] - b[3]) <= 2:
                     same += 1
+            # Distinct (template, x, y) placements found by both.
+            cv_set = {tuple(m[:3]) for m in cv_matches}
+            rs_set = {tuple(m[:3]) for m in rs_matches}
             print(f"{n:>9} {cv_threads:>10} {t_cv:>10.4f} {t_rs:>9.4f} {t_rs1:>10.4f} "
                   f"{t_cv / t_rs:>6.2f} {t_cv / t_rs1:>8.2f}  {len(cv_matches)}/{len(rs_matches)},"
-                  f" {same}/{len(tids)} templates ({n_ok} accepted)")
+                  f" distinct {len(cv_set)}/{len(rs_set)} common {len(cv_set & rs_set)},"
+                  f" top match same for {same}/{len(tids)} templates ({n_ok} accepted)")
     sys.stdout.flush()
 
 

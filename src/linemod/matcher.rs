@@ -201,8 +201,8 @@ impl Detector {
     /// OpenCV's duplicate removal ([`dedupe_matches`]). With `roi`, only detections whose
     /// top-left corner lies inside it are returned (and searched).
     ///
-    /// Deviation from OpenCV: coarse positions where the template would wrap around the
-    /// right/bottom image edge are skipped instead of being refined.
+    /// Like OpenCV, coarse positions where the template wraps around the right image edge
+    /// are refined too (clamped into the image by the local search).
     ///
     /// # Errors
     /// [`LinemodError::BadTemplate`] for templates that do not fit this detector;
@@ -344,8 +344,12 @@ fn match_one(
     let margin = refine_margin(&prepared.levels);
     let scale = 1i32 << (nlev - 1);
     let mut candidates = Vec::new();
-    for r in 0..=span_y {
-        let row = &s.acc[(r * w) as usize..(r * w + span_x + 1) as usize];
+    // As OpenCV, every accumulated position is a candidate, including the ones where the
+    // template wraps around the right edge (c > span_x); the refinement clamps them back
+    // into the image. Skipping them would be cleaner but changes the match set.
+    let positions = (span_y * w + span_x + 1) as usize;
+    for (r, row) in s.acc[..positions].chunks(w.max(1) as usize).enumerate() {
+        let r = r as i32;
         for (c, &raw) in row.iter().enumerate() {
             if i32::from(raw) <= raw_threshold {
                 continue;
