@@ -1,0 +1,184 @@
+//! The ICP target: observed scene points with their normals and a kd-tree, built once per
+//! instance and shared by every ICP against it; and normal estimation by local PCA.
+
+use super::IcpError;
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+use std::num::NonZero;
+
+/// Default neighbourhood size of [`estimate_normals`] when [`IcpTarget::new`] estimates them.
+pub const DEFAULT_NORMAL_NEIGHBOURS: usize = 20;
+
+/// Smallest neighbourhood that defines a plane.
+const MIN_NORMAL_NEIGHBOURS: usize = 3;
+
+/// Given normals shorter than this are rejected as zero.
+const MIN_NORMAL_NORM: f64 = 1e-9;
+
+/// Points per kd-tree leaf. 32 was fastest for 500–10 000-point ICP queries in
+/// `benches/icp.rs` among {16, 32, 64}.
+const TREE_BUCKET: usize = 32;
+
+/// Coordinates are stored in the tree as `f32` (half the memory traffic of `f64`; ~0.1 µm
+/// resolution at 1 m, far below depth noise); the distances ICP uses are recomputed in `f64`
+/// from the stored points, so accuracy is unaffected beyond ties at that resolution.
+type Tree = ImmutableKdTree<f32, u32, 3, TREE_BUCKET>;
+
+/// The observed (target) cloud of one instance in the camera frame, with unit normals and a
+/// kd-tree over the points. Immutable and `Sync`: build once, share across threads.
+#[derive(Debug, Clone)]
+pub struct IcpTarget {
+    points: Vec<Point3<f64>>,
+    normals: Vec<Vector3<f64>>,
+    tree: Tree,
+}
+
+impl IcpTarget {
+    /// Builds the target from camera-frame points (m). `normals` (one per point, any length,
+    /// normalized here) are used as given; with `None` they are estimated by
+    /// [`estimate_normals`] with [`DEFAULT_NORMAL_NEIGHBOURS`] neighbours, oriented towards the
+    /// camera at the origin.
+    pub fn new(
+        points: Vec<Point3<f64>>,
+        normals: Option<Vec<Vector3<f64>>>,
+    ) -> Result<Self, IcpError> {
+        validate_points(&points)?;
+        let normals = match normals {
+            Some(mut normals) => {
+                if normals.len() != points.len() {
+                    return Err(IcpError::NormalCountMismatch {
+                        points: points.len(),
+                        normals: normals.len(),
+                    });
+                }
+                for (index, n) in normals.iter_mut().enumerate() {
+                    let norm = n.norm();
+                    if !(norm.is_finite() && norm > MIN_NORMAL_NORM) {
+                        return Err(IcpError::InvalidNormal { index });
+                    }
+                    *n /= norm;
+                }
+                normals
+            }
+            None => estimate_normals(&points, DEFAULT_NORMAL_NEIGHBOURS, &Point3::origin())?,
+        };
+        let tree = build_tree(&points);
+        Ok(Self { points, normals, tree })
+    }
+
+    /// The points (camera frame, m).
+    pub fn points(&self) -> &[Point3<f64>] {
+        &self.points
+    }
+
+    /// The unit normals, one per point.
+    pub fn normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Always false (an empty target is rejected by [`IcpTarget::new`]).
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Nearest target point to `p`: its index and squared distance (m²), computed in `f64`.
+    #[inline]
+    pub fn nearest(&self, p: &Point3<f64>) -> (usize, f64) {
+        let query = [p.x as f32, p.y as f32, p.z as f32];
+        let nn = self.tree.nearest_one::<SquaredEuclidean>(&query);
+        let j = nn.item as usize;
+        // The tree was built from `points`, so every item indexes it.
+        let d2 = self.points.get(j).map_or(f64::INFINITY, |q| (p - q).norm_squared());
+        (j, d2)
+    }
+}
+
+fn validate_points(points: &[Point3<f64>]) -> Result<(), IcpError> {
+    if points.is_empty() {
+        return Err(IcpError::EmptyCloud { cloud: "target" });
+    }
+    let max = u32::MAX as usize;
+    if points.len() > max {
+        return Err(IcpError::TooManyPoints { points: points.len(), max });
+    }
+    if let Some(index) = points.iter().position(|p| !p.coords.iter().all(|v| v.is_finite())) {
+        return Err(IcpError::NonFinitePoint { cloud: "target", index });
+    }
+    Ok(())
+}
+
+fn build_tree(points: &[Point3<f64>]) -> Tree {
+    let coords: Vec<[f32; 3]> =
+        points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    Tree::new_from_slice(&coords)
+}
+
+/// Unit normals of `points` by local PCA: the eigenvector of the smallest eigenvalue of the
+/// covariance of each point's `k` nearest neighbours (itself included; `k` is clamped to the
+/// cloud size), flipped to face `viewpoint` (the camera centre, in the points' frame).
+/// Where the neighbourhood has no defined plane (fewer than 3 points, all coincident) the
+/// normal is the unit direction towards the viewpoint. Runs in parallel over points.
+pub fn estimate_normals(
+    points: &[Point3<f64>],
+    k: usize,
+    viewpoint: &Point3<f64>,
+) -> Result<Vec<Vector3<f64>>, IcpError> {
+    if k < MIN_NORMAL_NEIGHBOURS {
+        return Err(IcpError::InvalidParam {
+            name: "k",
+            value: k as f64,
+            reason: "normal estimation needs at least 3 neighbours",
+        });
+    }
+    if !viewpoint.coords.iter().all(|v| v.is_finite()) {
+        return Err(IcpError::InvalidParam {
+            name: "viewpoint",
+            value: f64::NAN,
+            reason: "must be finite",
+        });
+    }
+    validate_points(points)?;
+    let tree = build_tree(points);
+    let k = k.min(points.len());
+    let normals = points
+        .par_iter()
+        .map(|p| {
+            let to_view = viewpoint - p;
+            let fallback = to_view.try_normalize(0.0).unwrap_or_else(Vector3::z);
+            let Some(kk) = NonZero::new(k).filter(|kk| kk.get() >= MIN_NORMAL_NEIGHBOURS) else {
+                return fallback;
+            };
+            let query = [p.x as f32, p.y as f32, p.z as f32];
+            let neighbours = tree.nearest_n::<SquaredEuclidean>(&query, kk);
+            let mut mean = Vector3::zeros();
+            for nb in &neighbours {
+                mean += points[nb.item as usize].coords;
+            }
+            mean /= neighbours.len() as f64;
+            let mut cov = Matrix3::zeros();
+            for nb in &neighbours {
+                let d = points[nb.item as usize].coords - mean;
+                cov += d * d.transpose();
+            }
+            if cov.trace() <= 0.0 {
+                return fallback;
+            }
+            let eig = SymmetricEigen::new(cov);
+            let n: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+            let n = n.try_normalize(0.0).unwrap_or(fallback);
+            if n.dot(&to_view) < 0.0 {
+                -n
+            } else {
+                n
+            }
+        })
+        .collect();
+    Ok(normals)
+}
