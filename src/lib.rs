@@ -12,9 +12,12 @@
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]
 
+pub mod bop;
+pub mod eval;
 pub mod geometry;
 pub mod linemod;
 pub mod parts;
 pub mod reasoning;
 pub mod render;
+pub mod sim;
 pub mod vision;
