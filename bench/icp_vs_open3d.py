@@ -45,9 +45,13 @@ def ensure_open3d() -> str:
         py = str(VENV_PY)
     print(f"installing open3d into {py} ...", file=sys.stderr)
     inst = subprocess.run([py, "-m", "pip", "install", "--quiet", "open3d", "numpy"])
-    if inst.returncode != 0 or subprocess.run([py, "-c", "import open3d"]).returncode != 0:
+    if inst.returncode != 0:
         ver = subprocess.run([py, "-V"], capture_output=True, text=True).stdout.strip()
         sys.exit(f"open3d could not be installed for {ver}; no comparison possible")
+    probe = subprocess.run([py, "-c", "import open3d"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        # The wheel links libusb-1.0 and libgomp (Debian: apt-get install libusb-1.0-0 libgomp1).
+        sys.exit(f"open3d is installed but does not import:\n{probe.stderr}")
     return py
 
 
