@@ -352,6 +352,7 @@ pub fn run(
         max_distance_sq: params.max_correspondence_distance_m.powi(2),
         kernel: params.robust_kernel,
         parallel: source.len() >= params.parallel_min_source_points,
+        use_near_grid: target.has_near_grid_for(params.max_correspondence_distance_m),
     };
     match params.method {
         IcpMethod::PointToPlane => {
@@ -390,6 +391,7 @@ struct Context<'a> {
     max_distance_sq: f64,
     kernel: RobustKernel,
     parallel: bool,
+    use_near_grid: bool,
 }
 
 /// The main loop; mirrors Open3D's `RegistrationICP`: evaluate, test convergence against the
@@ -470,7 +472,14 @@ fn evaluate_serial<A: Accumulator>(
     let target = ctx.target;
     for s in &ctx.source[start..end] {
         let p = r * s.coords + t;
-        let (j, d2) = target.nearest(&Point3::from(p));
+        let found = if ctx.use_near_grid {
+            target.nearest_if_near(&Point3::from(p))
+        } else {
+            Some(target.nearest(&Point3::from(p)))
+        };
+        let Some((j, d2)) = found else {
+            continue;
+        };
         if d2 <= ctx.max_distance_sq {
             let q = target.points()[j].coords;
             let n = target.normals()[j];

@@ -26,6 +26,97 @@ const TREE_BUCKET: usize = 32;
 /// from the stored points, so accuracy is unaffected beyond ties at that resolution.
 type Tree = ImmutableKdTree<f32, u32, 3, TREE_BUCKET>;
 
+/// Cell size (m) of the proximity grid: the default correspondence limit (DESIGN.md §5.4),
+/// enlarged by a relative margin so floating-point rounding at cell borders never rejects a
+/// point within the limit.
+const NEAR_GRID_CELL_M: f64 = super::DEFAULT_MAX_CORRESPONDENCE_DISTANCE_M * (1.0 + 1e-6);
+
+/// Largest proximity grid built (cells, one bit each: 2 MiB); a target spanning more (a
+/// whole scene at fine resolution) simply skips the filter.
+const NEAR_GRID_MAX_CELLS: usize = 1 << 24;
+
+/// A dilated occupancy bitmap of the target: a cell is marked when any target point lies in
+/// it or in one of its 26 neighbours. A query whose cell is unmarked (or outside the grid) is
+/// farther than one cell from every target point, so it is rejected without the kd-tree
+/// search, which is slowest exactly for such far queries (the hidden side of the model, parts
+/// of the source beyond the observation). The test is exact: it never rejects a point within
+/// the cell size.
+#[derive(Debug, Clone)]
+struct NearGrid {
+    origin: Vector3<f64>,
+    inv_cell: f64,
+    dims: [usize; 3],
+    bits: Vec<u64>,
+}
+
+impl NearGrid {
+    fn new(points: &[Point3<f64>], cell_m: f64) -> Option<Self> {
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for p in points {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        let origin = lo - Vector3::repeat(cell_m);
+        let mut dims = [0usize; 3];
+        let mut total: usize = 1;
+        for a in 0..3 {
+            let n = ((hi[a] - lo[a]) / cell_m).floor();
+            if !(n.is_finite() && n < NEAR_GRID_MAX_CELLS as f64) {
+                return None;
+            }
+            dims[a] = n as usize + 3;
+            total = total.checked_mul(dims[a])?;
+        }
+        if total > NEAR_GRID_MAX_CELLS {
+            return None;
+        }
+        let mut grid =
+            Self { origin, inv_cell: 1.0 / cell_m, dims, bits: vec![0; total.div_ceil(64)] };
+        for p in points {
+            let Some([i, j, k]) = grid.cell(&p.coords) else {
+                continue;
+            };
+            for ii in i.saturating_sub(1)..=(i + 1).min(dims[0] - 1) {
+                for jj in j.saturating_sub(1)..=(j + 1).min(dims[1] - 1) {
+                    for kk in k.saturating_sub(1)..=(k + 1).min(dims[2] - 1) {
+                        let idx = (ii * dims[1] + jj) * dims[2] + kk;
+                        if let Some(w) = grid.bits.get_mut(idx / 64) {
+                            *w |= 1 << (idx % 64);
+                        }
+                    }
+                }
+            }
+        }
+        Some(grid)
+    }
+
+    #[inline(always)]
+    fn cell(&self, p: &Vector3<f64>) -> Option<[usize; 3]> {
+        let f = (p - self.origin) * self.inv_cell;
+        let mut c = [0usize; 3];
+        for a in 0..3 {
+            // NaN and negatives fail the first test.
+            if !(f[a] >= 0.0) || f[a] >= self.dims[a] as f64 {
+                return None;
+            }
+            c[a] = f[a] as usize;
+        }
+        Some(c)
+    }
+
+    #[inline(always)]
+    fn may_be_near(&self, p: &Vector3<f64>) -> bool {
+        match self.cell(p) {
+            Some([i, j, k]) => {
+                let idx = (i * self.dims[1] + j) * self.dims[2] + k;
+                self.bits.get(idx / 64).is_some_and(|w| w & (1 << (idx % 64)) != 0)
+            }
+            None => false,
+        }
+    }
+}
+
 /// The observed (target) cloud of one instance in the camera frame, with unit normals and a
 /// kd-tree over the points. Immutable and `Sync`: build once, share across threads.
 #[derive(Debug, Clone)]
@@ -33,6 +124,7 @@ pub struct IcpTarget {
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
     tree: Tree,
+    near_grid: Option<NearGrid>,
 }
 
 impl IcpTarget {
@@ -65,7 +157,8 @@ impl IcpTarget {
             None => estimate_normals(&points, DEFAULT_NORMAL_NEIGHBOURS, &Point3::origin())?,
         };
         let tree = build_tree(&points);
-        Ok(Self { points, normals, tree })
+        let near_grid = NearGrid::new(&points, NEAR_GRID_CELL_M);
+        Ok(Self { points, normals, tree, near_grid })
     }
 
     /// The points (camera frame, m).
@@ -86,6 +179,23 @@ impl IcpTarget {
     /// Always false (an empty target is rejected by [`IcpTarget::new`]).
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
+    }
+
+    /// Whether the exact proximity pre-test applies to a correspondence limit of
+    /// `max_distance_m` (it does up to the default 4 mm limit, for targets of bounded extent).
+    #[inline]
+    pub(super) fn has_near_grid_for(&self, max_distance_m: f64) -> bool {
+        self.near_grid.is_some() && max_distance_m <= NEAR_GRID_CELL_M
+    }
+
+    /// The nearest target point to `p` if one may lie within the grid cell size (`None`
+    /// means none does); requires [`Self::has_near_grid_for`].
+    #[inline]
+    pub(super) fn nearest_if_near(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
+        match &self.near_grid {
+            Some(g) if !g.may_be_near(&p.coords) => None,
+            _ => Some(self.nearest(p)),
+        }
     }
 
     /// Nearest target point to `p`: its index and squared distance (m²), computed in `f64`.

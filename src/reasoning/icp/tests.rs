@@ -257,3 +257,30 @@ fn robust_kernels_weigh_as_documented() {
     assert!((t.weight(0.001) - 0.5625).abs() < 1e-12);
     assert_eq!(RobustKernel::L2.weight(1.0), 1.0);
 }
+
+#[test]
+fn near_grid_never_rejects_a_point_within_the_limit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (pts, n) = box_surface(3000, Vector3::new(0.03, 0.02, 0.01), &mut rng);
+    let target = IcpTarget::new(pts.clone(), Some(n)).unwrap();
+    let limit = DEFAULT_MAX_CORRESPONDENCE_DISTANCE_M;
+    assert!(target.has_near_grid_for(limit));
+    let (mut rejected, mut near) = (0, 0);
+    for _ in 0..20_000 {
+        let q = Point3::new(
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-0.04..0.04),
+            rng.random_range(-0.03..0.03),
+        );
+        let best = pts.iter().map(|p| (p - q).norm()).fold(f64::INFINITY, f64::min);
+        match target.nearest_if_near(&q) {
+            None => {
+                rejected += 1;
+                assert!(best > limit, "rejected a point {best} m from the target");
+            }
+            Some((_, d2)) => assert!((d2.sqrt() - best).abs() < 1e-6),
+        }
+        near += usize::from(best <= limit);
+    }
+    assert!(rejected > 5000 && near > 1000, "{rejected} rejected, {near} near");
+}
