@@ -2,6 +2,10 @@
 //! sparse, noisy, partial observations: the camera-visible side of the surface, cut by an
 //! occluding half-space, subsampled, with 0.5 mm Gaussian noise and outliers.
 
+// Test fixtures: helpers outside `#[test]` fns unwrap like the tests (a failure is a test
+// failure), which `allow-unwrap-in-tests` does not cover.
+#![allow(clippy::unwrap_used)]
+
 use crate::support::shared_models;
 use glint::geometry::lie::{geodesic_distance, so3_exp};
 use glint::geometry::mesh::TriMesh;

@@ -7,12 +7,17 @@
 //! - the **target** is the observed scene cloud of one instance ([`IcpTarget`]): its kd-tree
 //!   and normals are built **once** and shared (read-only, `Sync`) by every ICP against it;
 //! - the **source** is the model (surface samples in the model frame), moved by the current
-//!   estimate of `target_t_source` at every iteration.
+//!   estimate of `target_t_source` at every iteration. Pass the samples visible from the
+//!   candidate pose (what the renderer would draw), not the hidden back side: it has no
+//!   counterpart in the observation and on thin parts lies within the distance limit of the
+//!   front surface.
 //!
 //! Each iteration is one fused pass over the source: transform a point, find its nearest
 //! target point on the kd-tree, reject it beyond the maximum correspondence distance, and
-//! accumulate the normal equations directly (no correspondence list is materialized). The
-//! single-ICP path therefore allocates nothing; large sources (≥
+//! accumulate the normal equations directly (no correspondence list is materialized). Before
+//! the kd-tree search, an exact proximity bitmap of the target rejects source points that
+//! cannot have a target point within the (default 4 mm) limit — the kd-tree search is slowest
+//! exactly for those. The single-ICP path therefore allocates nothing; large sources (≥
 //! [`PARALLEL_MIN_SOURCE_POINTS`]) are split into fixed chunks evaluated with rayon into
 //! per-chunk accumulators held by the reusable [`IcpWorkspace`] and summed in chunk order, so
 //! the result does not depend on the thread count.

@@ -96,8 +96,8 @@ impl NearGrid {
         let f = (p - self.origin) * self.inv_cell;
         let mut c = [0usize; 3];
         for a in 0..3 {
-            // NaN and negatives fail the first test.
-            if !(f[a] >= 0.0) || f[a] >= self.dims[a] as f64 {
+            // NaN fails both range tests.
+            if !(0.0..self.dims[a] as f64).contains(&f[a]) {
                 return None;
             }
             c[a] = f[a] as usize;
