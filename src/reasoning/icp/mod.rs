@@ -34,7 +34,7 @@
 mod accumulate;
 mod target;
 
-pub use target::{estimate_normals, IcpTarget, DEFAULT_NORMAL_NEIGHBOURS};
+pub use target::{estimate_normals, IcpTarget, NearestPoint, DEFAULT_NORMAL_NEIGHBOURS};
 
 use accumulate::{Accumulator, PlaneAccumulator, PointAccumulator};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -382,7 +382,7 @@ pub fn correspondences(
     let max_sq = max_distance_m * max_distance_m;
     for (i, s) in source.iter().enumerate() {
         let p = target_t_source * s;
-        let (j, d2) = target.nearest(&p);
+        let NearestPoint { index: j, distance_sq_m2: d2 } = target.nearest(&p);
         if d2 <= max_sq {
             out.push(Correspondence { source: i as u32, target: j as u32, distance_m: d2.sqrt() });
         }
@@ -482,7 +482,7 @@ fn evaluate_serial<A: Accumulator>(
         } else {
             Some(target.nearest(&Point3::from(p)))
         };
-        let Some((j, d2)) = found else {
+        let Some(NearestPoint { index: j, distance_sq_m2: d2 }) = found else {
             continue;
         };
         if d2 <= ctx.max_distance_sq {

@@ -117,6 +117,15 @@ impl NearGrid {
     }
 }
 
+/// The nearest target point to a query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NearestPoint {
+    /// Index into [`IcpTarget::points`].
+    pub index: usize,
+    /// Squared distance to the query (m²), computed in `f64`.
+    pub distance_sq_m2: f64,
+}
+
 /// The observed (target) cloud of one instance in the camera frame, with unit normals and a
 /// kd-tree over the points. Immutable and `Sync`: build once, share across threads.
 #[derive(Debug, Clone)]
@@ -191,22 +200,22 @@ impl IcpTarget {
     /// The nearest target point to `p` if one may lie within the grid cell size (`None`
     /// means none does); requires [`Self::has_near_grid_for`].
     #[inline]
-    pub(super) fn nearest_if_near(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
+    pub(super) fn nearest_if_near(&self, p: &Point3<f64>) -> Option<NearestPoint> {
         match &self.near_grid {
             Some(g) if !g.may_be_near(&p.coords) => None,
             _ => Some(self.nearest(p)),
         }
     }
 
-    /// Nearest target point to `p`: its index and squared distance (m²), computed in `f64`.
+    /// The nearest target point to `p`.
     #[inline]
-    pub fn nearest(&self, p: &Point3<f64>) -> (usize, f64) {
+    pub fn nearest(&self, p: &Point3<f64>) -> NearestPoint {
         let query = [p.x as f32, p.y as f32, p.z as f32];
         let nn = self.tree.nearest_one::<SquaredEuclidean>(&query);
         let j = nn.item as usize;
         // The tree was built from `points`, so every item indexes it.
         let d2 = self.points.get(j).map_or(f64::INFINITY, |q| (p - q).norm_squared());
-        (j, d2)
+        NearestPoint { index: j, distance_sq_m2: d2 }
     }
 }
 

@@ -64,7 +64,7 @@ fn tree_nearest_matches_brute_force() {
             rng.random::<f64>() * 0.05 - 0.005,
             0.49 + rng.random::<f64>() * 0.03,
         );
-        let (_, d2) = target.nearest(&q);
+        let d2 = target.nearest(&q).distance_sq_m2;
         let best = pts.iter().map(|p| (p - q).norm_squared()).fold(f64::INFINITY, f64::min);
         // f32 tree coordinates: a tie may resolve to a point within ~1e-7 m of the best.
         assert!(d2.sqrt() - best.sqrt() < 1e-6, "tree {d2} brute {best}");
@@ -278,7 +278,7 @@ fn near_grid_never_rejects_a_point_within_the_limit() {
                 rejected += 1;
                 assert!(best > limit, "rejected a point {best} m from the target");
             }
-            Some((_, d2)) => assert!((d2.sqrt() - best).abs() < 1e-6),
+            Some(nn) => assert!((nn.distance_sq_m2.sqrt() - best).abs() < 1e-6),
         }
         near += usize::from(best <= limit);
     }
