@@ -8,6 +8,7 @@ pub mod mesh_io;
 pub mod model;
 pub mod models_info;
 pub mod pinhole;
+pub mod primitives;
 pub mod symmetry;
 
 pub use mesh::{MeshError, TriMesh};

@@ -253,7 +253,7 @@ pub fn sample_surface(mesh: &TriMesh, n: usize, seed: u64) -> SurfaceSamples {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::collections::HashMap;
+    use crate::geometry::primitives::{cuboid_between as cuboid, icosphere};
 
     fn brute_force_diameter(p: &[Point3<f64>]) -> f64 {
         let mut best = 0.0_f64;
@@ -263,94 +263,6 @@ mod tests {
             }
         }
         best
-    }
-
-    /// Axis-aligned box mesh [lo, hi] with outward triangles.
-    fn cuboid(lo: Point3<f64>, hi: Point3<f64>) -> TriMesh {
-        let v: Vec<Point3<f64>> = (0..8)
-            .map(|i| {
-                Point3::new(
-                    if i & 1 == 0 { lo.x } else { hi.x },
-                    if i & 2 == 0 { lo.y } else { hi.y },
-                    if i & 4 == 0 { lo.z } else { hi.z },
-                )
-            })
-            .collect();
-        let t = vec![
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ];
-        TriMesh::new(v, t).unwrap()
-    }
-
-    /// Icosphere of `radius` after `levels` subdivisions, outward triangles.
-    fn icosphere(radius: f64, levels: usize) -> TriMesh {
-        let g = (1.0 + 5f64.sqrt()) / 2.0;
-        let mut v: Vec<Vector3<f64>> = [
-            (-1., g, 0.),
-            (1., g, 0.),
-            (-1., -g, 0.),
-            (1., -g, 0.),
-            (0., -1., g),
-            (0., 1., g),
-            (0., -1., -g),
-            (0., 1., -g),
-            (g, 0., -1.),
-            (g, 0., 1.),
-            (-g, 0., -1.),
-            (-g, 0., 1.),
-        ]
-        .iter()
-        .map(|&(x, y, z)| Vector3::new(x, y, z).normalize())
-        .collect();
-        let mut t: Vec<[u32; 3]> = vec![
-            [0, 11, 5],
-            [0, 5, 1],
-            [0, 1, 7],
-            [0, 7, 10],
-            [0, 10, 11],
-            [1, 5, 9],
-            [5, 11, 4],
-            [11, 10, 2],
-            [10, 7, 6],
-            [7, 1, 8],
-            [3, 9, 4],
-            [3, 4, 2],
-            [3, 2, 6],
-            [3, 6, 8],
-            [3, 8, 9],
-            [4, 9, 5],
-            [2, 4, 11],
-            [6, 2, 10],
-            [8, 6, 7],
-            [9, 8, 1],
-        ];
-        for _ in 0..levels {
-            let mut mid: HashMap<(u32, u32), u32> = HashMap::new();
-            let mut next = Vec::with_capacity(t.len() * 4);
-            let mut m = |a: u32, b: u32, v: &mut Vec<Vector3<f64>>| {
-                *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                    v.push((v[a as usize] + v[b as usize]).normalize());
-                    (v.len() - 1) as u32
-                })
-            };
-            for &[a, b, c] in &t {
-                let (ab, bc, ca) = (m(a, b, &mut v), m(b, c, &mut v), m(c, a, &mut v));
-                next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-            }
-            t = next;
-        }
-        TriMesh::new(v.iter().map(|p| Point3::from(p * radius)).collect(), t).unwrap()
     }
 
     #[test]

@@ -1,7 +1,5 @@
-//! Independent reference geometry for the render tests: a minimal ascii-PLY reader, a
-//! brute-force Möller–Trumbore ray caster, agreement metrics, mesh builders and poses.
-
-use std::path::Path;
+//! Independent reference geometry for the render tests: a brute-force Möller–Trumbore ray
+//! caster, agreement metrics, the real CAD meshes and poses.
 
 use glint::geometry::{Intrinsics, TriMesh};
 use glint::render::{CropWindow, RenderOutput, NO_INSTANCE};
@@ -14,46 +12,16 @@ use crate::support::shared_models;
 /// Depth agreement required with analytic / ray-cast depth, metres (0.1 mm).
 pub const DEPTH_TOL_M: f64 = 1e-4;
 
-/// Minimal ascii PLY reader (BOP models: mm, `property list uchar int vertex_indices`, extra
-/// per-face properties ignored). Returns metres.
-pub fn read_ascii_ply_m(path: &Path) -> TriMesh {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let (mut nv, mut nf) = (0usize, 0usize);
-    for line in lines.by_ref() {
-        let t: Vec<&str> = line.split_whitespace().collect();
-        match t.as_slice() {
-            ["element", "vertex", n] => nv = n.parse().unwrap(),
-            ["element", "face", n] => nf = n.parse().unwrap(),
-            ["end_header"] => break,
-            _ => {}
-        }
-    }
-    let vertices = (0..nv)
-        .map(|_| {
-            let c: Vec<f64> = lines
-                .next()
-                .unwrap()
-                .split_whitespace()
-                .take(3)
-                .map(|s| s.parse::<f64>().unwrap() * 1e-3)
-                .collect();
-            Point3::new(c[0], c[1], c[2])
-        })
-        .collect();
-    let triangles = (0..nf)
-        .map(|_| {
-            let c: Vec<u32> =
-                lines.next().unwrap().split_whitespace().map(|s| s.parse().unwrap()).collect();
-            assert_eq!(c[0], 3, "{}: only triangles expected", path.display());
-            [c[1], c[2], c[3]]
-        })
-        .collect();
-    TriMesh::new(vertices, triangles).unwrap()
-}
-
+/// The five real CAD meshes of ../shared/models/public, metres.
 pub fn cad_meshes() -> Vec<TriMesh> {
-    (1..=5).map(|i| read_ascii_ply_m(&shared_models().join(format!("obj_{i:06}.ply")))).collect()
+    (1..=5)
+        .map(|i| {
+            glint::geometry::mesh_io::load_bop_model(
+                &shared_models().join(format!("obj_{i:06}.ply")),
+            )
+            .unwrap()
+        })
+        .collect()
 }
 
 /// Ray-cast reference: z-depth (0 = miss) and instance index per window pixel.
@@ -185,96 +153,4 @@ pub fn random_pose(rng: &mut ChaCha8Rng, z_range: std::ops::Range<f64>) -> Isome
     pose(axis, [rng.random_range(-0.08..0.08), rng.random_range(-0.05..0.05), z])
 }
 
-/// Axis-aligned box centred at the origin, outward triangles.
-pub fn cuboid(sx: f64, sy: f64, sz: f64) -> TriMesh {
-    let v = (0..8)
-        .map(|i| {
-            Point3::new(
-                if i & 1 == 0 { -sx / 2.0 } else { sx / 2.0 },
-                if i & 2 == 0 { -sy / 2.0 } else { sy / 2.0 },
-                if i & 4 == 0 { -sz / 2.0 } else { sz / 2.0 },
-            )
-        })
-        .collect();
-    let t = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    TriMesh::new(v, t).unwrap()
-}
-
-/// Icosphere of `radius` with `levels` subdivisions (20·4^levels faces), outward, with exact
-/// sphere normals as vertex normals.
-pub fn icosphere(radius: f64, levels: usize) -> TriMesh {
-    let g = (1.0 + 5f64.sqrt()) / 2.0;
-    let mut v: Vec<Vector3<f64>> = [
-        [-1.0, g, 0.0],
-        [1.0, g, 0.0],
-        [-1.0, -g, 0.0],
-        [1.0, -g, 0.0],
-        [0.0, -1.0, g],
-        [0.0, 1.0, g],
-        [0.0, -1.0, -g],
-        [0.0, 1.0, -g],
-        [g, 0.0, -1.0],
-        [g, 0.0, 1.0],
-        [-g, 0.0, -1.0],
-        [-g, 0.0, 1.0],
-    ]
-    .iter()
-    .map(|p| Vector3::from(*p).normalize())
-    .collect();
-    let mut f: Vec<[u32; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..levels {
-        let mut mid = std::collections::HashMap::new();
-        let mut next = Vec::with_capacity(f.len() * 4);
-        let mut midpoint = |a: u32, b: u32, v: &mut Vec<Vector3<f64>>| {
-            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                v.push(((v[a as usize] + v[b as usize]) / 2.0).normalize());
-                (v.len() - 1) as u32
-            })
-        };
-        for [a, b, c] in f {
-            let ab = midpoint(a, b, &mut v);
-            let bc = midpoint(b, c, &mut v);
-            let ca = midpoint(c, a, &mut v);
-            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        f = next;
-    }
-    let mut m = TriMesh::new(v.iter().map(|p| Point3::from(p * radius)).collect(), f).unwrap();
-    m.normals = Some(v);
-    assert!(m.signed_volume() > 0.0);
-    m
-}
+pub use glint::geometry::primitives::{cuboid, icosphere};
