@@ -1,1 +1,103 @@
-//! Simulated totes (placeholder, being written).
+//! Simulated totes (DESIGN.md §4): the embedded testbed for every accuracy number.
+//!
+//! A scene is built in stages, each a plain function of seeded inputs so the integrator can
+//! wire them to the renderer (`render`) and the part library (`parts`):
+//! 1. [`drop`]: physics drop of 8–12 instances of one part into a tote (rapier3d, VHACD convex
+//!    decomposition) until at rest → `world_t_obj` poses and the tote geometry;
+//!    [`drop::settle_after_pick`] removes one instance and lets the rest re-settle.
+//! 2. [`camera`]: a jittered top-down camera 0.5–0.9 m above the tote with D415 colour
+//!    intrinsics at 1280×720.
+//! 3. [`depth_model`]: from the ideal rendered depth, normals and instance ids, the dense *HC*
+//!    depth and the D415-like *LC* depth (specular / grazing holes, stereo shadows, z² axial
+//!    noise, flying pixels, clustered dropouts), all parameters in [`depth_model::LcDepthParams`].
+//! 4. [`shading`]: metal RGB (GGX + Schlick Fresnel, randomized roughness, point lights and a
+//!    hemisphere environment, saturation, sensor noise, blur).
+//! 5. [`segmentation`]: a ground-truth instance map degraded like a trained segmenter's output.
+//!
+//! Per-pixel buffers are row-major, `width × height`, index `v * width + u`. Instance ids index
+//! the per-instance arrays; [`NO_INSTANCE`] marks tote, floor and background pixels.
+
+pub mod camera;
+pub mod depth_model;
+pub mod drop;
+mod noise;
+pub mod segmentation;
+pub mod shading;
+#[cfg(test)]
+mod test_scene;
+
+/// Instance id of pixels that belong to no part (tote walls, floor, background).
+pub const NO_INSTANCE: u32 = u32::MAX;
+
+/// Errors shared by the per-pixel stages: buffers that do not match the image size.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BufferError {
+    /// A per-pixel buffer has the wrong length.
+    #[error("buffer `{name}` has {len} entries, expected {expected} ({width}×{height})")]
+    Length {
+        /// Buffer name.
+        name: &'static str,
+        /// Its length.
+        len: usize,
+        /// `width * height`.
+        expected: usize,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+    },
+    /// The image has zero area or is absurdly large.
+    #[error("image size {width}×{height} is empty or exceeds {max_pixels} pixels")]
+    Size {
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+        /// Largest accepted pixel count.
+        max_pixels: usize,
+    },
+    /// An instance id is neither [`NO_INSTANCE`] nor below the number of instances.
+    #[error("pixel {pixel} has instance id {id}, but only {instance_count} instances are given")]
+    InstanceId {
+        /// Pixel index.
+        pixel: usize,
+        /// The id found.
+        id: u32,
+        /// Per-instance array length.
+        instance_count: usize,
+    },
+}
+
+/// Largest image (pixels) the per-pixel stages accept: 16 Mpx, well above 1280×720.
+pub const MAX_PIXELS: usize = 1 << 24;
+
+/// Checks an image size and returns its pixel count.
+pub(crate) fn pixel_count(width: u32, height: u32) -> Result<usize, BufferError> {
+    let n = width as usize * height as usize;
+    if n == 0 || n > MAX_PIXELS {
+        return Err(BufferError::Size { width, height, max_pixels: MAX_PIXELS });
+    }
+    Ok(n)
+}
+
+/// Checks that a per-pixel buffer has `width * height` entries.
+pub(crate) fn check_len<T>(
+    name: &'static str,
+    buf: &[T],
+    width: u32,
+    height: u32,
+) -> Result<(), BufferError> {
+    let expected = pixel_count(width, height)?;
+    if buf.len() != expected {
+        return Err(BufferError::Length { name, len: buf.len(), expected, width, height });
+    }
+    Ok(())
+}
+
+/// Checks that every instance id is [`NO_INSTANCE`] or indexes an array of `instance_count`.
+pub(crate) fn check_ids(ids: &[u32], instance_count: usize) -> Result<(), BufferError> {
+    match ids.iter().position(|&id| id != NO_INSTANCE && id as usize >= instance_count) {
+        Some(pixel) => Err(BufferError::InstanceId { pixel, id: ids[pixel], instance_count }),
+        None => Ok(()),
+    }
+}

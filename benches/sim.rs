@@ -1,0 +1,48 @@
+//! Benchmarks of the simulated tote: convex decomposition of a part and a drop of 10
+//! instances. No external anchor exists for the physics (no Python physics engine in the
+//! reference environment), so these are absolute times.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use glint::geometry::mesh::TriMesh;
+use glint::sim::drop::{drop_instances, DecompositionParams, DropParams, PartModel};
+use nalgebra::Point3;
+
+/// A closed hexagonal prism along z (radius 12 mm, length 70 mm).
+fn hex_prism() -> Option<TriMesh> {
+    let (r, hl) = (0.012, 0.035);
+    let ring = |z: f64| {
+        (0..6).map(move |i| {
+            let a = std::f64::consts::TAU * f64::from(i) / 6.0;
+            Point3::new(r * a.cos(), r * a.sin(), z)
+        })
+    };
+    let vertices: Vec<Point3<f64>> = ring(-hl).chain(ring(hl)).collect();
+    let mut triangles = Vec::new();
+    for i in 0..6u32 {
+        let j = (i + 1) % 6;
+        triangles.push([i, j, 6 + j]);
+        triangles.push([i, 6 + j, 6 + i]);
+    }
+    for i in 1..5u32 {
+        triangles.push([6, 6 + i, 6 + i + 1]);
+        triangles.push([0, i + 1, i]);
+    }
+    TriMesh::new(vertices, triangles).ok()
+}
+
+fn bench_drop(c: &mut Criterion) {
+    let Some(mesh) = hex_prism() else { return };
+    let dp = DecompositionParams::default();
+    c.bench_function("sim/part_model_hex_prism", |b| b.iter(|| PartModel::new(&mesh, &dp)));
+    let Ok(part) = PartModel::new(&mesh, &dp) else { return };
+    let params = DropParams { instance_count_min: 10, instance_count_max: 10, ..Default::default() };
+    let mut group = c.benchmark_group("sim");
+    group.sample_size(10);
+    group.bench_function("drop_10_hex_prisms", |b| {
+        b.iter(|| drop_instances(&part, &params, 42).map(|s| s.scene().report.steps))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_drop);
+criterion_main!(benches);

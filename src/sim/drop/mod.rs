@@ -1,0 +1,707 @@
+//! Physics drop of one part type into a tote (DESIGN.md §4 "Tote and drop").
+//!
+//! Engine: rapier3d 0.36 (f32, single-threaded, hence deterministic for a seed). Its math types
+//! are glam's; they are converted to nalgebra `f64` at this module's boundary only.
+//!
+//! World frame: z up, origin at the centre of the tote's inner floor (floor top at z = 0),
+//! tote inner size along x × y. The part's collision shape is a compound of convex hulls from
+//! VHACD (`SharedShape::convex_decomposition_with_params`), computed once per part by
+//! [`PartModel::new`] and shared (`Arc`) by every instance. VHACD at resolution 32 costs tens
+//! of milliseconds for a small mesh and up to ~1 s for a 10k-triangle CAD part; the exact
+//! convex hulls of the clusters enclose the mesh, so hull contacts are conservative.
+//!
+//! After the bodies come to rest the scene is verified against the *actual* meshes
+//! ([`check`]): every vertex inside the tote, and no surface sample of one instance
+//! deeper than [`DropParams::max_penetration_m`] inside another (oriented parry trimesh inside
+//! test). A failed check (or no rest within [`DropParams::max_steps`]) re-drops with the next
+//! poses of the same seeded stream, up to [`DropParams::max_attempts`].
+
+pub mod check;
+mod tote;
+
+pub use tote::{Tote, ToteBox, ToteParams};
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::dynamics::{IntegrationParameters, RigidBodyBuilder, RigidBodyHandle};
+use rapier3d::geometry::{ColliderBuilder, SharedShape};
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::parry::shape::{TriMesh as ParryTriMesh, TriMeshFlags};
+use rapier3d::parry::transformation::vhacd::VHACDParameters;
+use rapier3d::pipeline::PhysicsWorld;
+
+use crate::geometry::mesh::{MeshError, TriMesh};
+
+/// Errors of the physics drop.
+#[derive(Debug, thiserror::Error)]
+pub enum DropError {
+    /// The part mesh is invalid.
+    #[error("part mesh is invalid: {0}")]
+    Mesh(#[from] MeshError),
+    /// The part mesh is not closed and consistently oriented (needed for inside tests).
+    #[error("part mesh is not watertight ({boundary_edges} boundary, {non_manifold_edges} non-manifold, {misoriented_edges} misoriented edges)")]
+    NotWatertight {
+        /// Boundary edges.
+        boundary_edges: usize,
+        /// Non-manifold edges.
+        non_manifold_edges: usize,
+        /// Misoriented edges.
+        misoriented_edges: usize,
+    },
+    /// parry rejected the mesh.
+    #[error("collision mesh construction failed: {0}")]
+    CollisionMesh(String),
+    /// VHACD produced no convex part.
+    #[error("convex decomposition of the part produced no hull")]
+    EmptyDecomposition,
+    /// A parameter is out of its valid range.
+    #[error("drop parameter `{field}` = {value} is invalid: {reason}")]
+    Param {
+        /// Field name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is expected.
+        reason: &'static str,
+    },
+    /// No attempt produced a valid resting scene.
+    #[error("no valid resting scene after {attempts} drops (last: {last_failure})")]
+    NoValidScene {
+        /// Attempts made.
+        attempts: usize,
+        /// Why the last attempt was rejected.
+        last_failure: String,
+    },
+    /// `settle_after_pick` was given an index past the instance list.
+    #[error("cannot pick instance {index}: only {count} instances remain")]
+    PickIndex {
+        /// Requested index.
+        index: usize,
+        /// Remaining instances.
+        count: usize,
+    },
+}
+
+/// VHACD settings for the part's collision shape (coarse: the drop needs plausibility, not
+/// tight fits; the resting check uses the real mesh).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecompositionParams {
+    /// Voxel resolution of VHACD (parry default 64; 32 is ~8× cheaper).
+    pub resolution: u32,
+    /// Maximum concavity, relative to the mesh size (parry default 0.01).
+    pub concavity: f32,
+    /// Upper bound on the number of convex hulls.
+    pub max_convex_hulls: u32,
+    /// Number of surface samples per part for the mesh interpenetration check.
+    pub penetration_samples: usize,
+}
+
+impl Default for DecompositionParams {
+    fn default() -> Self {
+        Self { resolution: 32, concavity: 0.02, max_convex_hulls: 16, penetration_samples: 1500 }
+    }
+}
+
+/// One part type, ready to drop: its mesh, VHACD compound and inside-test mesh. Build once per
+/// part and reuse for every instance and every scene.
+#[derive(Clone)]
+pub struct PartModel {
+    mesh: TriMesh,
+    shape: SharedShape,
+    hull_count: usize,
+    inside_mesh: ParryTriMesh,
+    surface_samples: Vec<Vector>,
+    bounding_radius_m: f64,
+}
+
+impl std::fmt::Debug for PartModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PartModel")
+            .field("triangles", &self.mesh.triangles.len())
+            .field("hull_count", &self.hull_count)
+            .field("bounding_radius_m", &self.bounding_radius_m)
+            .finish()
+    }
+}
+
+impl PartModel {
+    /// Decomposes a watertight part mesh (metres, model frame) into convex hulls and prepares
+    /// the interpenetration check. Deterministic.
+    ///
+    /// # Errors
+    /// An invalid or open mesh, or a decomposition with no hull.
+    pub fn new(mesh: &TriMesh, params: &DecompositionParams) -> Result<Self, DropError> {
+        mesh.validate()?;
+        let topo = mesh.topology();
+        if !topo.is_watertight() {
+            return Err(DropError::NotWatertight {
+                boundary_edges: topo.boundary_edges,
+                non_manifold_edges: topo.non_manifold_edges,
+                misoriented_edges: topo.misoriented_edges,
+            });
+        }
+        if params.resolution < 8 || params.resolution > 256 {
+            return Err(DropError::Param {
+                field: "resolution",
+                value: f64::from(params.resolution),
+                reason: "expected 8..=256",
+            });
+        }
+        let vertices: Vec<Vector> = mesh
+            .vertices
+            .iter()
+            .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+            .collect();
+        let vhacd = VHACDParameters {
+            resolution: params.resolution,
+            concavity: params.concavity,
+            max_convex_hulls: params.max_convex_hulls.max(1),
+            ..VHACDParameters::default()
+        };
+        let shape =
+            SharedShape::convex_decomposition_with_params(&vertices, &mesh.triangles, &vhacd);
+        let hull_count = shape.as_compound().map_or(0, |c| c.shapes().len());
+        if hull_count == 0 {
+            return Err(DropError::EmptyDecomposition);
+        }
+        let inside_mesh = ParryTriMesh::with_flags(
+            vertices.clone(),
+            mesh.triangles.clone(),
+            TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
+        )
+        .map_err(|e| DropError::CollisionMesh(format!("{e:?}")))?;
+        let surface_samples = check::surface_samples(mesh, params.penetration_samples);
+        let bounding_radius_m =
+            mesh.vertices.iter().map(|p| p.coords.norm()).fold(0.0_f64, f64::max);
+        Ok(Self {
+            mesh: mesh.clone(),
+            shape,
+            hull_count,
+            inside_mesh,
+            surface_samples,
+            bounding_radius_m,
+        })
+    }
+
+    /// Number of convex hulls in the collision compound.
+    pub fn hull_count(&self) -> usize {
+        self.hull_count
+    }
+
+    /// Largest distance of a vertex from the model origin, metres.
+    pub fn bounding_radius_m(&self) -> f64 {
+        self.bounding_radius_m
+    }
+
+    /// The part mesh (model frame, metres).
+    pub fn mesh(&self) -> &TriMesh {
+        &self.mesh
+    }
+}
+
+/// Parameters of a drop. Defaults: a 0.40 × 0.30 m tote, 8–12 instances, 240 Hz steps, rest
+/// after 30 consecutive quiet steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DropParams {
+    /// Tote geometry.
+    pub tote: ToteParams,
+    /// Fewest instances (inclusive).
+    pub instance_count_min: usize,
+    /// Most instances (inclusive).
+    pub instance_count_max: usize,
+    /// Gap above the wall top where the lowest instance's bounding sphere starts, metres.
+    pub drop_clearance_m: f64,
+    /// Spacing added between bounding spheres of the initial poses, metres.
+    pub spawn_gap_m: f64,
+    /// Largest initial speed (random direction), m/s: breaks symmetric stacks.
+    pub initial_speed_max_m_s: f64,
+    /// Physics time step, seconds.
+    pub timestep_s: f64,
+    /// Step cap per settling run.
+    pub max_steps: usize,
+    /// Rest: every linear speed below this, m/s.
+    pub rest_linear_velocity_m_s: f64,
+    /// Rest: every angular speed below this, rad/s.
+    pub rest_angular_velocity_rad_s: f64,
+    /// Rest: that many consecutive quiet steps.
+    pub rest_consecutive_steps: usize,
+    /// Largest accepted interpenetration between actual meshes (and with the tote), metres.
+    pub max_penetration_m: f64,
+    /// Drops tried before giving up.
+    pub max_attempts: usize,
+    /// Coulomb friction coefficient (metal on plastic ≈ 0.3–0.5).
+    pub friction: f64,
+    /// Restitution (metal parts on a plastic tote bounce little).
+    pub restitution: f64,
+    /// Part density, kg/m³ (steel 7850; only ratios matter for a single part type).
+    pub density_kg_m3: f64,
+    /// Linear damping, 1/s (air drag and rolling resistance; speeds up settling).
+    pub linear_damping: f64,
+    /// Angular damping, 1/s.
+    pub angular_damping: f64,
+    /// rapier's length unit, metres: its tolerances (allowed penetration 0.5 % of this) scale
+    /// with it, so it is set to the part scale rather than the 1 m default.
+    pub length_unit_m: f64,
+}
+
+impl Default for DropParams {
+    fn default() -> Self {
+        Self {
+            tote: ToteParams::default(),
+            instance_count_min: 8,
+            instance_count_max: 12,
+            drop_clearance_m: 0.01,
+            spawn_gap_m: 0.005,
+            initial_speed_max_m_s: 0.2,
+            timestep_s: 1.0 / 240.0,
+            max_steps: 2400,
+            rest_linear_velocity_m_s: 0.005,
+            rest_angular_velocity_rad_s: 0.05,
+            rest_consecutive_steps: 30,
+            max_penetration_m: 0.001,
+            max_attempts: 4,
+            friction: 0.4,
+            restitution: 0.1,
+            density_kg_m3: 7850.0,
+            linear_damping: 0.2,
+            angular_damping: 0.5,
+            length_unit_m: 0.05,
+        }
+    }
+}
+
+impl DropParams {
+    fn validate(&self) -> Result<(), DropError> {
+        let positive = [
+            ("timestep_s", self.timestep_s),
+            ("max_penetration_m", self.max_penetration_m),
+            ("density_kg_m3", self.density_kg_m3),
+            ("length_unit_m", self.length_unit_m),
+            ("rest_linear_velocity_m_s", self.rest_linear_velocity_m_s),
+            ("rest_angular_velocity_rad_s", self.rest_angular_velocity_rad_s),
+        ];
+        for (field, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(DropError::Param { field, value, reason: "expected a positive value" });
+            }
+        }
+        if self.instance_count_min == 0 || self.instance_count_min > self.instance_count_max {
+            return Err(DropError::Param {
+                field: "instance_count_min",
+                value: self.instance_count_min as f64,
+                reason: "expected 1 <= min <= max",
+            });
+        }
+        if self.instance_count_max > MAX_INSTANCES {
+            return Err(DropError::Param {
+                field: "instance_count_max",
+                value: self.instance_count_max as f64,
+                reason: "expected at most MAX_INSTANCES (64)",
+            });
+        }
+        if self.max_attempts == 0 {
+            return Err(DropError::Param {
+                field: "max_attempts",
+                value: 0.0,
+                reason: "expected at least 1",
+            });
+        }
+        self.tote.validate()
+    }
+}
+
+/// Most instances one drop accepts.
+pub const MAX_INSTANCES: usize = 64;
+
+/// Diagnostics of one settling run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SettleReport {
+    /// Physics steps of the accepted run.
+    pub steps: usize,
+    /// Whether the rest criterion was met (always true for a returned drop).
+    pub at_rest: bool,
+    /// Drops tried (1 = first was accepted; 0 for a re-settle after a pick).
+    pub attempts: usize,
+    /// Deepest sampled surface point of one actual mesh inside another, metres.
+    pub max_mesh_penetration_m: f64,
+    /// Deepest mesh vertex outside the tote's inner box (below the floor or through a wall),
+    /// metres; 0 if none.
+    pub max_tote_violation_m: f64,
+    /// Deepest rapier contact between hull compounds (≥ 0), metres.
+    pub max_contact_penetration_m: f64,
+}
+
+/// A settled scene: poses of the instances and the tote they lie in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DropScene {
+    /// Pose of each instance, world frame (z up, tote inner floor at z = 0).
+    pub world_t_obj: Vec<Isometry3<f64>>,
+    /// The tote.
+    pub tote: Tote,
+    /// Diagnostics of the last settling run.
+    pub report: SettleReport,
+}
+
+/// A live simulation: the settled scene plus the physics world, for [`settle_after_pick`].
+pub struct DropState {
+    scene: DropScene,
+    world: PhysicsWorld,
+    handles: Vec<RigidBodyHandle>,
+    part: PartModel,
+    params: DropParams,
+}
+
+impl std::fmt::Debug for DropState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DropState").field("scene", &self.scene).finish()
+    }
+}
+
+impl DropState {
+    /// The current settled scene.
+    pub fn scene(&self) -> &DropScene {
+        &self.scene
+    }
+
+    /// Consumes the state, keeping the scene.
+    pub fn into_scene(self) -> DropScene {
+        self.scene
+    }
+}
+
+/// Drops a seeded number of instances of `part` into the tote from seeded random poses and
+/// simulates until at rest; verifies containment and interpenetration on the actual meshes and
+/// re-drops on failure. Same seed and inputs → bitwise identical poses.
+///
+/// # Errors
+/// Invalid parameters, or no valid scene after `max_attempts` drops.
+pub fn drop_instances(
+    part: &PartModel,
+    params: &DropParams,
+    seed: u64,
+) -> Result<DropState, DropError> {
+    params.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let count = rng.random_range(params.instance_count_min..=params.instance_count_max);
+    let tote = Tote::new(&params.tote);
+    let mut last_failure = String::new();
+    for attempt in 1..=params.max_attempts {
+        let spawn = spawn_poses(part, params, count, &mut rng);
+        let (mut world, handles) = build_world(part, params, &tote, &spawn);
+        let steps = run_until_rest(&mut world, &handles, params);
+        let poses = read_poses(&world, &handles);
+        let mut report = check::verify(part, &tote, &poses);
+        report.max_contact_penetration_m = check::max_contact_depth(&world);
+        report.steps = steps.unwrap_or(params.max_steps);
+        report.at_rest = steps.is_some();
+        report.attempts = attempt;
+        match failure(&report, params) {
+            None => {
+                let scene = DropScene { world_t_obj: poses, tote, report };
+                return Ok(DropState {
+                    scene,
+                    world,
+                    handles,
+                    part: part.clone(),
+                    params: params.clone(),
+                });
+            }
+            Some(why) => last_failure = why,
+        }
+    }
+    Err(DropError::NoValidScene { attempts: params.max_attempts, last_failure })
+}
+
+/// Removes instance `removed_index` (an index into the current `world_t_obj`; later instances
+/// shift down by one) and lets the others re-settle. The returned report tells whether they
+/// came to rest and how deep the meshes interpenetrate; the state's scene is updated.
+///
+/// # Errors
+/// `removed_index` out of range.
+pub fn settle_after_pick(
+    state: &mut DropState,
+    removed_index: usize,
+) -> Result<SettleReport, DropError> {
+    let count = state.handles.len();
+    if removed_index >= count {
+        return Err(DropError::PickIndex { index: removed_index, count });
+    }
+    let handle = state.handles.remove(removed_index);
+    state.world.remove_body(handle);
+    state.world.wake_up_all(true);
+    let steps = run_until_rest(&mut state.world, &state.handles, &state.params);
+    let poses = read_poses(&state.world, &state.handles);
+    let mut report =
+        check::verify(&state.part, &state.scene.tote, &poses);
+    report.max_contact_penetration_m = check::max_contact_depth(&state.world);
+    report.steps = steps.unwrap_or(state.params.max_steps);
+    report.at_rest = steps.is_some();
+    report.attempts = 0;
+    state.scene.world_t_obj = poses;
+    state.scene.report = report.clone();
+    Ok(report)
+}
+
+/// Why a settled run is rejected, if it is.
+fn failure(report: &SettleReport, params: &DropParams) -> Option<String> {
+    if !report.at_rest {
+        return Some(format!("not at rest after {} steps", params.max_steps));
+    }
+    if report.max_tote_violation_m > params.max_penetration_m {
+        return Some(format!(
+            "an instance is {:.4} m outside the tote",
+            report.max_tote_violation_m
+        ));
+    }
+    if report.max_mesh_penetration_m > params.max_penetration_m {
+        return Some(format!(
+            "meshes interpenetrate by {:.4} m",
+            report.max_mesh_penetration_m
+        ));
+    }
+    None
+}
+
+/// Uniformly random rotation (Shoemake's method).
+fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    UnitQuaternion::new_normalize(Quaternion::new(
+        b * (tau * u3).cos(),
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+    ))
+}
+
+/// Largest number of random xy positions tried per height level.
+const SPAWN_TRIES_PER_LEVEL: usize = 40;
+
+/// Spawn poses and initial velocities: random orientations, bounding spheres that do not
+/// overlap, stacked upwards above the tote in layers.
+struct Spawn {
+    world_t_obj: Isometry3<f64>,
+    linvel_m_s: Vector3<f64>,
+}
+
+fn spawn_poses(
+    part: &PartModel,
+    params: &DropParams,
+    count: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Spawn> {
+    let r = part.bounding_radius_m;
+    let hx = (0.5 * params.tote.inner_size_x_m - r).max(0.0);
+    let hy = (0.5 * params.tote.inner_size_y_m - r).max(0.0);
+    let mut z = params.tote.wall_height_m + params.drop_clearance_m + r;
+    let min_dist = 2.0 * r + params.spawn_gap_m;
+    let mut centres: Vec<Vector3<f64>> = Vec::with_capacity(count);
+    let mut out = Vec::with_capacity(count);
+    while out.len() < count {
+        let mut placed = false;
+        for _ in 0..SPAWN_TRIES_PER_LEVEL {
+            let c = Vector3::new(rng.random_range(-hx..=hx), rng.random_range(-hy..=hy), z);
+            if centres.iter().all(|o| (o - c).norm() >= min_dist) {
+                centres.push(c);
+                let rotation = random_rotation(rng);
+                let dir = Vector3::new(
+                    rng.random_range(-1.0..=1.0),
+                    rng.random_range(-1.0..=1.0),
+                    rng.random_range(-1.0..=1.0),
+                );
+                let speed = params.initial_speed_max_m_s * rng.random::<f64>();
+                let linvel_m_s = dir.try_normalize(1e-9).unwrap_or_else(Vector3::z) * speed;
+                out.push(Spawn {
+                    world_t_obj: Isometry3::from_parts(Translation3::from(c), rotation),
+                    linvel_m_s,
+                });
+                placed = true;
+                break;
+            }
+        }
+        if !placed {
+            z += min_dist;
+        }
+    }
+    out
+}
+
+fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let q = iso.rotation.quaternion();
+    let t = iso.translation.vector;
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+fn from_pose(pose: &Pose) -> Isometry3<f64> {
+    let t = pose.translation;
+    let q = pose.rotation;
+    Isometry3::from_parts(
+        Translation3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
+        UnitQuaternion::new_normalize(Quaternion::new(
+            f64::from(q.w),
+            f64::from(q.x),
+            f64::from(q.y),
+            f64::from(q.z),
+        )),
+    )
+}
+
+fn build_world(
+    part: &PartModel,
+    params: &DropParams,
+    tote: &Tote,
+    spawn: &[Spawn],
+) -> (PhysicsWorld, Vec<RigidBodyHandle>) {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.integration_parameters = IntegrationParameters {
+        dt: params.timestep_s as f32,
+        length_unit: params.length_unit_m as f32,
+        ..IntegrationParameters::default()
+    };
+    for b in &tote.boxes {
+        let h = b.half_extents_m;
+        let collider = ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
+            .position(to_pose(&b.world_t_box))
+            .friction(params.friction as f32)
+            .restitution(params.restitution as f32);
+        world.insert_collider(collider, None);
+    }
+    let mut handles = Vec::with_capacity(spawn.len());
+    for s in spawn {
+        let v = s.linvel_m_s;
+        let body = RigidBodyBuilder::dynamic()
+            .pose(to_pose(&s.world_t_obj))
+            .linvel(Vector::new(v.x as f32, v.y as f32, v.z as f32))
+            .linear_damping(params.linear_damping as f32)
+            .angular_damping(params.angular_damping as f32)
+            .ccd_enabled(true);
+        let handle = world.insert_body(body);
+        let collider = ColliderBuilder::new(part.shape.clone())
+            .density(params.density_kg_m3 as f32)
+            .friction(params.friction as f32)
+            .restitution(params.restitution as f32);
+        world.insert_collider(collider, Some(handle));
+        handles.push(handle);
+    }
+    (world, handles)
+}
+
+/// Steps until every body is asleep or quiet for `rest_consecutive_steps` steps; the step count
+/// on success, `None` at the cap.
+fn run_until_rest(
+    world: &mut PhysicsWorld,
+    handles: &[RigidBodyHandle],
+    params: &DropParams,
+) -> Option<usize> {
+    let lin = params.rest_linear_velocity_m_s as f32;
+    let ang = params.rest_angular_velocity_rad_s as f32;
+    let mut quiet = 0usize;
+    for step in 1..=params.max_steps {
+        world.step();
+        let all_quiet = handles.iter().all(|&h| {
+            world.bodies.get(h).is_none_or(|b| {
+                b.is_sleeping() || (b.linvel().length() < lin && b.angvel().length() < ang)
+            })
+        });
+        quiet = if all_quiet { quiet + 1 } else { 0 };
+        if quiet >= params.rest_consecutive_steps {
+            return Some(step);
+        }
+    }
+    None
+}
+
+fn read_poses(world: &PhysicsWorld, handles: &[RigidBodyHandle]) -> Vec<Isometry3<f64>> {
+    handles
+        .iter()
+        .filter_map(|&h| world.bodies.get(h).map(|b| from_pose(b.position())))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point3;
+
+    /// A closed box mesh, half extents (a, b, c).
+    pub(crate) fn box_mesh(a: f64, b: f64, c: f64) -> TriMesh {
+        let v: Vec<Point3<f64>> = (0..8)
+            .map(|i| {
+                Point3::new(
+                    if i & 1 == 0 { -a } else { a },
+                    if i & 2 == 0 { -b } else { b },
+                    if i & 4 == 0 { -c } else { c },
+                )
+            })
+            .collect();
+        let t = vec![
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ];
+        TriMesh::new(v, t).unwrap()
+    }
+
+    #[test]
+    fn box_mesh_is_closed_and_outward() {
+        let m = box_mesh(0.02, 0.01, 0.005);
+        assert!(m.topology().is_watertight());
+        assert!(m.signed_volume() > 0.0);
+    }
+
+    #[test]
+    fn pose_conversion_round_trips() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let iso = Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.3), random_rotation(&mut rng));
+        let back = from_pose(&to_pose(&iso));
+        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
+        assert!(back.rotation.angle_to(&iso.rotation) < 1e-5);
+    }
+
+    #[test]
+    fn part_model_rejects_open_mesh() {
+        let mut m = box_mesh(0.02, 0.01, 0.005);
+        m.triangles.pop();
+        assert!(matches!(
+            PartModel::new(&m, &DecompositionParams::default()),
+            Err(DropError::NotWatertight { .. })
+        ));
+    }
+
+    #[test]
+    fn drop_boxes_settles_and_picks() {
+        let part = PartModel::new(&box_mesh(0.03, 0.015, 0.01), &DecompositionParams::default())
+            .unwrap();
+        assert!(part.hull_count() >= 1);
+        let params = DropParams { instance_count_min: 6, instance_count_max: 6, ..Default::default() };
+        let mut state = drop_instances(&part, &params, 11).unwrap();
+        let scene = state.scene().clone();
+        assert_eq!(scene.world_t_obj.len(), 6);
+        assert!(scene.report.at_rest);
+        assert!(scene.report.max_mesh_penetration_m <= 1e-3);
+        // Resting on the floor or on another box: the centre is low.
+        assert!(scene.world_t_obj.iter().all(|p| p.translation.z < 0.1));
+        let report = settle_after_pick(&mut state, 2).unwrap();
+        assert_eq!(state.scene().world_t_obj.len(), 5);
+        assert!(report.at_rest);
+        assert!(report.max_mesh_penetration_m <= 1e-3);
+        assert!(matches!(settle_after_pick(&mut state, 9), Err(DropError::PickIndex { .. })));
+        let bad = DropParams { instance_count_min: 3, instance_count_max: 2, ..Default::default() };
+        assert!(matches!(drop_instances(&part, &bad, 0), Err(DropError::Param { .. })));
+    }
+}
