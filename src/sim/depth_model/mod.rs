@@ -12,7 +12,8 @@
 //!    pixels wide.
 //! 2. **Specular and grazing holes** with probability
 //!    p = 1 − (1 − p_spec)(1 − p_base)(1 − p_graze):
-//!    * p_spec (metal only) = `specular_hole_prob` · exp(−θ_h²/(2w²)), θ_h the angle between
+//!    * p_spec (metal only) = `specular_hole_prob` · (1 − roughness)² · exp(−θ_h²/(2w²)),
+//!      θ_h the angle between
 //!      the normal and the half-vector of (projector = camera centre, main light) and the view
 //!      direction (maximum over both sources), w = `specular_lobe_rad` +
 //!      `specular_lobe_per_roughness_rad` · roughness: near-mirror reflections of the projector
@@ -277,7 +278,7 @@ impl Default for LcDepthParams {
             specular_hole_prob: 0.95,
             specular_lobe_rad: 0.15,
             specular_lobe_per_roughness_rad: 0.6,
-            metal_base_hole_prob: 0.35,
+            metal_base_hole_prob: 0.3,
             grazing_hole_prob: 0.9,
             grazing_start_deg: 65.0,
             grazing_full_deg: 85.0,
@@ -407,7 +408,10 @@ fn hole_probability(
     let half_light = normalize([light[0] + view[0], light[1] + view[1], light[2] + view[2]]);
     // The projector sits at the camera: its half-vector is the view direction itself.
     let theta_h = cos_v.clamp(-1.0, 1.0).acos().min(dot(n, half_light).clamp(-1.0, 1.0).acos());
-    let p_spec = params.specular_hole_prob * (-(theta_h * theta_h) / (2.0 * lobe * lobe)).exp();
+    // A rougher surface spreads the highlight (wider lobe) and lowers its peak (GGX peak
+    // ∝ 1/α²), so fewer pixels saturate.
+    let peak = params.specular_hole_prob * (1.0 - roughness) * (1.0 - roughness);
+    let p_spec = peak * (-(theta_h * theta_h) / (2.0 * lobe * lobe)).exp();
     let p_base = params.metal_base_hole_prob * (1.0 - roughness);
     1.0 - (1.0 - p_spec) * (1.0 - p_base) * (1.0 - p_graze)
 }

@@ -77,8 +77,9 @@ impl ZipAdd for [f64; 3] {
 fn chrome_under_a_lamp_saturates_and_tote_does_not() {
     let s = test_scene::standard();
     let chrome = random_materials(MetalKind::Chrome, 4, 1);
-    // A lamp right beside the camera: the facing plate (instance 0) mirrors it.
-    let lights = [lamp([-0.05, -0.03, -0.05]), lamp([0.4, 0.3, -0.3])];
+    // A lamp whose mirror image in the facing plate (instance 0, z = 0.66 m, centre
+    // (−0.08, −0.05)) lies on the camera ray through the plate centre.
+    let lights = [lamp([-0.172, -0.1075, -0.1]), lamp([0.4, 0.3, -0.3])];
     let img = shade_with_lights(&inputs(&s, &chrome), &ShadingParams::default(), &lights, 3)
         .unwrap();
     assert_eq!(img.rgb.len(), 3 * (s.width * s.height) as usize);
