@@ -35,7 +35,8 @@ fn bench_drop(c: &mut Criterion) {
     let dp = DecompositionParams::default();
     c.bench_function("sim/part_model_hex_prism", |b| b.iter(|| PartModel::new(&mesh, &dp)));
     let Ok(part) = PartModel::new(&mesh, &dp) else { return };
-    let params = DropParams { instance_count_min: 10, instance_count_max: 10, ..Default::default() };
+    let params =
+        DropParams { instance_count_min: 10, instance_count_max: 10, ..Default::default() };
     let mut group = c.benchmark_group("sim");
     group.sample_size(10);
     group.bench_function("drop_10_hex_prisms", |b| {

@@ -32,7 +32,7 @@ fn hex_prism(r: f64, hl: f64) -> TriMesh {
         triangles.push([6, 6 + i, 6 + i + 1]);
         triangles.push([0, i + 1, i]);
     }
-    TriMesh::new(vertices, triangles).unwrap()
+    TriMesh { vertices, triangles, normals: None, colors: None }
 }
 
 /// Outward face planes (unit normal, offset) of a convex mesh, model frame.
@@ -84,11 +84,12 @@ fn deepest_overlap(mesh: &TriMesh, poses: &[Isometry3<f64>]) -> f64 {
     deepest
 }
 
-fn ten_prisms() -> (TriMesh, PartModel, DropParams) {
+fn ten_prisms() -> Result<(TriMesh, PartModel, DropParams), glint::sim::drop::DropError> {
     let mesh = hex_prism(PRISM_RADIUS_M, PRISM_HALF_LENGTH_M);
-    let part = PartModel::new(&mesh, &DecompositionParams::default()).unwrap();
-    let params = DropParams { instance_count_min: 10, instance_count_max: 10, ..Default::default() };
-    (mesh, part, params)
+    let part = PartModel::new(&mesh, &DecompositionParams::default())?;
+    let params =
+        DropParams { instance_count_min: 10, instance_count_max: 10, ..Default::default() };
+    Ok((mesh, part, params))
 }
 
 fn assert_valid_rest(mesh: &TriMesh, scene: &DropScene, count: usize) {
@@ -105,6 +106,9 @@ fn assert_valid_rest(mesh: &TriMesh, scene: &DropScene, count: usize) {
         }
         assert!(pose.translation.z < t.wall_height_m, "an instance rests above the walls");
     }
+    // Settled, not hovering: a single layer of 24 mm-wide prisms has centres near 12 mm.
+    let mean_z = scene.world_t_obj.iter().map(|p| p.translation.z).sum::<f64>() / count as f64;
+    assert!(mean_z < 0.03, "mean centre height {mean_z} m");
     let exact = deepest_overlap(mesh, &scene.world_t_obj);
     assert!(exact <= 0.001, "prisms interpenetrate by {exact} m");
     assert!(scene.report.max_mesh_penetration_m <= 0.001);
@@ -114,7 +118,7 @@ fn assert_valid_rest(mesh: &TriMesh, scene: &DropScene, count: usize) {
 
 #[test]
 fn drop_ten_prisms_comes_to_rest_inside_without_overlap_and_is_deterministic() {
-    let (mesh, part, params) = ten_prisms();
+    let (mesh, part, params) = ten_prisms().unwrap();
     let start = std::time::Instant::now();
     let a = drop_instances(&part, &params, 42).unwrap().into_scene();
     eprintln!(
@@ -136,7 +140,7 @@ fn drop_ten_prisms_comes_to_rest_inside_without_overlap_and_is_deterministic() {
 
 #[test]
 fn settle_after_pick_keeps_a_valid_pile() {
-    let (mesh, part, params) = ten_prisms();
+    let (mesh, part, params) = ten_prisms().unwrap();
     let mut state = drop_instances(&part, &params, 7).unwrap();
     // Pick the highest instance, as a robot would.
     let top = state
@@ -154,7 +158,7 @@ fn settle_after_pick_keeps_a_valid_pile() {
 
 #[test]
 fn camera_sees_the_settled_parts() {
-    let (_, part, params) = ten_prisms();
+    let (_, part, params) = ten_prisms().unwrap();
     let scene = drop_instances(&part, &params, 3).unwrap().into_scene();
     let cam = place_camera(&CameraParams::default(), 3);
     let k = &cam.intrinsics;
@@ -162,7 +166,9 @@ fn camera_sees_the_settled_parts() {
         let p_cam = cam.cam_t_world * Point3::from(pose.translation.vector);
         let uv = k.project(&p_cam).unwrap();
         assert!(p_cam.z > 0.3 && p_cam.z < 0.95);
-        assert!(uv.x >= 0.0 && uv.x < f64::from(k.width) && uv.y >= 0.0 && uv.y < f64::from(k.height));
+        assert!(
+            uv.x >= 0.0 && uv.x < f64::from(k.width) && uv.y >= 0.0 && uv.y < f64::from(k.height)
+        );
     }
     let tote_mesh = scene.tote.mesh();
     assert!(tote_mesh.validate().is_ok());

@@ -4,7 +4,7 @@
 //! Camera frame: OpenCV (x right, y down, z forward). World frame: that of [`super::drop`]
 //! (z up, tote inner floor centre at the origin).
 
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Unit, Vector3};
+use nalgebra::{Isometry3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -84,7 +84,7 @@ pub fn place_camera(params: &CameraParams, seed: u64) -> SimCamera {
     let nominal = Intrinsics::d415_color_1280x720();
     let f = params.focal_jitter_rel.abs();
     let c = params.principal_jitter_px.abs();
-    let mut intrinsics = nominal.clone();
+    let mut intrinsics = nominal;
     intrinsics.fx = nominal.fx * (1.0 + rng.random_range(-f..=f));
     intrinsics.fy = nominal.fy * (1.0 + rng.random_range(-f..=f));
     intrinsics.cx = nominal.cx + rng.random_range(-c..=c);
@@ -114,7 +114,9 @@ mod tests {
             assert!((c.x - k.cx).abs() < 150.0 && (c.y - k.cy).abs() < 150.0);
             for (x, y) in [(-0.18, -0.12), (0.18, 0.12), (0.18, -0.12), (-0.18, 0.12)] {
                 let p = k.project(&(cam.cam_t_world * Point3::new(x, y, 0.0))).unwrap();
-                assert!(p.x > 0.0 && p.x < f64::from(k.width) && p.y > 0.0 && p.y < f64::from(k.height));
+                assert!(
+                    p.x > 0.0 && p.x < f64::from(k.width) && p.y > 0.0 && p.y < f64::from(k.height)
+                );
             }
             assert!((k.fx / Intrinsics::d415_color_1280x720().fx - 1.0).abs() <= 0.01 + 1e-12);
         }

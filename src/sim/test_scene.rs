@@ -54,7 +54,7 @@ pub(crate) fn render(intrinsics: &Intrinsics, floor_z_m: f64, patches: &[Patch])
     let mut scene = Scene {
         width: intrinsics.width,
         height: intrinsics.height,
-        intrinsics: intrinsics.clone(),
+        intrinsics: *intrinsics,
         depth_m: vec![0.0; w * h],
         normals_cam: vec![[0.0, 0.0, -1.0]; w * h],
         instance_ids: vec![NO_INSTANCE; w * h],

@@ -542,11 +542,8 @@ pub fn lc_depth(
 
     // Step 5: clustered dropouts.
     let mean = params.dropouts_per_mpx * (w * h) as f64 / 1e6;
-    let blobs = if mean > 0.0 {
-        Poisson::new(mean).map_or(0, |d| d.sample(&mut rng) as usize)
-    } else {
-        0
-    };
+    let blobs =
+        if mean > 0.0 { Poisson::new(mean).map_or(0, |d| d.sample(&mut rng) as usize) } else { 0 };
     let r_lo = params.dropout_radius_min_px.min(params.dropout_radius_max_px);
     let r_hi = params.dropout_radius_max_px;
     for _ in 0..blobs.min(MAX_DROPOUT_BLOBS) {

@@ -52,7 +52,8 @@ fn lc_default_calibration_misses_parts_keeps_floor() {
     // the 50° plate.
     let lc = lc_depth(&inputs(&s, &ROUGHNESS), &LcDepthParams::default(), 7).unwrap();
     let frac = |id: u32| {
-        let px: Vec<usize> = (0..s.instance_ids.len()).filter(|&i| s.instance_ids[i] == id).collect();
+        let px: Vec<usize> =
+            (0..s.instance_ids.len()).filter(|&i| s.instance_ids[i] == id).collect();
         px.iter().filter(|&&i| lc.depth.depth_m[i] > 0.0).count() as f64 / px.len() as f64
     };
     eprintln!(
@@ -120,12 +121,8 @@ fn axial_noise_grows_with_z_squared() {
 fn hc_is_dense_and_accurate() {
     let s = test_scene::standard();
     let hc = hc_depth(&inputs(&s, &ROUGHNESS), &HcDepthParams::default(), 5).unwrap();
-    let err: Vec<f64> = hc
-        .depth_m
-        .iter()
-        .zip(&s.depth_m)
-        .map(|(a, b)| f64::from(*a) - f64::from(*b))
-        .collect();
+    let err: Vec<f64> =
+        hc.depth_m.iter().zip(&s.depth_m).map(|(a, b)| f64::from(*a) - f64::from(*b)).collect();
     assert!(hc.depth_m.iter().all(|&z| z > 0.0));
     let rms = (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt();
     assert!(rms <= 0.0005 && rms > 0.0001, "rms {rms}");

@@ -17,11 +17,8 @@ const SURFACE_SAMPLE_SEED: u64 = 0x5EED_5A3F;
 
 /// All vertices plus `count` area-weighted random points on the surface, model frame.
 pub(crate) fn surface_samples(mesh: &TriMesh, count: usize) -> Vec<Vector> {
-    let mut out: Vec<Vector> = mesh
-        .vertices
-        .iter()
-        .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
-        .collect();
+    let mut out: Vec<Vector> =
+        mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
     let mut cumulative = Vec::with_capacity(mesh.triangles.len());
     let mut total = 0.0;
     for t in 0..mesh.triangles.len() {
@@ -47,7 +44,11 @@ pub(crate) fn surface_samples(mesh: &TriMesh, count: usize) -> Vec<Vector> {
 }
 
 /// Deepest point of instance `a`'s surface samples inside instance `b`, metres (0 if none).
-pub fn pair_penetration_m(part: &PartModel, world_t_a: &Isometry3<f64>, world_t_b: &Isometry3<f64>) -> f64 {
+pub fn pair_penetration_m(
+    part: &PartModel,
+    world_t_a: &Isometry3<f64>,
+    world_t_b: &Isometry3<f64>,
+) -> f64 {
     let b_t_a = world_t_b.inverse() * world_t_a;
     let mut deepest = 0.0_f64;
     for s in &part.surface_samples {
@@ -71,7 +72,8 @@ pub fn max_mesh_penetration_m(part: &PartModel, world_t_obj: &[Isometry3<f64>]) 
             if (a.translation.vector - b.translation.vector).norm() > reach {
                 continue;
             }
-            deepest = deepest.max(pair_penetration_m(part, a, b)).max(pair_penetration_m(part, b, a));
+            deepest =
+                deepest.max(pair_penetration_m(part, a, b)).max(pair_penetration_m(part, b, a));
         }
     }
     deepest

@@ -148,11 +148,8 @@ impl PartModel {
                 reason: "expected 8..=256",
             });
         }
-        let vertices: Vec<Vector> = mesh
-            .vertices
-            .iter()
-            .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
-            .collect();
+        let vertices: Vec<Vector> =
+            mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
         let vhacd = VHACDParameters {
             resolution: params.resolution,
             concavity: params.concavity,
@@ -432,8 +429,7 @@ pub fn settle_after_pick(
     state.world.wake_up_all(true);
     let steps = run_until_rest(&mut state.world, &state.handles, &state.params);
     let poses = read_poses(&state.world, &state.handles);
-    let mut report =
-        check::verify(&state.part, &state.scene.tote, &poses);
+    let mut report = check::verify(&state.part, &state.scene.tote, &poses);
     report.max_contact_penetration_m = check::max_contact_depth(&state.world);
     report.steps = steps.unwrap_or(state.params.max_steps);
     report.at_rest = steps.is_some();
@@ -455,10 +451,7 @@ fn failure(report: &SettleReport, params: &DropParams) -> Option<String> {
         ));
     }
     if report.max_mesh_penetration_m > params.max_penetration_m {
-        return Some(format!(
-            "meshes interpenetrate by {:.4} m",
-            report.max_mesh_penetration_m
-        ));
+        return Some(format!("meshes interpenetrate by {:.4} m", report.max_mesh_penetration_m));
     }
     None
 }
@@ -618,10 +611,7 @@ fn run_until_rest(
 }
 
 fn read_poses(world: &PhysicsWorld, handles: &[RigidBodyHandle]) -> Vec<Isometry3<f64>> {
-    handles
-        .iter()
-        .filter_map(|&h| world.bodies.get(h).map(|b| from_pose(b.position())))
-        .collect()
+    handles.iter().filter_map(|&h| world.bodies.get(h).map(|b| from_pose(b.position()))).collect()
 }
 
 #[cfg(test)]
@@ -657,6 +647,55 @@ mod tests {
         TriMesh::new(v, t).unwrap()
     }
 
+    /// A concave L-bracket: the L polygon (legs 60 mm, 12 mm thick) extruded 20 mm, centred.
+    fn l_bracket() -> TriMesh {
+        let (a, t, hz) = (0.06, 0.012, 0.01);
+        let poly = [(0.0, 0.0), (a, 0.0), (a, t), (t, t), (t, a), (0.0, a)];
+        let c = 0.5 * a;
+        let mut v: Vec<Point3<f64>> =
+            poly.iter().map(|&(x, y)| Point3::new(x - c, y - c, -hz)).collect();
+        v.extend(poly.iter().map(|&(x, y)| Point3::new(x - c, y - c, hz)));
+        let mut tri = Vec::new();
+        for i in 0..6u32 {
+            let j = (i + 1) % 6;
+            tri.push([i, j, 6 + j]);
+            tri.push([i, 6 + j, 6 + i]);
+        }
+        // Both caps are fans from corner 0, which sees the whole L.
+        for i in 1..5u32 {
+            tri.push([6, 6 + i, 6 + i + 1]);
+            tri.push([0, i + 1, i]);
+        }
+        TriMesh::new(v, tri).unwrap()
+    }
+
+    #[test]
+    fn concave_brackets_drop_without_interpenetration() {
+        let mesh = l_bracket();
+        assert!(mesh.topology().is_watertight() && mesh.signed_volume() > 0.0);
+        let t0 = std::time::Instant::now();
+        let part = PartModel::new(&mesh, &DecompositionParams::default()).unwrap();
+        let t1 = std::time::Instant::now();
+        assert!(part.hull_count() >= 2, "a concave part needs several hulls");
+        let params =
+            DropParams { instance_count_min: 12, instance_count_max: 12, ..Default::default() };
+        let scene = drop_instances(&part, &params, 5).unwrap().into_scene();
+        eprintln!(
+            "L-bracket: {} hulls in {:.3} s; drop of 12 in {:.2} s, {} steps, {} attempt(s), \
+             mesh penetration {:.5} m",
+            part.hull_count(),
+            (t1 - t0).as_secs_f64(),
+            t1.elapsed().as_secs_f64(),
+            scene.report.steps,
+            scene.report.attempts,
+            scene.report.max_mesh_penetration_m
+        );
+        assert_eq!(scene.world_t_obj.len(), 12);
+        assert!(scene.report.at_rest);
+        assert!(scene.report.max_mesh_penetration_m <= 1e-3);
+        assert!(scene.report.max_tote_violation_m <= 1e-3);
+    }
+
     #[test]
     fn box_mesh_is_closed_and_outward() {
         let m = box_mesh(0.02, 0.01, 0.005);
@@ -667,7 +706,8 @@ mod tests {
     #[test]
     fn pose_conversion_round_trips() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let iso = Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.3), random_rotation(&mut rng));
+        let iso =
+            Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.3), random_rotation(&mut rng));
         let back = from_pose(&to_pose(&iso));
         assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
         assert!(back.rotation.angle_to(&iso.rotation) < 1e-5);
@@ -685,10 +725,11 @@ mod tests {
 
     #[test]
     fn drop_boxes_settles_and_picks() {
-        let part = PartModel::new(&box_mesh(0.03, 0.015, 0.01), &DecompositionParams::default())
-            .unwrap();
+        let part =
+            PartModel::new(&box_mesh(0.03, 0.015, 0.01), &DecompositionParams::default()).unwrap();
         assert!(part.hull_count() >= 1);
-        let params = DropParams { instance_count_min: 6, instance_count_max: 6, ..Default::default() };
+        let params =
+            DropParams { instance_count_min: 6, instance_count_max: 6, ..Default::default() };
         let mut state = drop_instances(&part, &params, 11).unwrap();
         let scene = state.scene().clone();
         assert_eq!(scene.world_t_obj.len(), 6);

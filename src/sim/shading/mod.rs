@@ -405,8 +405,8 @@ fn sensor(radiance: &[[f32; 3]], width: u32, height: u32, p: &ShadingParams, see
                 // scale stays at 255.
                 let x = f64::from(c[ch]).max(0.0);
                 let shot = (x.min(1.0) / p.full_well_electrons).sqrt();
-                let noisy = (x + shot * normal(&mut rng) + p.read_noise * normal(&mut rng))
-                    .clamp(0.0, 1.0);
+                let noisy =
+                    (x + shot * normal(&mut rng) + p.read_noise * normal(&mut rng)).clamp(0.0, 1.0);
                 let encoded = noisy.powf(1.0 / p.gamma);
                 row[3 * u + ch] = (encoded * 255.0 + rng.random::<f64>()).floor().min(255.0) as u8;
             }

@@ -80,8 +80,8 @@ fn chrome_under_a_lamp_saturates_and_tote_does_not() {
     // A lamp whose mirror image in the facing plate (instance 0, z = 0.66 m, centre
     // (−0.08, −0.05)) lies on the camera ray through the plate centre.
     let lights = [lamp([-0.172, -0.1075, -0.1]), lamp([0.4, 0.3, -0.3])];
-    let img = shade_with_lights(&inputs(&s, &chrome), &ShadingParams::default(), &lights, 3)
-        .unwrap();
+    let img =
+        shade_with_lights(&inputs(&s, &chrome), &ShadingParams::default(), &lights, 3).unwrap();
     assert_eq!(img.rgb.len(), 3 * (s.width * s.height) as usize);
     assert!(img.radiance_rgb.iter().all(|c| c.iter().all(|x| x.is_finite() && *x >= 0.0)));
     let saturated = |id: u32| {
