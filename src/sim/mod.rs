@@ -16,6 +16,15 @@
 //!
 //! Per-pixel buffers are row-major, `width × height`, index `v * width + u`. Instance ids index
 //! the per-instance arrays; [`NO_INSTANCE`] marks tote, floor and background pixels.
+//!
+//! Wiring one frame (the integrator's job): [`drop::PartModel::new`] once per part →
+//! [`drop::drop_instances`] → [`camera::place_camera`] → render the instances
+//! (`cam_t_world * world_t_obj[i]`) and [`drop::Tote::mesh`] to depth / camera-frame normals /
+//! instance ids (renderer ids mapped so the tote is [`NO_INSTANCE`]) →
+//! [`shading::random_materials`] (one roughness per instance, shared by shading and the LC
+//! model) → [`shading::shade`], [`depth_model::lc_depth`], [`depth_model::hc_depth`] and
+//! [`segmentation::degrade_segmentation`] of the visible-instance map. Use distinct seeds
+//! derived from the scene seed for each stage.
 
 pub mod camera;
 pub mod depth_model;

@@ -15,10 +15,16 @@ use crate::geometry::mesh::TriMesh;
 /// Seed of the fixed surface sampling of a part (samples are part data, not scene data).
 const SURFACE_SAMPLE_SEED: u64 = 0x5EED_5A3F;
 
-/// All vertices plus `count` area-weighted random points on the surface, model frame.
+/// Up to `count` vertices (evenly strided: sharp corners are where overlaps start) plus
+/// `count` area-weighted random points on the surface, model frame.
 pub(crate) fn surface_samples(mesh: &TriMesh, count: usize) -> Vec<Vector> {
-    let mut out: Vec<Vector> =
-        mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+    let stride = mesh.vertices.len().div_ceil(count.max(1)).max(1);
+    let mut out: Vec<Vector> = mesh
+        .vertices
+        .iter()
+        .step_by(stride)
+        .map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
     let mut cumulative = Vec::with_capacity(mesh.triangles.len());
     let mut total = 0.0;
     for t in 0..mesh.triangles.len() {
