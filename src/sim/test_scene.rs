@@ -128,7 +128,12 @@ fn intersect(patch: &Patch, d: [f64; 3]) -> Option<(f64, [f64; 3])> {
 /// The standard test view: 640×360 (D415 colour intrinsics halved), floor at 0.7 m, three
 /// plates (facing, tilted 25° and 50°) and a lying cylinder.
 pub(crate) fn standard() -> Scene {
-    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    standard_at(0.5)
+}
+
+/// [`standard`] with the D415 colour intrinsics scaled by `scale` (1 = 1280×720).
+pub(crate) fn standard_at(scale: f64) -> Scene {
+    let k = Intrinsics::d415_color_1280x720().scaled(scale);
     let patches = [
         tilted_rect([-0.08, -0.05, 0.66], 0.0, 0.0, 0.03, 0.02),
         tilted_rect([0.08, -0.05, 0.66], 25f64.to_radians(), 0.0, 0.03, 0.02),

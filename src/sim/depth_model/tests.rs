@@ -48,6 +48,14 @@ fn lc_default_calibration_misses_parts_keeps_floor() {
         assert!((0.4..=0.7).contains(&part), "part valid fraction {part}");
         assert!(floor > 0.9, "floor valid fraction {floor}");
     }
+    // The same at the native 1280×720.
+    let full = test_scene::standard_at(1.0);
+    for seed in 0..2 {
+        let lc = lc_depth(&inputs(&full, &ROUGHNESS), &LcDepthParams::default(), seed).unwrap();
+        let (part, floor) = valid_fractions(&full, &lc);
+        eprintln!("1280×720 seed {seed}: part valid {part:.3}, floor valid {floor:.3}");
+        assert!((0.4..=0.7).contains(&part) && floor > 0.9, "{part} / {floor}");
+    }
     // Per-patch: the plate facing the camera (mirror of the projector) is lost far more than
     // the 50° plate.
     let lc = lc_depth(&inputs(&s, &ROUGHNESS), &LcDepthParams::default(), 7).unwrap();
