@@ -211,6 +211,10 @@ pub struct DropParams {
     pub drop_clearance_m: f64,
     /// Spacing added between bounding spheres of the initial poses, metres.
     pub spawn_gap_m: f64,
+    /// Fraction of the tote's free inner half-size over which instances are spawned: below 1
+    /// they are poured over the middle and pile up (occlusions, touching instances, as in real
+    /// bins) instead of spreading as a single layer.
+    pub spawn_region_fraction: f64,
     /// Largest initial speed (random direction), m/s: breaks symmetric stacks.
     pub initial_speed_max_m_s: f64,
     /// Physics time step, seconds.
@@ -237,6 +241,10 @@ pub struct DropParams {
     pub linear_damping: f64,
     /// Angular damping, 1/s.
     pub angular_damping: f64,
+    /// Contact skin of the part colliders, metres: rapier keeps contacts at this distance, so
+    /// the solver's residual resting penetration (≈ 1–2 mm between piled parts without it) is
+    /// absorbed by the skin; parts then rest up to this much above the floor.
+    pub contact_skin_m: f64,
     /// rapier's length unit, metres: its tolerances (allowed penetration 0.5 % of this) scale
     /// with it, so it is set to the part scale rather than the 1 m default.
     pub length_unit_m: f64,
@@ -250,6 +258,7 @@ impl Default for DropParams {
             instance_count_max: 12,
             drop_clearance_m: 0.01,
             spawn_gap_m: 0.005,
+            spawn_region_fraction: 0.4,
             initial_speed_max_m_s: 0.2,
             timestep_s: 1.0 / 240.0,
             max_steps: 2400,
@@ -263,6 +272,7 @@ impl Default for DropParams {
             density_kg_m3: 7850.0,
             linear_damping: 0.2,
             angular_damping: 0.5,
+            contact_skin_m: 0.0005,
             length_unit_m: 0.05,
         }
     }
@@ -325,7 +335,9 @@ pub struct SettleReport {
     /// Deepest mesh vertex outside the tote's inner box (below the floor or through a wall),
     /// metres; 0 if none.
     pub max_tote_violation_m: f64,
-    /// Deepest rapier contact between hull compounds (≥ 0), metres.
+    /// Deepest rapier contact between hull compounds (≥ 0), metres. Diagnostic only: VHACD
+    /// hulls can exceed the mesh by up to a voxel, so this overstates the mesh overlap that
+    /// acceptance uses.
     pub max_contact_penetration_m: f64,
 }
 
@@ -486,8 +498,9 @@ fn spawn_poses(
     rng: &mut ChaCha8Rng,
 ) -> Vec<Spawn> {
     let r = part.bounding_radius_m;
-    let hx = (0.5 * params.tote.inner_size_x_m - r).max(0.0);
-    let hy = (0.5 * params.tote.inner_size_y_m - r).max(0.0);
+    let f = params.spawn_region_fraction.clamp(0.0, 1.0);
+    let hx = f * (0.5 * params.tote.inner_size_x_m - r).max(0.0);
+    let hy = f * (0.5 * params.tote.inner_size_y_m - r).max(0.0);
     let mut z = params.tote.wall_height_m + params.drop_clearance_m + r;
     let min_dist = 2.0 * r + params.spawn_gap_m;
     let mut centres: Vec<Vector3<f64>> = Vec::with_capacity(count);
@@ -576,6 +589,7 @@ fn build_world(
             .ccd_enabled(true);
         let handle = world.insert_body(body);
         let collider = ColliderBuilder::new(part.shape.clone())
+            .contact_skin(params.contact_skin_m.max(0.0) as f32)
             .density(params.density_kg_m3 as f32)
             .friction(params.friction as f32)
             .restitution(params.restitution as f32);
