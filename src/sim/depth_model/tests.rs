@@ -200,3 +200,30 @@ fn bad_inputs_are_reported() {
         Err(DepthModelError::Param { field: "specular_hole_prob", .. })
     ));
 }
+
+#[test]
+fn dropouts_are_clustered_blobs() {
+    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    let s = test_scene::render(&k, 0.7, &[]);
+    let p = LcDepthParams { dropouts_per_mpx: 200.0, ..Default::default() };
+    let lc = lc_depth(&inputs(&s, &[]), &p, 12).unwrap();
+    let w = s.width as usize;
+    let drops: Vec<usize> =
+        (0..lc.status.len()).filter(|&i| lc.status[i] == PixelStatus::Dropout).collect();
+    // ~46 blobs of radius 3–14 px: thousands of pixels, almost all with a dropped neighbour.
+    assert!(drops.len() > 2000, "{} dropout pixels", drops.len());
+    let clustered = drops
+        .iter()
+        .filter(|&&i| {
+            let (u, v) = (i % w, i / w);
+            (u > 0 && lc.status[i - 1] == PixelStatus::Dropout)
+                || (u + 1 < w && lc.status[i + 1] == PixelStatus::Dropout)
+                || (v > 0 && lc.status[i - w] == PixelStatus::Dropout)
+        })
+        .count();
+    assert!(clustered as f64 > 0.95 * drops.len() as f64);
+    assert!(drops.iter().all(|&i| lc.depth.depth_m[i] == 0.0));
+    let none = LcDepthParams { dropouts_per_mpx: 0.0, ..Default::default() };
+    let lc0 = lc_depth(&inputs(&s, &[]), &none, 12).unwrap();
+    assert!(!lc0.status.contains(&PixelStatus::Dropout));
+}
