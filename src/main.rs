@@ -30,6 +30,30 @@ enum Command {
         #[command(subcommand)]
         command: PartsCommand,
     },
+    /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
+    Synth {
+        /// A part of the embedded library (see `glint parts list`).
+        #[arg(long, conflicts_with = "models")]
+        parts: Option<String>,
+        /// A BOP models folder instead (with --obj-id).
+        #[arg(long, requires = "obj_id")]
+        models: Option<PathBuf>,
+        /// Object id in --models.
+        #[arg(long)]
+        obj_id: Option<u32>,
+        /// Number of scenes.
+        #[arg(long, default_value_t = 3)]
+        scenes: u32,
+        /// Seed: the same seed gives byte-identical files.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output dataset root.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write preview contact sheets (RGB, LC/HC depth, masks, GT overlay).
+        #[arg(long)]
+        preview: bool,
+    },
     /// Load a mesh file (PLY/OBJ/STL) and print what it is (or what is wrong with it).
     Mesh {
         /// The mesh file.
@@ -84,6 +108,15 @@ fn run(args: Args) -> anyhow::Result<()> {
             PartsCommand::Export { out } => cli::parts_export(&out).map(|_| ()),
             PartsCommand::Render { out } => cli::parts_render(&out),
         },
+        Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
+            let source = match (parts, models, obj_id) {
+                (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },
+                (Some(name), None, _) => cli::PartSource::Library(name),
+                (None, None, _) => cli::PartSource::Library(cli::DEFAULT_SYNTH_PART.to_string()),
+                (_, Some(_), None) => anyhow::bail!("--models needs --obj-id"),
+            };
+            cli::synth(&source, scenes, seed, &out, preview)
+        }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
         Command::Eval { dataset, results, split, add_for_asymmetric, json } => {
             cli::eval(&dataset, &results, split.as_deref(), add_for_asymmetric, json)

@@ -10,3 +10,4 @@ mod parts;
 mod render;
 mod sim;
 mod support;
+mod synth;

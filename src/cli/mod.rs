@@ -12,8 +12,10 @@ use glint::geometry::model::diameter;
 use glint::geometry::models_info::MM_PER_M;
 
 mod parts;
+mod synth;
 
-pub use parts::{demo, parts_export, parts_list, parts_render};
+pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
+pub use synth::{synth, PartSource};
 
 /// `glint mesh FILE`.
 pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {

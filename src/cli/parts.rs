@@ -187,11 +187,22 @@ pub fn parts_render(out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `glint demo --out DIR`: the main job on the embedded default.
+/// Part of the demo's simulated totes.
+pub const DEFAULT_SYNTH_PART: &str = "zigzag";
+/// Scenes of the demo.
+const DEMO_SCENES: u32 = 2;
+/// Seed of the demo.
+const DEMO_SEED: u64 = 1;
+
+/// `glint demo --out DIR`: the main job on the embedded default — the part library as BOP
+/// models and pictures, then simulated totes of one part with previews.
 pub fn demo(out: &Path) -> anyhow::Result<()> {
     parts_export(&out.join("models"))?;
     println!("rendering the part library:");
     parts_render(&out.join("renders"))?;
-    println!("done: open {}/renders/*.png", out.display());
+    println!("simulating totes of `{DEFAULT_SYNTH_PART}`:");
+    let source = super::PartSource::Library(DEFAULT_SYNTH_PART.to_string());
+    super::synth(&source, DEMO_SCENES, DEMO_SEED, &out.join("totes"), true)?;
+    println!("done: open {0}/renders/*.png and {0}/totes/preview/*.png", out.display());
     Ok(())
 }

@@ -30,8 +30,10 @@ pub mod camera;
 pub mod depth_model;
 pub mod drop;
 mod noise;
+pub mod scene;
 pub mod segmentation;
 pub mod shading;
+pub mod synth;
 #[cfg(test)]
 mod test_scene;
 

@@ -261,7 +261,7 @@ impl Default for DropParams {
             spawn_region_fraction: 0.4,
             initial_speed_max_m_s: 0.2,
             timestep_s: 1.0 / 240.0,
-            max_steps: 2400,
+            max_steps: 4800,
             rest_linear_velocity_m_s: 0.005,
             rest_angular_velocity_rad_s: 0.05,
             rest_consecutive_steps: 30,
@@ -270,9 +270,9 @@ impl Default for DropParams {
             friction: 0.4,
             restitution: 0.1,
             density_kg_m3: 7850.0,
-            linear_damping: 0.2,
-            angular_damping: 0.5,
-            contact_skin_m: 0.0005,
+            linear_damping: 0.5,
+            angular_damping: 2.0,
+            contact_skin_m: 0.001,
             length_unit_m: 0.05,
         }
     }

@@ -1,0 +1,230 @@
+//! `glint synth`: simulated totes written as a BOP dataset (DESIGN.md §8) with glint's extras
+//! (`depth_hc/`, `mask_pred/`), and preview contact sheets a person can look at.
+//!
+//! Layout per scene `{split}/{scene:06d}/` (one image, id 0): `rgb/000000.png`,
+//! `depth/000000.png` (LC, uint16, `depth_scale` mm per unit), `depth_hc/000000.png`,
+//! `mask/000000_{gt:06d}.png` (unoccluded), `mask_visib/…` (GT visible), `mask_pred/…`
+//! (degraded segmenter output; file index = the GT instance the predicted segment grew from),
+//! `scene_camera.json`, `scene_gt.json`, `scene_gt_info.json`.
+
+use std::path::{Path, PathBuf};
+
+use image::{Rgb, RgbImage};
+
+use super::scene::SimFrame;
+use super::NO_INSTANCE;
+use crate::bop::images::{write_depth_png, write_mask_png, DepthImage, ImageFileError};
+use crate::bop::scene::{
+    write_scene_camera, write_scene_gt, write_scene_gt_info, CameraEntryMm, GtEntryMm, GtInfoEntry,
+    SceneCamera, SceneFileError, SceneGt, SceneGtInfo,
+};
+use crate::render::viz::{instance_colour, turbo};
+
+/// BOP depth scale of written depth PNGs: 0.1 mm per unit (ROBI-like precision, 6.5 m range).
+pub const DEFAULT_DEPTH_SCALE_MM: f64 = 0.1;
+/// Image id of the single image of a simulated scene.
+pub const IMAGE_ID: u32 = 0;
+/// Depth range of preview colormaps, metres (covers the 0.5–0.9 m camera heights).
+const PREVIEW_DEPTH_RANGE_M: (f32, f32) = (0.4, 1.0);
+/// Preview tiles are the frame scaled down by this factor.
+const PREVIEW_DOWNSCALE: u32 = 2;
+
+/// Errors writing a simulated scene.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// Creating a folder failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The folder.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// An image could not be written.
+    #[error(transparent)]
+    Image(#[from] ImageFileError),
+    /// A JSON file could not be written.
+    #[error(transparent)]
+    Scene(#[from] SceneFileError),
+    /// The preview could not be written.
+    #[error("{path}: {source}")]
+    Preview {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: image::ImageError,
+    },
+}
+
+fn mkdir(p: &Path) -> Result<(), SynthError> {
+    std::fs::create_dir_all(p).map_err(|source| SynthError::Io { path: p.to_path_buf(), source })
+}
+
+fn rgb_image(frame: &SimFrame) -> RgbImage {
+    let k = &frame.intrinsics;
+    RgbImage::from_fn(k.width, k.height, |x, y| {
+        let i = 3 * (y as usize * k.width as usize + x as usize);
+        Rgb([frame.rgb[i], frame.rgb[i + 1], frame.rgb[i + 2]])
+    })
+}
+
+/// Writes one simulated frame as BOP scene `scene_id` under `split_dir`.
+///
+/// # Errors
+/// I/O or encoding errors naming the file.
+pub fn write_bop_scene(
+    split_dir: &Path,
+    scene_id: u32,
+    obj_id: u32,
+    frame: &SimFrame,
+    depth_scale_mm: f64,
+) -> Result<PathBuf, SynthError> {
+    let dir = split_dir.join(format!("{scene_id:06}"));
+    for sub in ["rgb", "depth", "depth_hc", "mask", "mask_visib", "mask_pred"] {
+        mkdir(&dir.join(sub))?;
+    }
+    let k = &frame.intrinsics;
+    let (w, h) = (k.width, k.height);
+    let im = format!("{IMAGE_ID:06}");
+    let rgb_path = dir.join("rgb").join(format!("{im}.png"));
+    rgb_image(frame)
+        .save(&rgb_path)
+        .map_err(|source| SynthError::Preview { path: rgb_path.clone(), source })?;
+    for (sub, depth) in [("depth", &frame.depth_lc_m), ("depth_hc", &frame.depth_hc_m)] {
+        let img = DepthImage { width: w, height: h, depth_m: depth.clone() };
+        write_depth_png(&dir.join(sub).join(format!("{im}.png")), &img, depth_scale_mm)?;
+    }
+    let mut gt = SceneGt::new();
+    let mut info = SceneGtInfo::new();
+    let mut gts = Vec::with_capacity(frame.cam_t_obj.len());
+    let mut infos = Vec::with_capacity(frame.cam_t_obj.len());
+    for (i, pose) in frame.cam_t_obj.iter().enumerate() {
+        gts.push(GtEntryMm::from_pose(obj_id, pose));
+        let v = &frame.visibility[i];
+        infos.push(GtInfoEntry {
+            bbox_obj: v.bbox_obj,
+            bbox_visib: v.bbox_visib,
+            px_count_all: v.px_count_all,
+            px_count_valid: v.px_count_valid,
+            px_count_visib: v.px_count_visib,
+            visib_fract: if v.px_count_all > 0 {
+                v.px_count_visib as f64 / v.px_count_all as f64
+            } else {
+                0.0
+            },
+        });
+        let name = format!("{im}_{i:06}.png");
+        write_mask_png(&dir.join("mask").join(&name), w, h, &frame.full_masks[i])?;
+        let visib: Vec<bool> = frame.gt_ids.iter().map(|&id| id == i as u32).collect();
+        write_mask_png(&dir.join("mask_visib").join(&name), w, h, &visib)?;
+        let pred: Vec<bool> = frame.pred_ids.iter().map(|&id| id == i as u32).collect();
+        if pred.iter().any(|&p| p) {
+            write_mask_png(&dir.join("mask_pred").join(&name), w, h, &pred)?;
+        }
+    }
+    gt.insert(IMAGE_ID, gts);
+    info.insert(IMAGE_ID, infos);
+    let mut cams = SceneCamera::new();
+    cams.insert(
+        IMAGE_ID,
+        CameraEntryMm {
+            cam_k: k.cam_k().to_vec(),
+            depth_scale: depth_scale_mm,
+            cam_r_w2c: None,
+            cam_t_w2c: None,
+        },
+    );
+    write_scene_camera(&dir.join("scene_camera.json"), &cams)?;
+    write_scene_gt(&dir.join("scene_gt.json"), &gt)?;
+    write_scene_gt_info(&dir.join("scene_gt_info.json"), &info)?;
+    Ok(dir)
+}
+
+fn depth_tile(depth_m: &[f32], w: u32, h: u32) -> RgbImage {
+    let (lo, hi) = PREVIEW_DEPTH_RANGE_M;
+    RgbImage::from_fn(w, h, |x, y| {
+        let d = depth_m[y as usize * w as usize + x as usize];
+        if d <= 0.0 {
+            Rgb([0, 0, 0])
+        } else {
+            Rgb(turbo(((d - lo) / (hi - lo)).clamp(0.0, 1.0)))
+        }
+    })
+}
+
+fn ids_tile(ids: &[u32], w: u32, h: u32) -> RgbImage {
+    RgbImage::from_fn(w, h, |x, y| {
+        let id = ids[y as usize * w as usize + x as usize];
+        if id == NO_INSTANCE {
+            Rgb([40, 40, 40])
+        } else {
+            Rgb(instance_colour((id % u32::from(u16::MAX)) as u16))
+        }
+    })
+}
+
+/// RGB with the GT visible contours drawn in instance colours and each pose's projected
+/// origin marked: the GT pose overlay.
+fn overlay_tile(frame: &SimFrame) -> RgbImage {
+    let k = &frame.intrinsics;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut img = rgb_image(frame);
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let id = frame.gt_ids[y * w + x];
+            if id == NO_INSTANCE {
+                continue;
+            }
+            let edge = [(0isize, 1isize), (0, -1), (1, 0), (-1, 0)].iter().any(|&(dx, dy)| {
+                let j = (y as isize + dy) as usize * w + (x as isize + dx) as usize;
+                frame.gt_ids[j] != id
+            });
+            if edge {
+                img.put_pixel(x as u32, y as u32, Rgb(instance_colour(id as u16)));
+            }
+        }
+    }
+    for (i, pose) in frame.cam_t_obj.iter().enumerate() {
+        if let Some(uv) = k.project(&nalgebra::Point3::from(pose.translation.vector)) {
+            let (cx, cy) = (uv.x.round() as i64, uv.y.round() as i64);
+            for d in -4i64..=4 {
+                for (x, y) in [(cx + d, cy), (cx, cy + d)] {
+                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                        img.put_pixel(x as u32, y as u32, Rgb(instance_colour(i as u16)));
+                    }
+                }
+            }
+        }
+    }
+    img
+}
+
+/// Writes a preview contact sheet (2 × 3 tiles at half size): RGB, LC depth, HC depth /
+/// GT visible masks, predicted masks, GT pose overlay.
+///
+/// # Errors
+/// Encoding or I/O.
+pub fn write_preview(path: &Path, frame: &SimFrame) -> Result<(), SynthError> {
+    let k = &frame.intrinsics;
+    let (w, h) = (k.width, k.height);
+    let tiles = [
+        rgb_image(frame),
+        depth_tile(&frame.depth_lc_m, w, h),
+        depth_tile(&frame.depth_hc_m, w, h),
+        ids_tile(&frame.gt_ids, w, h),
+        ids_tile(&frame.pred_ids, w, h),
+        overlay_tile(frame),
+    ];
+    let (tw, th) = (w / PREVIEW_DOWNSCALE, h / PREVIEW_DOWNSCALE);
+    let mut sheet = RgbImage::new(3 * tw, 2 * th);
+    for (i, t) in tiles.iter().enumerate() {
+        let small = image::imageops::resize(t, tw, th, image::imageops::FilterType::Triangle);
+        image::imageops::replace(
+            &mut sheet,
+            &small,
+            i64::from((i as u32 % 3) * tw),
+            i64::from((i as u32 / 3) * th),
+        );
+    }
+    sheet.save(path).map_err(|source| SynthError::Preview { path: path.to_path_buf(), source })
+}

@@ -1,0 +1,96 @@
+//! End-to-end: a simulated tote written as BOP, read back with the BOP reader, evaluated with
+//! GT as estimates; determinism of the written bytes. Heavy-ish: one small scene.
+
+use std::collections::BTreeMap;
+
+use glint::bop::evaluate::evaluate_dataset;
+use glint::bop::images::read_depth_png;
+use glint::bop::models::{write_bop_models, ModelToWrite};
+use glint::bop::BopDataset;
+use glint::eval::{Estimate, MatchParams};
+use glint::parts::by_name;
+use glint::sim::scene::{SceneGenerator, SceneParams};
+use glint::sim::synth::{write_bop_scene, write_preview, DEFAULT_DEPTH_SCALE_MM};
+
+fn write_dataset(root: &std::path::Path, seed: u64) {
+    let part = by_name("zigzag").unwrap();
+    write_bop_models(
+        &root.join("models"),
+        &[ModelToWrite { obj_id: part.obj_id, mesh_m: &part.mesh, info: part.models_info_mm() }],
+    )
+    .unwrap();
+    let params = SceneParams::default();
+    let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
+    let frame = generator.generate(&params, seed).unwrap();
+    write_bop_scene(&root.join("test"), 0, part.obj_id, &frame, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    write_preview(&root.join("preview.png"), &frame).unwrap();
+}
+
+fn files(root: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().display().to_string();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn e2e_synth_writes_a_bop_scene_that_reads_back_and_evaluates() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_dataset(tmp.path(), 11);
+    let ds = BopDataset::open(tmp.path()).unwrap();
+    assert_eq!(ds.splits().unwrap(), vec!["test".to_string()]);
+    let scene = ds.load_scene("test", 0).unwrap();
+    let n = scene.gt[&0].len();
+    assert!((8..=12).contains(&n), "{n} instances");
+    let info = scene.gt_info.as_ref().unwrap();
+    assert_eq!(info[&0].len(), n);
+    // LC misses part pixels, HC does not: px_count_valid < px_count_visib overall.
+    let visib: u64 = info[&0].iter().map(|i| i.px_count_visib).sum();
+    let valid: u64 = info[&0].iter().map(|i| i.px_count_valid).sum();
+    assert!(visib > 0 && valid < visib, "valid {valid} of {visib}");
+    let hc =
+        read_depth_png(&scene.depth_path("depth_hc", 0), scene.camera[&0].depth_scale).unwrap();
+    assert!(hc.depth_m.iter().all(|&d| d > 0.0), "HC depth is dense");
+    // GT as estimates → 100 / 100.
+    let gt = ds.gt_instances("test").unwrap();
+    let est: Vec<Estimate> = gt
+        .iter()
+        .map(|g| Estimate {
+            scene_id: g.scene_id,
+            im_id: g.im_id,
+            obj_id: g.obj_id,
+            score: 1.0,
+            cam_t_obj: g.cam_t_obj,
+            time_s: -1.0,
+        })
+        .collect();
+    let report = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap();
+    assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
+    assert!(scene.mask_path("mask_visib", 0, n - 1).is_file());
+    assert!(scene.rgb_path(0).is_some());
+}
+
+#[test]
+fn e2e_synth_same_seed_gives_byte_identical_files() {
+    let (a, b, c) =
+        (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    write_dataset(a.path(), 5);
+    write_dataset(b.path(), 5);
+    write_dataset(c.path(), 6);
+    let (fa, fb, fc) = (files(a.path()), files(b.path()), files(c.path()));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{k} differs between two runs with the same seed");
+    }
+    assert!(fa.iter().any(|(k, v)| fc.get(k) != Some(v)), "another seed gives another scene");
+}
