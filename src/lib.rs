@@ -21,4 +21,5 @@ pub mod parts;
 pub mod reasoning;
 pub mod render;
 pub mod sim;
+pub mod store;
 pub mod vision;

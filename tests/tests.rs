@@ -9,4 +9,5 @@ mod mesh_io;
 mod parts;
 mod render;
 mod sim;
+mod store;
 mod support;

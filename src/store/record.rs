@@ -1,0 +1,137 @@
+//! The store's records (JSON values in sled) and key layout.
+//!
+//! Keys are big-endian so sled's lexicographic order is numeric order: scenes iterate oldest
+//! first. Frame key = scene id (8 bytes) ‖ frame index (4 bytes) ‖ [`BlobKind`] (1 byte).
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::intrinsics::StreamIntrinsics;
+use crate::camera::Frame;
+
+/// A scene's id: monotonic, never reused (a counter committed with each scene).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct SceneId(pub u64);
+
+impl std::fmt::Display for SceneId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl SceneId {
+    /// The sled key.
+    pub(crate) fn key(self) -> [u8; 8] {
+        self.0.to_be_bytes()
+    }
+
+    /// Parses a sled key.
+    pub(crate) fn from_key(key: &[u8]) -> Option<Self> {
+        <[u8; 8]>::try_from(key).ok().map(|b| Self(u64::from_be_bytes(b)))
+    }
+}
+
+/// Which image of a frame a blob holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum BlobKind {
+    /// 8-bit RGB PNG.
+    Rgb = 0,
+    /// 16-bit depth PNG in the depth camera's image.
+    Depth = 1,
+    /// 16-bit depth PNG registered to the colour image.
+    DepthAligned = 2,
+}
+
+/// Frame blob key.
+pub(crate) fn frame_key(scene: SceneId, index: u32, kind: BlobKind) -> [u8; 13] {
+    let mut k = [0u8; 13];
+    k[..8].copy_from_slice(&scene.key());
+    k[8..12].copy_from_slice(&index.to_be_bytes());
+    k[12] = kind as u8;
+    k
+}
+
+/// Where a stored PNG is and how to check it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BlobRef {
+    /// PNG size in bytes.
+    pub bytes: u64,
+    /// FNV-1a 64 of the PNG bytes.
+    pub fnv1a64: u64,
+}
+
+/// A stored frame's metadata (the images are in the frames tree).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameRef {
+    /// Intrinsics of the colour image.
+    pub color_intrinsics: StreamIntrinsics,
+    /// Intrinsics of the depth image.
+    pub depth_intrinsics: StreamIntrinsics,
+    /// Device capture time, µs.
+    pub device_timestamp_us: u64,
+    /// Device frame counter.
+    pub frame_counter: u64,
+    /// Millimetres per unit of the depth PNGs (BOP `depth_scale`).
+    pub depth_scale_mm: f64,
+    /// The RGB PNG.
+    pub rgb_png: BlobRef,
+    /// The depth PNG (depth camera image).
+    pub depth_png: BlobRef,
+    /// The colour-registered depth PNG, when the frame had one.
+    pub depth_aligned_png: Option<BlobRef>,
+}
+
+/// A committed scene as readers see it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneRecord {
+    /// Its id.
+    pub id: SceneId,
+    /// Capture time, ms since the Unix epoch.
+    pub created_unix_ms: u64,
+    /// Camera name (e.g. `"sim"`, `"realsense"`).
+    pub camera_name: String,
+    /// Camera serial number (empty when the camera has none).
+    pub camera_serial: String,
+    /// Free-form tags (part name, run name, …).
+    pub tags: Vec<String>,
+    /// Frames, in capture order; frame `i` is addressed by index `i`.
+    pub frames: Vec<FrameRef>,
+}
+
+/// A scene to commit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewScene {
+    /// Capture time, ms since the Unix epoch; `None` = the commit time.
+    pub created_unix_ms: Option<u64>,
+    /// Camera name.
+    pub camera_name: String,
+    /// Camera serial number.
+    pub camera_serial: String,
+    /// Free-form tags.
+    pub tags: Vec<String>,
+    /// The frames (at least one).
+    pub frames: Vec<Frame>,
+}
+
+/// Outcome of one pick attempt on a scene (robot feedback).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Pick {
+    /// Index of the picked instance in the scene's results.
+    pub instance: u32,
+    /// Whether the grasp succeeded.
+    pub success: bool,
+    /// When, ms since the Unix epoch.
+    pub time_unix_ms: u64,
+}
+
+/// Store size as retention sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StoreStats {
+    /// Committed scenes.
+    pub scenes: u64,
+    /// Logical bytes of all scenes: keys + values of their records, frames, results and picks
+    /// (what retention by bytes limits).
+    pub bytes: u64,
+    /// sled's size on disk (log-structured: it lags deletions until segments are reclaimed).
+    pub disk_bytes: u64,
+}
