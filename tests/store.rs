@@ -211,7 +211,7 @@ fn concurrent_commits_get_distinct_ids() {
 /// Acknowledgements read from each writer before it is killed.
 const ACKS_PER_ROUND: usize = 6;
 /// Writer processes started (and killed) one after another on the same store.
-const CRASH_ROUNDS: usize = 3;
+const CRASH_ROUNDS: usize = 5;
 
 #[test]
 fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
@@ -227,7 +227,8 @@ fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
             .unwrap();
         let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
         for _ in 0..ACKS_PER_ROUND {
-            let line = lines.next().unwrap_or_else(|| panic!("round {round}: writer died")).unwrap();
+            let line =
+                lines.next().unwrap_or_else(|| panic!("round {round}: writer died")).unwrap();
             let mut f = line.split_whitespace();
             assert_eq!(f.next(), Some("ack"), "{line}");
             let id = SceneId(f.next().unwrap().parse().unwrap());

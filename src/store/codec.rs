@@ -64,9 +64,10 @@ pub fn encode_rgb_png(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, Co
 pub fn decode_rgb_png(png: &[u8]) -> Result<RgbImage, CodecError> {
     match image::load_from_memory_with_format(png, ImageFormat::Png)? {
         DynamicImage::ImageRgb8(i) => Ok(i),
-        other => {
-            Err(CodecError::Format(format!("RGB frame must be 8-bit RGB, found {:?}", other.color())))
-        }
+        other => Err(CodecError::Format(format!(
+            "RGB frame must be 8-bit RGB, found {:?}",
+            other.color()
+        ))),
     }
 }
 

@@ -287,12 +287,13 @@ impl Store {
         };
         match db.get(SCHEMA_KEY).map_err(sled_err("read schema version"))? {
             Some(v) => {
-                let found = <[u8; 4]>::try_from(v.as_ref()).map(u32::from_be_bytes).map_err(
-                    |_| StoreError::Corrupt {
-                        path: path.to_path_buf(),
-                        problem: format!("schema version value has {} bytes, not 4", v.len()),
-                    },
-                )?;
+                let found =
+                    <[u8; 4]>::try_from(v.as_ref()).map(u32::from_be_bytes).map_err(|_| {
+                        StoreError::Corrupt {
+                            path: path.to_path_buf(),
+                            problem: format!("schema version value has {} bytes, not 4", v.len()),
+                        }
+                    })?;
                 if found != STORE_SCHEMA_VERSION {
                     return Err(StoreError::SchemaMismatch {
                         path: path.to_path_buf(),
@@ -363,11 +364,8 @@ impl Store {
             return Err(StoreError::InvalidScene { frame: 0, problem: "no frames".into() });
         }
         let scale = self.config.depth_scale_mm;
-        let codec = |index, what| move |source| StoreError::Codec {
-            scene: SceneId(0),
-            index,
-            what,
-            source,
+        let codec = |index, what| {
+            move |source| StoreError::Codec { scene: SceneId(0), index, what, source }
         };
         scene
             .frames
@@ -456,7 +454,9 @@ impl Store {
                 let next = match meta.get(NEXT_ID_KEY)? {
                     Some(v) => match read_u64(&v) {
                         Some(n) => n,
-                        None => return abort(self.corrupt("scene-id counter is not 8 bytes".into())),
+                        None => {
+                            return abort(self.corrupt("scene-id counter is not 8 bytes".into()))
+                        }
                     },
                     None => 1,
                 };
@@ -581,9 +581,9 @@ impl Store {
     /// # Errors
     /// Unknown scene or frame, corruption, sled failures.
     pub fn frame_rgb_png(&self, id: SceneId, index: usize) -> Result<Vec<u8>, StoreError> {
-        let (_, png) = self.blob(id, index, BlobKind::Rgb)?.ok_or_else(|| {
-            self.corrupt(format!("scene {id} frame {index}: no RGB reference"))
-        })?;
+        let (_, png) = self
+            .blob(id, index, BlobKind::Rgb)?
+            .ok_or_else(|| self.corrupt(format!("scene {id} frame {index}: no RGB reference")))?;
         Ok(png)
     }
 
@@ -606,9 +606,9 @@ impl Store {
     /// # Errors
     /// Unknown scene or frame, corruption, decoding, sled failures.
     pub fn frame_depth(&self, id: SceneId, index: usize) -> Result<DepthImage, StoreError> {
-        let (fr, png) = self.blob(id, index, BlobKind::Depth)?.ok_or_else(|| {
-            self.corrupt(format!("scene {id} frame {index}: no depth reference"))
-        })?;
+        let (fr, png) = self
+            .blob(id, index, BlobKind::Depth)?
+            .ok_or_else(|| self.corrupt(format!("scene {id} frame {index}: no depth reference")))?;
         self.decode_depth(id, index, &fr, &png, "depth")
     }
 

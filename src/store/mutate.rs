@@ -111,7 +111,12 @@ impl Store {
 
     /// Transactionally replaces the value of `tree[id]` (which must belong to an existing
     /// scene) and adjusts the scene's size. `update` maps the old value to the new one.
-    fn update_scene_blob<F>(&self, id: SceneId, tree: &sled::Tree, update: F) -> Result<(), StoreError>
+    fn update_scene_blob<F>(
+        &self,
+        id: SceneId,
+        tree: &sled::Tree,
+        update: F,
+    ) -> Result<(), StoreError>
     where
         F: Fn(Option<&[u8]>) -> Result<Vec<u8>, StoreError>,
     {
