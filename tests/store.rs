@@ -2,6 +2,8 @@
 //! refusal, concurrent commits, and crash safety against a SIGKILLed writer process
 //! (`src/bin/glint-store-writer.rs`).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
+
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -254,5 +256,9 @@ fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
         for rec in &listed {
             verify_scene(&store, rec, &params);
         }
+        let check = store.check().unwrap();
+        assert_eq!(check.scenes, listed.len() as u64);
+        assert_eq!((check.orphan_blobs, check.bad_blobs, check.bad_size_entries), (0, 0, 0));
+        assert_eq!(check.blobs, 3 * params.frames as u64 * check.scenes, "{check:?}");
     }
 }

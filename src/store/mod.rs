@@ -29,7 +29,7 @@ use sled::transaction::{abort, ConflictableTransactionError, TransactionError, T
 use sled::{Db, Tree};
 
 pub use codec::{fnv1a64, CodecError};
-pub use record::{BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreStats};
+pub use record::{BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
 
 use crate::bop::images::DepthImage;
 use record::{frame_key, BlobKind};

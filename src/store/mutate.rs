@@ -2,8 +2,10 @@
 
 use sled::transaction::{abort, ConflictableTransactionError, Transactional};
 
-use super::record::{frame_key, BlobKind, Pick, SceneId, SceneRecord, StoreStats};
-use super::{entry_bytes, read_u64, Store, StoreError};
+use std::collections::HashSet;
+
+use super::record::{frame_key, BlobKind, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
+use super::{blob_ref, entry_bytes, read_u64, Store, StoreError};
 
 impl Store {
     /// Deletes scene `id` with its frames, results and picks, atomically.
@@ -198,5 +200,51 @@ impl Store {
                 Ok(Vec::new())
             }
         }
+    }
+
+    /// Scans the whole store: every committed scene's blobs present with matching checksums,
+    /// no blob without a scene, sizes and scenes in one-to-one correspondence. Reads every
+    /// image: for tests and maintenance, not the hot path.
+    ///
+    /// # Errors
+    /// Undecodable records, sled failures.
+    pub fn check(&self) -> Result<StoreCheck, StoreError> {
+        let mut referenced = HashSet::new();
+        let mut scene_ids = HashSet::new();
+        let mut out = StoreCheck::default();
+        for rec in self.list_scenes(0, usize::MAX)? {
+            out.scenes += 1;
+            scene_ids.insert(rec.id);
+            for (i, fr) in rec.frames.iter().enumerate() {
+                let i = i as u32;
+                let blobs = [
+                    (BlobKind::Rgb, Some(fr.rgb_png)),
+                    (BlobKind::Depth, Some(fr.depth_png)),
+                    (BlobKind::DepthAligned, fr.depth_aligned_png),
+                ];
+                for (kind, want) in blobs {
+                    let Some(want) = want else { continue };
+                    let key = frame_key(rec.id, i, kind);
+                    let got = self.frames.get(key).map_err(self.sled_err("check frames"))?;
+                    if got.as_deref().map(blob_ref) != Some(want) {
+                        out.bad_blobs += 1;
+                    }
+                    referenced.insert(key);
+                }
+            }
+            if self.sizes.get(rec.id.key()).map_err(self.sled_err("check sizes"))?.is_none() {
+                out.bad_size_entries += 1;
+            }
+        }
+        for k in self.frames.iter().keys() {
+            let k = k.map_err(self.sled_err("check frames"))?;
+            out.blobs += 1;
+            if !<[u8; 13]>::try_from(k.as_ref()).is_ok_and(|k| referenced.contains(&k)) {
+                out.orphan_blobs += 1;
+            }
+        }
+        out.bad_size_entries +=
+            self.scene_sizes()?.iter().filter(|(id, _)| !scene_ids.contains(id)).count() as u64;
+        Ok(out)
     }
 }

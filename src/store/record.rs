@@ -135,3 +135,18 @@ pub struct StoreStats {
     /// sled's size on disk (log-structured: it lags deletions until segments are reclaimed).
     pub disk_bytes: u64,
 }
+
+/// Result of [`super::Store::check`]: a full consistency scan.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StoreCheck {
+    /// Committed scenes.
+    pub scenes: u64,
+    /// Image blobs in the frames tree.
+    pub blobs: u64,
+    /// Blobs that no committed scene references (would mean a torn write or delete).
+    pub orphan_blobs: u64,
+    /// Referenced blobs that are missing or fail their size/checksum.
+    pub bad_blobs: u64,
+    /// Scenes without a size entry, or size entries without a scene.
+    pub bad_size_entries: u64,
+}

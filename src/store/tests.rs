@@ -99,3 +99,19 @@ fn stats_bytes_track_results_and_picks() {
     assert_eq!(s.frames.len(), 0);
     assert!(matches!(s.put_results(id, &results), Err(StoreError::SceneNotFound(_))));
 }
+
+#[test]
+fn check_reports_orphans_and_damaged_blobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+    let id = s.commit_scene(synthetic_scene(0, &small())).unwrap();
+    let clean = s.check().unwrap();
+    assert_eq!((clean.scenes, clean.blobs, clean.orphan_blobs, clean.bad_blobs), (1, 2, 0, 0));
+    // Damage: overwrite the depth PNG, add a blob of a scene that does not exist.
+    s.frames.insert(frame_key(id, 0, BlobKind::Depth), b"junk".as_slice()).unwrap();
+    s.frames.insert(frame_key(SceneId(77), 0, BlobKind::Rgb), b"x".as_slice()).unwrap();
+    let bad = s.check().unwrap();
+    assert_eq!((bad.orphan_blobs, bad.bad_blobs, bad.blobs), (1, 1, 3));
+    let err = s.frame_depth(id, 0).unwrap_err();
+    assert!(matches!(err, StoreError::Corrupt { .. }), "{err}");
+}
