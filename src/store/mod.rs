@@ -53,6 +53,9 @@ pub const DEFAULT_CACHE_CAPACITY_BYTES: u64 = 64 * 1024 * 1024;
 /// Largest accepted image side in pixels (bogus intrinsics must not cause huge allocations).
 pub const MAX_IMAGE_SIDE_PX: u32 = 8192;
 
+/// Most frames in one scene (a scene is one bin state: a few captures, not a video).
+pub const MAX_FRAMES_PER_SCENE: usize = 1024;
+
 /// When the store makes mutations durable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlushPolicy {
@@ -363,6 +366,15 @@ impl Store {
         if scene.frames.is_empty() {
             return Err(StoreError::InvalidScene { frame: 0, problem: "no frames".into() });
         }
+        if scene.frames.len() > MAX_FRAMES_PER_SCENE {
+            return Err(StoreError::InvalidScene {
+                frame: MAX_FRAMES_PER_SCENE,
+                problem: format!(
+                    "{} frames, at most {MAX_FRAMES_PER_SCENE} per scene",
+                    scene.frames.len()
+                ),
+            });
+        }
         let scale = self.config.depth_scale_mm;
         let codec = |index, what| {
             move |source| StoreError::Codec { scene: SceneId(0), index, what, source }
@@ -384,7 +396,8 @@ impl Store {
                         });
                     }
                 }
-                let rgb = encode_rgb(c.width, c.height, &f.rgb).map_err(codec(i, "rgb"))?;
+                let rgb =
+                    codec::encode_rgb_png(c.width, c.height, &f.rgb).map_err(codec(i, "rgb"))?;
                 let depth = codec::encode_depth_png(d.width, d.height, &f.depth_m, scale)
                     .map_err(codec(i, "depth"))?;
                 let depth_aligned = match &f.depth_aligned_to_color {
@@ -642,10 +655,6 @@ impl Store {
             source,
         })
     }
-}
-
-fn encode_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, CodecError> {
-    codec::encode_rgb_png(width, height, rgb)
 }
 
 #[cfg(test)]
