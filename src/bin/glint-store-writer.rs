@@ -2,20 +2,23 @@
 //! (seeds 0, 1, 2, …) into the store at the given path in an endless loop (or `count` scenes)
 //! and prints `ack <scene id> <seed>` on stdout after each `commit_scene` returns.
 //!
-//! Usage: `glint-store-writer <store dir> [count]`
+//! Usage: `glint-store-writer <store dir> [count] [periodic flush ms]` (default: flush on
+//! every commit).
 
 use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use glint::store::synthetic::{synthetic_scene, SyntheticSceneParams};
-use glint::store::{Store, StoreConfig};
+use glint::store::{FlushPolicy, Store, StoreConfig};
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
     let path = PathBuf::from(args.next().context("usage: glint-store-writer <store dir> [count]")?);
     let count: Option<u64> = args.next().map(|c| c.parse()).transpose().context("count")?;
-    let store = Store::open(&path, &StoreConfig::default())?;
+    let periodic_ms: Option<u64> = args.next().map(|c| c.parse()).transpose().context("ms")?;
+    let flush = periodic_ms.map_or(FlushPolicy::EveryCommit, FlushPolicy::Periodic);
+    let store = Store::open(&path, &StoreConfig { flush, ..StoreConfig::default() })?;
     let params = SyntheticSceneParams::default();
     let stdout = std::io::stdout();
     let mut seed = 0u64;
