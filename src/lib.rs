@@ -14,11 +14,13 @@
 
 pub mod bop;
 pub mod camera;
+pub mod config;
 pub mod eval;
 pub mod geometry;
 pub mod linemod;
 pub mod parts;
 pub mod reasoning;
 pub mod render;
+pub mod server;
 pub mod sim;
 pub mod vision;

@@ -8,5 +8,6 @@ mod linemod;
 mod mesh_io;
 mod parts;
 mod render;
+mod server;
 mod sim;
 mod support;

@@ -1,0 +1,438 @@
+//! `glint serve`: the daemon around [`super::app`] (DESIGN.md §7).
+//!
+//! ```text
+//! camera thread (blocking Camera calls) ──► FrameQueue (bounded, drops oldest, counts)
+//!     ──► pipeline thread ──► LiveView (latest frame, fps, state) ◄── HTTP handlers
+//! POST capture ──► FrameCapture (latest frame) ──► SceneRepository ──► SSE broadcast
+//! ```
+//!
+//! The pipeline thread is where the reasoning worker pool will attach. Start-up binds the
+//! listener, then tells systemd `READY=1` (when `NOTIFY_SOCKET` is set) and pings the
+//! watchdog every `WATCHDOG_USEC / 2`. Shutdown (the `shutdown` future, normally
+//! [`shutdown_signal`]) sends `STOPPING=1`, ends event streams, lets open requests drain
+//! for `server.drain_timeout_s`, then stops the camera.
+//!
+//! Wiring in `main.rs`:
+//! ```ignore
+//! let config = glint::config::Config::load(&path)?;
+//! let camera: Box<dyn Camera> = ...; // sim | replay:DIR | realsense[:SERIAL]
+//! let repo: Arc<dyn SceneRepository> = ...; // the sled store
+//! let rt = tokio::runtime::Runtime::new()?;
+//! rt.block_on(glint::server::daemon::serve(&config, camera, repo, shutdown_signal()))?;
+//! ```
+
+use std::collections::VecDeque;
+use std::ffi::OsStr;
+use std::future::{Future, IntoFuture};
+use std::net::SocketAddr;
+use std::os::unix::net::UnixDatagram;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use tokio::net::TcpListener;
+
+use super::live::LiveView;
+use super::repo::{FrameCapture, SceneRepository};
+use super::{app, AppState, HttpSettings};
+use crate::camera::{Camera, CameraState, Frame};
+use crate::config::{CaptureConfig, Config};
+
+/// How often sleeping loops re-check the stop flag.
+pub const STOP_POLL: Duration = Duration::from_millis(50);
+/// Pause after a camera error before the next frame request (no busy loop on a bad device).
+pub const ERROR_BACKOFF: Duration = Duration::from_millis(100);
+
+/// Errors of the daemon.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// The listen address could not be bound.
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: SocketAddr,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The HTTP server failed.
+    #[error("HTTP server failed: {0}")]
+    Serve(std::io::Error),
+    /// A worker thread could not be started or panicked.
+    #[error("{thread} thread: {problem}")]
+    Thread {
+        /// Which thread.
+        thread: &'static str,
+        /// What happened.
+        problem: String,
+    },
+}
+
+/// Bounded frame queue: pushing into a full queue drops the oldest frame.
+#[derive(Debug)]
+pub struct FrameQueue {
+    inner: Mutex<(VecDeque<Frame>, bool)>,
+    ready: Condvar,
+    capacity: usize,
+}
+
+impl FrameQueue {
+    /// A queue of `capacity` frames (at least 1).
+    pub fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Self {
+            inner: Mutex::new((VecDeque::with_capacity(capacity), false)),
+            ready: Condvar::new(),
+            capacity,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, (VecDeque<Frame>, bool)> {
+        // Poisoning only means a panic elsewhere; the deque is still valid.
+        self.inner.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Appends `frame`; returns `true` when the oldest frame was dropped to make room.
+    pub fn push(&self, frame: Frame) -> bool {
+        let mut g = self.lock();
+        let dropped = g.0.len() >= self.capacity;
+        if dropped {
+            g.0.pop_front();
+        }
+        g.0.push_back(frame);
+        self.ready.notify_one();
+        dropped
+    }
+
+    /// Takes the oldest frame, waiting up to `timeout`; `None` on timeout or once closed.
+    pub fn pop(&self, timeout: Duration) -> Option<Frame> {
+        let deadline = Instant::now() + timeout;
+        let mut g = self.lock();
+        loop {
+            if let Some(f) = g.0.pop_front() {
+                return Some(f);
+            }
+            let now = Instant::now();
+            if g.1 || now >= deadline {
+                return None;
+            }
+            g = match self.ready.wait_timeout(g, deadline - now) {
+                Ok((g, _)) => g,
+                Err(p) => p.into_inner().0,
+            };
+        }
+    }
+
+    /// Wakes waiting consumers for good.
+    pub fn close(&self) {
+        self.lock().1 = true;
+        self.ready.notify_all();
+    }
+
+    /// Frames waiting.
+    pub fn len(&self) -> usize {
+        self.lock().0.len()
+    }
+
+    /// Whether no frame is waiting.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+fn sleep_unless_stopped(stop: &AtomicBool, total: Duration) {
+    let end = Instant::now() + total;
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if now >= end {
+            return;
+        }
+        std::thread::sleep(STOP_POLL.min(end - now));
+    }
+}
+
+/// The camera thread: open (retrying while the device is missing), start, then push
+/// frames into `queue` until `stop`, then stop the camera.
+pub fn capture_loop(
+    mut camera: Box<dyn Camera>,
+    queue: &FrameQueue,
+    live: &LiveView,
+    stop: &AtomicBool,
+    cfg: &CaptureConfig,
+) {
+    while !stop.load(Ordering::Relaxed) && camera.state() != CameraState::Streaming {
+        let step = match camera.state() {
+            CameraState::Opened => camera.start(),
+            _ => camera.open().and_then(|()| camera.start()),
+        };
+        live.set_state(camera.state());
+        if let Err(e) = step {
+            live.add_error();
+            eprintln!("glint serve: camera not ready ({e}); retrying in {:?}", cfg.camera_retry);
+            sleep_unless_stopped(stop, cfg.camera_retry);
+        }
+    }
+    if let Ok(info) = camera.device_info() {
+        live.set_device(format!("{} (serial {})", info.name, info.serial));
+    }
+    let mut last_state = camera.state();
+    while !stop.load(Ordering::Relaxed) {
+        match camera.next_frame(cfg.frame_timeout) {
+            Ok(Some(frame)) => {
+                if queue.push(frame) {
+                    live.add_dropped(1);
+                }
+            }
+            Ok(None) => {}
+            Err(e) => {
+                live.add_error();
+                if matches!(e, crate::camera::CameraError::Disconnected { .. }) {
+                    eprintln!("glint serve: {e}");
+                }
+                sleep_unless_stopped(stop, ERROR_BACKOFF);
+            }
+        }
+        let state = camera.state();
+        if state != last_state {
+            eprintln!("glint serve: camera {last_state:?} -> {state:?}");
+            last_state = state;
+        }
+        live.set_state(state);
+    }
+    if let Err(e) = camera.stop() {
+        eprintln!("glint serve: stopping camera: {e}");
+    }
+    live.set_state(camera.state());
+}
+
+/// The pipeline thread: moves frames from the queue to the live view.
+pub fn pipeline_loop(queue: &FrameQueue, live: &LiveView, stop: &AtomicBool) {
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(frame) = queue.pop(STOP_POLL) {
+            live.publish(frame, Instant::now());
+        }
+    }
+}
+
+/// Sends one `sd_notify` datagram (`READY=1`, `WATCHDOG=1`, ...) to the socket at `path`
+/// (a leading `@` names a Linux abstract socket).
+///
+/// # Errors
+/// Socket creation or send failure.
+pub fn notify_socket(path: &OsStr, message: &str) -> std::io::Result<()> {
+    let sock = UnixDatagram::unbound()?;
+    let bytes = path.as_encoded_bytes();
+    if let Some(name) = bytes.strip_prefix(b"@") {
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::linux::net::SocketAddrExt;
+            let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
+            sock.send_to_addr(message.as_bytes(), &addr)?;
+            return Ok(());
+        }
+        #[cfg(not(target_os = "linux"))]
+        {
+            let _ = name;
+            return Err(std::io::Error::other("abstract sockets need Linux"));
+        }
+    }
+    sock.send_to(message.as_bytes(), std::path::Path::new(path))?;
+    Ok(())
+}
+
+/// Notifies systemd when `NOTIFY_SOCKET` is set; failures are logged, not fatal.
+pub fn notify_systemd(message: &str) {
+    if let Some(path) = std::env::var_os("NOTIFY_SOCKET") {
+        if let Err(e) = notify_socket(&path, message) {
+            eprintln!("glint serve: sd_notify {message:?}: {e}");
+        }
+    }
+}
+
+/// The watchdog ping interval systemd asks for (`WATCHDOG_USEC / 2`), if any.
+pub fn watchdog_interval() -> Option<Duration> {
+    let usec: u64 = std::env::var("WATCHDOG_USEC").ok()?.parse().ok()?;
+    if let Ok(pid) = std::env::var("WATCHDOG_PID") {
+        if pid.parse::<u32>().ok() != Some(std::process::id()) {
+            return None;
+        }
+    }
+    (usec > 0).then(|| Duration::from_micros(usec / 2))
+}
+
+/// Resolves on SIGTERM (systemd stop) or ctrl-c.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+}
+
+/// Binds `config.server.listen` and runs [`serve_listener`].
+///
+/// # Errors
+/// See [`serve_listener`]; plus [`DaemonError::Bind`].
+pub async fn serve<F>(
+    config: &Config,
+    camera: Box<dyn Camera>,
+    repo: Arc<dyn SceneRepository>,
+    shutdown: F,
+) -> Result<(), DaemonError>
+where
+    F: Future<Output = ()> + Send + 'static,
+{
+    let addr = config.server.listen;
+    let listener =
+        TcpListener::bind(addr).await.map_err(|source| DaemonError::Bind { addr, source })?;
+    serve_listener(listener, config, camera, repo, shutdown).await
+}
+
+fn spawn(name: &'static str, f: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>, DaemonError> {
+    std::thread::Builder::new()
+        .name(format!("glint-{name}"))
+        .spawn(f)
+        .map_err(|e| DaemonError::Thread { thread: name, problem: e.to_string() })
+}
+
+async fn join(name: &'static str, handle: JoinHandle<()>) -> Result<(), DaemonError> {
+    let joined = tokio::task::spawn_blocking(move || handle.join()).await;
+    match joined {
+        Ok(Ok(())) => Ok(()),
+        _ => Err(DaemonError::Thread { thread: name, problem: "panicked".into() }),
+    }
+}
+
+/// Runs the daemon on an already bound listener until `shutdown` resolves.
+///
+/// # Errors
+/// [`DaemonError::Serve`] if the HTTP server fails, [`DaemonError::Thread`] if a worker
+/// thread cannot start or panicked.
+pub async fn serve_listener<F>(
+    listener: TcpListener,
+    config: &Config,
+    camera: Box<dyn Camera>,
+    repo: Arc<dyn SceneRepository>,
+    shutdown: F,
+) -> Result<(), DaemonError>
+where
+    F: Future<Output = ()> + Send + 'static,
+{
+    let live = Arc::new(LiveView::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    let queue = Arc::new(FrameQueue::new(config.capture.frame_queue));
+
+    let camera_thread = {
+        let (queue, live, stop, cfg) =
+            (queue.clone(), live.clone(), stop.clone(), config.capture.clone());
+        spawn("camera", move || capture_loop(camera, &queue, &live, &stop, &cfg))?
+    };
+    let pipeline_thread = {
+        let (queue, live, stop) = (queue.clone(), live.clone(), stop.clone());
+        spawn("pipeline", move || pipeline_loop(&queue, &live, &stop))?
+    };
+
+    let slot = live.clone();
+    let trigger = FrameCapture::new(move || slot.latest().map(|f| (*f).clone()), repo.clone());
+    let state =
+        AppState::new(HttpSettings::from(&config.server), repo, Arc::new(trigger), live.clone());
+
+    let (drain_tx, mut drain_rx) = tokio::sync::watch::channel(false);
+    let server = axum::serve(listener, app(state.clone()))
+        .with_graceful_shutdown(async move {
+            // Resolves when the sender fires or is dropped.
+            let _ = drain_rx.changed().await;
+        })
+        .into_future();
+    let mut server = tokio::spawn(server);
+    notify_systemd("READY=1");
+    let watchdog = watchdog_interval().map(|every| {
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(every);
+            loop {
+                tick.tick().await;
+                notify_systemd("WATCHDOG=1");
+            }
+        })
+    });
+
+    let mut result = tokio::select! {
+        r = &mut server => Some(r),
+        () = shutdown => None,
+    };
+    notify_systemd("STOPPING=1");
+    state.begin_shutdown();
+    drain_tx.send_replace(true);
+    if result.is_none() {
+        match tokio::time::timeout(config.server.drain_timeout, &mut server).await {
+            Ok(r) => result = Some(r),
+            Err(_) => {
+                eprintln!(
+                    "glint serve: connections still open after {:?}; closing them",
+                    config.server.drain_timeout
+                );
+                server.abort();
+            }
+        }
+    }
+    if let Some(w) = watchdog {
+        w.abort();
+    }
+    stop.store(true, Ordering::Relaxed);
+    queue.close();
+    join("camera", camera_thread).await?;
+    join("pipeline", pipeline_thread).await?;
+    match result {
+        Some(Ok(Ok(()))) | None => Ok(()),
+        Some(Ok(Err(e))) => Err(DaemonError::Serve(e)),
+        Some(Err(e)) => Err(DaemonError::Thread { thread: "http", problem: e.to_string() }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn queue_drops_oldest_when_full() {
+        let q = FrameQueue::new(2);
+        let mut f = crate::server::images::tests::frame(2, 2);
+        let mut dropped = 0;
+        for i in 0..5 {
+            f.frame_counter = i;
+            dropped += usize::from(q.push(f.clone()));
+        }
+        assert_eq!(dropped, 3);
+        assert_eq!(q.pop(Duration::ZERO).map(|f| f.frame_counter), Some(3));
+        assert_eq!(q.pop(Duration::ZERO).map(|f| f.frame_counter), Some(4));
+        assert!(q.pop(Duration::from_millis(1)).is_none());
+        q.close();
+        assert!(q.pop(Duration::from_secs(5)).is_none());
+    }
+
+    #[test]
+    fn notify_reaches_a_datagram_socket() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("notify");
+        let server = UnixDatagram::bind(&path).unwrap();
+        notify_socket(path.as_os_str(), "READY=1").unwrap();
+        let mut buf = [0u8; 64];
+        let n = server.recv(&mut buf).unwrap();
+        assert_eq!(&buf[..n], b"READY=1");
+    }
+}

@@ -1,0 +1,127 @@
+//! The API's error type: every failure becomes `{"error": {"code", "message"}}` with a
+//! fixed, client-facing message. Internal causes are logged once here and never sent.
+
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Serialize;
+
+/// An API failure.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ApiError {
+    /// Missing or wrong bearer token (401).
+    Unauthorized,
+    /// The path names no route (404).
+    RouteNotFound,
+    /// The route exists but not for this method (405).
+    MethodNotAllowed,
+    /// A named resource does not exist (404).
+    NotFound {
+        /// What was looked for, e.g. "scene 7".
+        what: String,
+    },
+    /// The request is malformed (400); the message describes the client's input only.
+    BadRequest {
+        /// What is wrong with the request.
+        message: String,
+    },
+    /// The body exceeds the configured limit (413).
+    PayloadTooLarge,
+    /// The scene's pose-results slot is empty (409).
+    NoPoseResults {
+        /// The scene.
+        scene_id: u64,
+    },
+    /// No camera frame available yet (503).
+    NoFrame,
+    /// The request took longer than the configured timeout (408).
+    Timeout,
+    /// Anything else (500). The detail is logged, the client sees a generic message.
+    Internal {
+        /// Logged detail.
+        detail: String,
+    },
+}
+
+#[derive(Serialize)]
+struct Body<'a> {
+    error: Inner<'a>,
+}
+
+#[derive(Serialize)]
+struct Inner<'a> {
+    code: &'a str,
+    message: String,
+}
+
+impl ApiError {
+    /// Wraps an internal error (logged when the response is built).
+    pub fn internal(e: impl std::fmt::Display) -> Self {
+        Self::Internal { detail: e.to_string() }
+    }
+
+    /// The HTTP status.
+    pub fn status(&self) -> StatusCode {
+        match self {
+            Self::Unauthorized => StatusCode::UNAUTHORIZED,
+            Self::RouteNotFound | Self::NotFound { .. } => StatusCode::NOT_FOUND,
+            Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            Self::BadRequest { .. } => StatusCode::BAD_REQUEST,
+            Self::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            Self::NoPoseResults { .. } => StatusCode::CONFLICT,
+            Self::NoFrame => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Timeout => StatusCode::REQUEST_TIMEOUT,
+            Self::Internal { .. } => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    /// The stable machine-readable code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::Unauthorized => "unauthorized",
+            Self::RouteNotFound => "route_not_found",
+            Self::MethodNotAllowed => "method_not_allowed",
+            Self::NotFound { .. } => "not_found",
+            Self::BadRequest { .. } => "bad_request",
+            Self::PayloadTooLarge => "payload_too_large",
+            Self::NoPoseResults { .. } => "no_pose_results",
+            Self::NoFrame => "no_frame",
+            Self::Timeout => "timeout",
+            Self::Internal { .. } => "internal",
+        }
+    }
+
+    fn message(&self) -> String {
+        match self {
+            Self::Unauthorized => "missing or invalid bearer token".into(),
+            Self::RouteNotFound => "no such route".into(),
+            Self::MethodNotAllowed => "method not allowed on this route".into(),
+            Self::NotFound { what } => format!("{what} not found"),
+            Self::BadRequest { message } => message.clone(),
+            Self::PayloadTooLarge => "request body too large".into(),
+            Self::NoPoseResults { scene_id } => {
+                format!("no pose results for this scene yet (scene {scene_id})")
+            }
+            Self::NoFrame => "no camera frame available yet".into(),
+            Self::Timeout => "request timed out".into(),
+            Self::Internal { .. } => "internal server error".into(),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        if let Self::Internal { detail } = &self {
+            // Handled once: logged here, replaced by a generic message for the client.
+            eprintln!("glint server: internal error: {detail}");
+        }
+        let status = self.status();
+        let body = Body { error: Inner { code: self.code(), message: self.message() } };
+        let mut resp = (status, Json(body)).into_response();
+        if status == StatusCode::UNAUTHORIZED {
+            resp.headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        resp
+    }
+}

@@ -1,0 +1,196 @@
+//! BOP export of one stored scene as a POSIX ustar archive (`GET scenes/{id}/bop`):
+//!
+//! ```text
+//! scene_camera.json      {"0": {"cam_K": [...], "depth_scale": 1.0}}  (mm, BOP layout)
+//! rgb/000000.png         colour
+//! depth/000000.png       uint16 depth, mm = value × depth_scale
+//! scene_pose_est.json    only when the pose-results slot is filled (estimates, not GT)
+//! ```
+//!
+//! The archive is built in memory (a scene is a few MB) and sent as one body.
+
+use serde_json::json;
+
+use super::images::{depth_u16_png, export_depth, rgb_png, ImageError};
+use super::repo::PoseResults;
+use crate::camera::Frame;
+use crate::geometry::models_info::MM_PER_M;
+
+/// Depth unit of the exported depth PNG, mm per PNG value (BOP's most common choice).
+pub const EXPORT_DEPTH_SCALE_MM: f64 = 1.0;
+/// Tar block size, bytes.
+const BLOCK: usize = 512;
+/// Longest file name the plain ustar `name` field holds.
+const MAX_NAME: usize = 100;
+
+/// Errors of the export.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// Encoding an image failed.
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    /// JSON serialisation failed.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A member name does not fit a ustar header.
+    #[error("tar member name `{0}` longer than {MAX_NAME} bytes")]
+    Name(String),
+}
+
+/// Writes octal `value` NUL-terminated into `field` (width − 1 digits).
+fn octal(field: &mut [u8], value: u64) {
+    let digits = field.len() - 1;
+    let text = format!("{value:0digits$o}");
+    field[..digits].copy_from_slice(&text.as_bytes()[text.len() - digits..]);
+    field[digits] = 0;
+}
+
+/// Appends one regular file to a ustar archive.
+fn append(tar: &mut Vec<u8>, name: &str, data: &[u8], mtime_s: u64) -> Result<(), ExportError> {
+    if name.len() > MAX_NAME {
+        return Err(ExportError::Name(name.to_string()));
+    }
+    let mut h = [0u8; BLOCK];
+    h[..name.len()].copy_from_slice(name.as_bytes());
+    octal(&mut h[100..108], 0o644);
+    octal(&mut h[108..116], 0);
+    octal(&mut h[116..124], 0);
+    octal(&mut h[124..136], data.len() as u64);
+    octal(&mut h[136..148], mtime_s);
+    h[156] = b'0';
+    h[257..263].copy_from_slice(b"ustar\0");
+    h[263..265].copy_from_slice(b"00");
+    // Checksum: byte sum with the checksum field read as spaces; "%06o\0 ".
+    h[148..156].copy_from_slice(b"        ");
+    let sum: u64 = h.iter().map(|&b| u64::from(b)).sum();
+    octal(&mut h[148..155], sum);
+    h[155] = b' ';
+    tar.extend_from_slice(&h);
+    tar.extend_from_slice(data);
+    tar.resize(tar.len().div_ceil(BLOCK) * BLOCK, 0);
+    Ok(())
+}
+
+/// Builds the BOP archive of `frame` (plus estimates when present).
+///
+/// # Errors
+/// Image encoding or JSON failure, never for a well-formed frame.
+pub fn bop_tar(
+    frame: &Frame,
+    poses: Option<&PoseResults>,
+    mtime_unix_s: u64,
+) -> Result<Vec<u8>, ExportError> {
+    let (depth, dw, dh) = export_depth(frame);
+    let k = &frame.color_intrinsics.pinhole;
+    let mut camera = json!({"cam_K": k.cam_k(), "depth_scale": EXPORT_DEPTH_SCALE_MM});
+    if (dw, dh) != (k.width, k.height) || frame.depth_aligned_to_color.is_none() {
+        // Unregistered depth: keep its own intrinsics beside the BOP fields.
+        camera["depth_cam_K"] = json!(frame.depth_intrinsics.pinhole.cam_k());
+    }
+    let mut tar = Vec::new();
+    append(
+        &mut tar,
+        "scene_camera.json",
+        &serde_json::to_vec_pretty(&json!({"0": camera}))?,
+        mtime_unix_s,
+    )?;
+    append(&mut tar, "rgb/000000.png", &rgb_png(frame, None)?, mtime_unix_s)?;
+    append(
+        &mut tar,
+        "depth/000000.png",
+        &depth_u16_png(depth, dw, dh, EXPORT_DEPTH_SCALE_MM)?,
+        mtime_unix_s,
+    )?;
+    if let Some(p) = poses {
+        let est: Vec<_> = p
+            .objects
+            .iter()
+            .map(|o| {
+                json!({
+                    "obj_id": o.obj_id,
+                    "cam_R_m2c": o.cam_r_obj,
+                    "cam_t_m2c": o.cam_t_obj_m.map(|t| t * MM_PER_M),
+                    "score": o.score,
+                })
+            })
+            .collect();
+        append(
+            &mut tar,
+            "scene_pose_est.json",
+            &serde_json::to_vec_pretty(&json!({"0": est}))?,
+            mtime_unix_s,
+        )?;
+    }
+    tar.extend_from_slice(&[0u8; 2 * BLOCK]);
+    Ok(tar)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Parses a ustar archive into (name, contents), checking every header checksum.
+    pub(crate) fn untar(tar: &[u8]) -> Vec<(String, Vec<u8>)> {
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at + BLOCK <= tar.len() && tar[at..at + BLOCK].iter().any(|&b| b != 0) {
+            let h = &tar[at..at + BLOCK];
+            let field = |r: std::ops::Range<usize>| {
+                let s = std::str::from_utf8(&h[r]).unwrap();
+                s.trim_matches(|c| c == '\0' || c == ' ').to_string()
+            };
+            let name = field(0..100);
+            let size = u64::from_str_radix(&field(124..136), 8).unwrap() as usize;
+            let stored = u64::from_str_radix(&field(148..156), 8).unwrap();
+            let sum: u64 = h
+                .iter()
+                .enumerate()
+                .map(|(i, &b)| if (148..156).contains(&i) { 32 } else { u64::from(b) })
+                .sum();
+            assert_eq!(stored, sum, "checksum of {name}");
+            assert_eq!(&h[257..263], b"ustar\0");
+            at += BLOCK;
+            out.push((name, tar[at..at + size].to_vec()));
+            at += size.div_ceil(BLOCK) * BLOCK;
+        }
+        assert_eq!(tar.len(), at + 2 * BLOCK, "two zero blocks end the archive");
+        out
+    }
+
+    #[test]
+    fn archive_holds_bop_files() {
+        let f = super::super::images::tests::frame(16, 8);
+        let tar = bop_tar(&f, None, 1_700_000_000).unwrap();
+        let files = untar(&tar);
+        let names: Vec<&str> = files.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["scene_camera.json", "rgb/000000.png", "depth/000000.png"]);
+        let cam: serde_json::Value = serde_json::from_slice(&files[0].1).unwrap();
+        assert_eq!(cam["0"]["depth_scale"], 1.0);
+        assert_eq!(cam["0"]["cam_K"][0], 500.0);
+        let depth = image::load_from_memory(&files[2].1).unwrap().into_luma16();
+        assert_eq!(depth.get_pixel(1, 0).0[0], (f.depth_m[1] * 1000.0).round() as u16);
+    }
+
+    #[test]
+    fn estimates_are_added_in_mm() {
+        let f = super::super::images::tests::frame(4, 4);
+        let poses = PoseResults {
+            objects: vec![super::super::repo::ObjectPose {
+                obj_id: 3,
+                cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                cam_t_obj_m: [0.0, 0.1, 0.5],
+                score: 0.9,
+            }],
+        };
+        let files = untar(&bop_tar(&f, Some(&poses), 0).unwrap());
+        assert_eq!(files[3].0, "scene_pose_est.json");
+        let v: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
+        assert_eq!(v["0"][0]["cam_t_m2c"][2], 500.0);
+    }
+
+    #[test]
+    fn long_names_are_refused() {
+        let mut tar = Vec::new();
+        assert!(matches!(append(&mut tar, &"x".repeat(101), b"", 0), Err(ExportError::Name(_))));
+    }
+}

@@ -1,0 +1,160 @@
+//! Prometheus text exposition (format 0.0.4) written by hand: request counts and latency
+//! histograms per route, plus camera and store gauges.
+
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use std::sync::{Mutex, MutexGuard};
+use std::time::Duration;
+
+use super::live::LiveStatus;
+
+/// Upper bounds of the request-latency histogram buckets, seconds.
+pub const LATENCY_BUCKETS_S: [f64; 10] =
+    [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 5.0];
+
+/// Route label of requests that matched no route (keeps label cardinality bounded).
+pub const UNMATCHED_ROUTE: &str = "unmatched";
+
+#[derive(Debug, Default, Clone)]
+struct RouteStats {
+    by_status: BTreeMap<u16, u64>,
+    buckets: [u64; LATENCY_BUCKETS_S.len()],
+    count: u64,
+    sum_s: f64,
+}
+
+/// Per-route HTTP counters.
+#[derive(Debug, Default)]
+pub struct HttpMetrics {
+    routes: Mutex<BTreeMap<(String, String), RouteStats>>,
+}
+
+/// Store figures for `/metrics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StoreFigures {
+    /// Scenes stored.
+    pub scenes: usize,
+    /// Bytes used.
+    pub bytes: u64,
+}
+
+/// Escapes a label value (`\`, `"` and newline).
+fn label(v: &str) -> String {
+    v.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
+}
+
+impl HttpMetrics {
+    fn lock(&self) -> MutexGuard<'_, BTreeMap<(String, String), RouteStats>> {
+        // Counters stay consistent even if a panic poisoned the lock.
+        self.routes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Records one finished request.
+    pub fn record(&self, method: &str, route: &str, status: u16, elapsed: Duration) {
+        let mut g = self.lock();
+        let s = g.entry((method.to_string(), route.to_string())).or_default();
+        *s.by_status.entry(status).or_default() += 1;
+        let secs = elapsed.as_secs_f64();
+        for (b, le) in s.buckets.iter_mut().zip(LATENCY_BUCKETS_S) {
+            if secs <= le {
+                *b += 1;
+            }
+        }
+        s.count += 1;
+        s.sum_s += secs;
+    }
+
+    /// Requests recorded for `(method, route)` with `status`.
+    pub fn count(&self, method: &str, route: &str, status: u16) -> u64 {
+        let g = self.lock();
+        g.get(&(method.to_string(), route.to_string()))
+            .and_then(|s| s.by_status.get(&status).copied())
+            .unwrap_or(0)
+    }
+
+    /// The whole exposition.
+    pub fn render(&self, camera: &LiveStatus, store: Option<StoreFigures>) -> String {
+        let mut o = String::new();
+        // Writing into a String cannot fail; the results are ignored deliberately.
+        let routes = self.lock().clone();
+        o.push_str("# HELP glint_http_requests_total HTTP requests by route and status.\n");
+        o.push_str("# TYPE glint_http_requests_total counter\n");
+        for ((m, r), s) in &routes {
+            for (status, n) in &s.by_status {
+                let _ = writeln!(
+                    o,
+                    "glint_http_requests_total{{method=\"{}\",route=\"{}\",status=\"{status}\"}} {n}",
+                    label(m),
+                    label(r)
+                );
+            }
+        }
+        o.push_str("# HELP glint_http_request_duration_seconds HTTP request latency.\n");
+        o.push_str("# TYPE glint_http_request_duration_seconds histogram\n");
+        for ((m, r), s) in &routes {
+            let l = format!("method=\"{}\",route=\"{}\"", label(m), label(r));
+            for (n, le) in s.buckets.iter().zip(LATENCY_BUCKETS_S) {
+                let _ = writeln!(o, "glint_http_request_duration_seconds_bucket{{{l},le=\"{le}\"}} {n}");
+            }
+            let _ = writeln!(
+                o,
+                "glint_http_request_duration_seconds_bucket{{{l},le=\"+Inf\"}} {}",
+                s.count
+            );
+            let _ = writeln!(o, "glint_http_request_duration_seconds_sum{{{l}}} {}", s.sum_s);
+            let _ = writeln!(o, "glint_http_request_duration_seconds_count{{{l}}} {}", s.count);
+        }
+        let gauge = |o: &mut String, name: &str, kind: &str, help: &str, v: String| {
+            let _ = writeln!(o, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");
+        };
+        gauge(&mut o, "glint_camera_fps", "gauge", "Camera frames per second.", camera.fps.to_string());
+        gauge(
+            &mut o,
+            "glint_camera_frames_total",
+            "counter",
+            "Camera frames received.",
+            camera.frames_total.to_string(),
+        );
+        gauge(
+            &mut o,
+            "glint_camera_dropped_frames_total",
+            "counter",
+            "Frames dropped by the bounded frame queue.",
+            camera.dropped_frames_total.to_string(),
+        );
+        gauge(
+            &mut o,
+            "glint_camera_errors_total",
+            "counter",
+            "Camera errors.",
+            camera.errors_total.to_string(),
+        );
+        let streaming = u8::from(camera.state == crate::camera::CameraState::Streaming);
+        gauge(&mut o, "glint_camera_streaming", "gauge", "1 while streaming.", streaming.to_string());
+        if let Some(s) = store {
+            gauge(&mut o, "glint_store_scenes", "gauge", "Scenes stored.", s.scenes.to_string());
+            gauge(&mut o, "glint_store_bytes", "gauge", "Bytes used by the store.", s.bytes.to_string());
+        }
+        o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_is_cumulative() {
+        let m = HttpMetrics::default();
+        m.record("GET", "/a", 200, Duration::from_millis(3));
+        m.record("GET", "/a", 404, Duration::from_secs(10));
+        let live = super::super::live::LiveView::new().status(std::time::Instant::now());
+        let text = m.render(&live, Some(StoreFigures { scenes: 2, bytes: 10 }));
+        assert!(text.contains("glint_http_requests_total{method=\"GET\",route=\"/a\",status=\"404\"} 1"));
+        assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"0.001\"} 0"));
+        assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"0.005\"} 1"));
+        assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"+Inf\"} 2"));
+        assert!(text.contains("glint_store_bytes 10"));
+        assert_eq!(m.count("GET", "/a", 200), 1);
+    }
+}

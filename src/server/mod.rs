@@ -1,0 +1,146 @@
+//! The appliance's HTTP API and dashboard (DESIGN.md §7).
+//!
+//! [`app`] builds the whole [`axum::Router`] from one route table ([`routes::ROUTES`]),
+//! which is also checked against `web/openapi.json` by the tests. The router depends only
+//! on traits: [`SceneRepository`] (storage) and [`CaptureTrigger`] (the capture path),
+//! plus the shared [`LiveView`] the capture loop updates. [`daemon::serve`] runs it.
+//!
+//! Every mutating route needs `Authorization: Bearer <token>`; every error is
+//! `{"error": {"code", "message"}}` ([`ApiError`]).
+
+pub mod daemon;
+pub mod error;
+pub mod export;
+mod handlers;
+pub mod images;
+pub mod live;
+pub mod metrics;
+pub mod repo;
+pub mod routes;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use tokio::sync::{broadcast, watch};
+
+pub use error::ApiError;
+pub use live::{LiveStatus, LiveView};
+pub use repo::{
+    CaptureError, CaptureRequest, CaptureTrigger, FrameCapture, MemoryRepository, NewScene,
+    ObjectPose, PoseResults, RepoError, SceneId, ScenePage, SceneRepository, SceneSummary,
+};
+pub use routes::{app, RouteSpec, ROUTES};
+
+use crate::config::ServerConfig;
+
+/// The OpenAPI 3 description of every route, served at `/openapi.json`.
+pub const OPENAPI_JSON: &str = include_str!("../../web/openapi.json");
+
+/// A change in the scene store, broadcast to `GET /api/v1/events` subscribers.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SceneEvent {
+    /// A scene was captured and stored.
+    Created {
+        /// Its summary.
+        scene: SceneSummary,
+    },
+    /// A scene was deleted.
+    Deleted {
+        /// Its id.
+        id: SceneId,
+    },
+}
+
+/// Settings of the HTTP layer (from [`ServerConfig`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HttpSettings {
+    /// Bearer token of mutating routes.
+    pub auth_token: String,
+    /// Largest request body, bytes.
+    pub body_limit_bytes: usize,
+    /// Per-request timeout.
+    pub request_timeout: Duration,
+    /// Scene-event broadcast capacity.
+    pub event_buffer: usize,
+}
+
+impl From<&ServerConfig> for HttpSettings {
+    fn from(c: &ServerConfig) -> Self {
+        Self {
+            auth_token: c.auth_token.clone(),
+            body_limit_bytes: c.body_limit_bytes,
+            request_timeout: c.request_timeout,
+            event_buffer: c.event_buffer,
+        }
+    }
+}
+
+pub(crate) struct Shared {
+    pub(crate) repo: Arc<dyn SceneRepository>,
+    pub(crate) capture: Arc<dyn CaptureTrigger>,
+    pub(crate) live: Arc<LiveView>,
+    pub(crate) events: broadcast::Sender<SceneEvent>,
+    pub(crate) metrics: metrics::HttpMetrics,
+    pub(crate) settings: HttpSettings,
+    pub(crate) started: Instant,
+    pub(crate) shutdown_tx: watch::Sender<bool>,
+}
+
+/// Everything the handlers share; cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    pub(crate) inner: Arc<Shared>,
+}
+
+impl AppState {
+    /// State over a repository, a capture path and the live view.
+    pub fn new(
+        settings: HttpSettings,
+        repo: Arc<dyn SceneRepository>,
+        capture: Arc<dyn CaptureTrigger>,
+        live: Arc<LiveView>,
+    ) -> Self {
+        let (events, _) = broadcast::channel(settings.event_buffer.max(1));
+        let (shutdown_tx, _) = watch::channel(false);
+        Self {
+            inner: Arc::new(Shared {
+                repo,
+                capture,
+                live,
+                events,
+                metrics: metrics::HttpMetrics::default(),
+                settings,
+                started: Instant::now(),
+                shutdown_tx,
+            }),
+        }
+    }
+
+    /// Publishes a scene event (no-op without subscribers).
+    pub fn publish(&self, event: SceneEvent) {
+        // `send` fails only when nobody listens, which is fine.
+        let _ = self.inner.events.send(event);
+    }
+
+    /// Subscribes to scene events.
+    pub fn subscribe(&self) -> broadcast::Receiver<SceneEvent> {
+        self.inner.events.subscribe()
+    }
+
+    /// Ends open event streams so a graceful shutdown can finish.
+    pub fn begin_shutdown(&self) {
+        self.inner.shutdown_tx.send_replace(true);
+    }
+
+    /// The request counters (for tests and the daemon).
+    pub fn http_metrics(&self) -> &metrics::HttpMetrics {
+        &self.inner.metrics
+    }
+
+    /// The live view.
+    pub fn live(&self) -> &Arc<LiveView> {
+        &self.inner.live
+    }
+}
