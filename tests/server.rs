@@ -216,7 +216,7 @@ async fn oversized_body_is_413() {
 #[tokio::test]
 async fn malformed_input_is_400_json() {
     let f = with_frame();
-    for body in ["{", r#"{"note": 5}"#, r#"{"unknown": 1}"#, "[]"] {
+    for body in ["{", r#"{"note": 5}"#, r#"{"unknown": 1}"#, "null", r#""x""#] {
         let r = send(&f.app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), body.into())).await;
         r.error(StatusCode::BAD_REQUEST, "bad_request");
     }
@@ -388,7 +388,8 @@ async fn dashboard_is_served() {
     }
     // The script only calls routes that exist.
     let js = String::from_utf8(get(&f.app, "/app.js").await.body).unwrap();
-    for path in ["/api/v1/status", "/api/v1/scenes", "/api/v1/events", "/api/v1/capture", "/api/v1/live/"] {
+    assert!(js.contains(r#"const API = "api/v1";"#));
+    for path in ["${API}/status", "${API}/scenes", "${API}/events", "${API}/capture", "${API}/live/"] {
         assert!(js.contains(path), "{path}");
     }
 }

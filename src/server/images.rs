@@ -145,8 +145,9 @@ pub fn depth_u16_png(
     for &d in depth_m {
         let v = (f64::from(d) * MM_PER_M / depth_scale_mm).round();
         let v = if v.is_finite() && v > 0.0 { v.min(f64::from(u16::MAX)) as u16 } else { 0 };
-        // PNG stores 16-bit samples big-endian.
-        bytes.extend_from_slice(&v.to_be_bytes());
+        // The image crate takes 16-bit samples in native byte order (it writes PNG's
+        // big-endian itself).
+        bytes.extend_from_slice(&v.to_ne_bytes());
     }
     encode(&bytes, width, height, ExtendedColorType::L16)
 }
