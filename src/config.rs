@@ -219,7 +219,10 @@ fn millis(key: &'static str, value: Option<u64>, default: u64) -> Result<Duratio
 fn capacity(key: &'static str, value: Option<usize>, default: usize) -> Result<usize, ConfigError> {
     let n = value.unwrap_or(default);
     if n == 0 || n > MAX_CAPACITY {
-        return Err(ConfigError::Invalid { key, problem: format!("{n} is outside 1..={MAX_CAPACITY}") });
+        return Err(ConfigError::Invalid {
+            key,
+            problem: format!("{n} is outside 1..={MAX_CAPACITY}"),
+        });
     }
     Ok(n)
 }
@@ -240,9 +243,7 @@ impl RawConfig {
             key: "server.auth_token",
             problem: "missing (mutating routes need a bearer token)".into(),
         })?;
-        if auth_token.len() < MIN_TOKEN_LEN
-            || !auth_token.bytes().all(|b| b.is_ascii_graphic())
-        {
+        if auth_token.len() < MIN_TOKEN_LEN || !auth_token.bytes().all(|b| b.is_ascii_graphic()) {
             return Err(ConfigError::Invalid {
                 key: "server.auth_token",
                 problem: format!(
@@ -315,9 +316,18 @@ mod tests {
         let cases = [
             ("", "server.auth_token"),
             ("[server]\nauth_token = \"short\"", "server.auth_token"),
-            (&format!("[server]\nauth_token = \"{TOKEN}\"\nlisten = \"nope\"") as &str, "server.listen"),
-            (&format!("[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = -1.0"), "server.drain_timeout_s"),
-            (&format!("[server]\nauth_token = \"{TOKEN}\"\n[capture]\nframe_queue = 0"), "capture.frame_queue"),
+            (
+                &format!("[server]\nauth_token = \"{TOKEN}\"\nlisten = \"nope\"") as &str,
+                "server.listen",
+            ),
+            (
+                &format!("[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = -1.0"),
+                "server.drain_timeout_s",
+            ),
+            (
+                &format!("[server]\nauth_token = \"{TOKEN}\"\n[capture]\nframe_queue = 0"),
+                "capture.frame_queue",
+            ),
         ];
         for (text, key) in cases {
             match Config::from_toml_str(text) {
@@ -331,7 +341,9 @@ mod tests {
     fn unknown_keys_and_types_are_parse_errors() {
         let e = Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\nlsten = 1"));
         assert!(matches!(e, Err(ConfigError::Parse { .. })), "{e:?}");
-        let e = Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\nevent_buffer = \"x\""));
+        let e = Config::from_toml_str(&format!(
+            "[server]\nauth_token = \"{TOKEN}\"\nevent_buffer = \"x\""
+        ));
         assert!(matches!(e, Err(ConfigError::Parse { .. })), "{e:?}");
     }
 }

@@ -1,5 +1,6 @@
 //! HTTP API tests through `tower::ServiceExt::oneshot` (no sockets), the OpenAPI ↔ route
 //! table check, and (in `server/daemon.rs`) the daemon over a real socket.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
 
 mod daemon;
 
@@ -217,7 +218,8 @@ async fn oversized_body_is_413() {
 async fn malformed_input_is_400_json() {
     let f = with_frame();
     for body in ["{", r#"{"note": 5}"#, r#"{"unknown": 1}"#, "null", r#""x""#] {
-        let r = send(&f.app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), body.into())).await;
+        let r =
+            send(&f.app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), body.into())).await;
         r.error(StatusCode::BAD_REQUEST, "bad_request");
     }
     for uri in [
@@ -262,7 +264,8 @@ async fn scenes_are_listed_newest_first_with_pages() {
     let page = get(&f.app, "/api/v1/scenes?offset=1&limit=2").await.json();
     assert_eq!(page["total"], 5);
     assert_eq!((page["offset"].as_u64(), page["limit"].as_u64()), (Some(1), Some(2)));
-    let got: Vec<u64> = page["scenes"].as_array().unwrap().iter().map(|s| s["id"].as_u64().unwrap()).collect();
+    let got: Vec<u64> =
+        page["scenes"].as_array().unwrap().iter().map(|s| s["id"].as_u64().unwrap()).collect();
     assert_eq!(got, [ids[3], ids[2]]);
     let all = get(&f.app, "/api/v1/scenes").await.json();
     assert_eq!(all["scenes"].as_array().unwrap().len(), 5);
@@ -320,7 +323,10 @@ async fn pose_seam_answers_409_until_results_exist() {
     assert!(msg.starts_with("no pose results for this scene yet"), "{msg}");
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
 
-    assert!(f.repo.set_pose_results(id, PoseResults { objects: vec![pose(1, 0.4), pose(2, 0.9), pose(3, f64::NAN)] }));
+    assert!(f.repo.set_pose_results(
+        id,
+        PoseResults { objects: vec![pose(1, 0.4), pose(2, 0.9), pose(3, f64::NAN)] }
+    ));
     let p = get(&f.app, &format!("/api/v1/scenes/{id}/poses")).await;
     assert_eq!(p.status, StatusCode::OK);
     assert_eq!(p.json()["objects"].as_array().unwrap().len(), 3);
@@ -335,7 +341,12 @@ async fn pose_seam_answers_409_until_results_exist() {
 #[tokio::test]
 async fn events_stream_new_scenes() {
     let f = with_frame();
-    let resp = f.app.clone().oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap()).await.unwrap();
+    let resp = f
+        .app
+        .clone()
+        .oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap())
+        .await
+        .unwrap();
     assert_eq!(resp.status(), StatusCode::OK);
     assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/event-stream");
     let mut stream = resp.into_body().into_data_stream();
@@ -365,11 +376,23 @@ async fn metrics_count_requests_and_camera() {
     assert_eq!(r.status, StatusCode::OK);
     assert!(r.content_type.starts_with("text/plain; version=0.0.4"));
     let text = String::from_utf8(r.body).unwrap();
-    assert!(text.contains(r#"glint_http_requests_total{method="GET",route="/api/v1/health",status="200"} 1"#), "{text}");
-    assert!(text.contains(r#"glint_http_requests_total{method="GET",route="/api/v1/scenes/{id}",status="404"} 1"#), "{text}");
+    assert!(
+        text.contains(
+            r#"glint_http_requests_total{method="GET",route="/api/v1/health",status="200"} 1"#
+        ),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            r#"glint_http_requests_total{method="GET",route="/api/v1/scenes/{id}",status="404"} 1"#
+        ),
+        "{text}"
+    );
     assert!(text.contains("glint_camera_frames_total 1"));
     assert!(text.contains("glint_store_bytes 0"));
-    assert!(text.contains(r#"glint_http_request_duration_seconds_count{method="GET",route="/api/v1/health"} 1"#));
+    assert!(text.contains(
+        r#"glint_http_request_duration_seconds_count{method="GET",route="/api/v1/health"} 1"#
+    ));
 }
 
 #[tokio::test]
@@ -380,7 +403,11 @@ async fn dashboard_is_served() {
     assert!(r.content_type.starts_with("text/html"));
     let html = String::from_utf8(r.body).unwrap();
     assert!(html.contains("app.js") && html.contains("style.css"));
-    for (uri, ct) in [("/app.js", "text/javascript"), ("/style.css", "text/css"), ("/openapi.json", "application/json")] {
+    for (uri, ct) in [
+        ("/app.js", "text/javascript"),
+        ("/style.css", "text/css"),
+        ("/openapi.json", "application/json"),
+    ] {
         let r = get(&f.app, uri).await;
         assert_eq!(r.status, StatusCode::OK);
         assert!(r.content_type.starts_with(ct), "{uri}: {}", r.content_type);
@@ -389,7 +416,9 @@ async fn dashboard_is_served() {
     // The script only calls routes that exist.
     let js = String::from_utf8(get(&f.app, "/app.js").await.body).unwrap();
     assert!(js.contains(r#"const API = "api/v1";"#));
-    for path in ["${API}/status", "${API}/scenes", "${API}/events", "${API}/capture", "${API}/live/"] {
+    for path in
+        ["${API}/status", "${API}/scenes", "${API}/events", "${API}/capture", "${API}/live/"]
+    {
         assert!(js.contains(path), "{path}");
     }
 }
@@ -439,11 +468,21 @@ async fn errors_do_not_leak_internals() {
     let capture = FrameCapture::new(move || slot.latest().map(|f| (*f).clone()), repo.clone());
     let app = app(AppState::new(settings(), repo, Arc::new(capture), live));
     let mut replies = Vec::new();
-    for uri in ["/api/v1/status", "/api/v1/scenes", "/api/v1/scenes/1", "/api/v1/scenes/1/bop", "/api/v1/next-pick"] {
+    for uri in [
+        "/api/v1/status",
+        "/api/v1/scenes",
+        "/api/v1/scenes/1",
+        "/api/v1/scenes/1/bop",
+        "/api/v1/next-pick",
+    ] {
         replies.push(get(&app, uri).await);
     }
-    replies.push(send(&app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), Body::empty())).await);
-    replies.push(send(&app, authed(Method::DELETE, "/api/v1/scenes/1", Some(TOKEN), Body::empty())).await);
+    replies.push(
+        send(&app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), Body::empty())).await,
+    );
+    replies.push(
+        send(&app, authed(Method::DELETE, "/api/v1/scenes/1", Some(TOKEN), Body::empty())).await,
+    );
     for r in &replies {
         assert_eq!(r.error(StatusCode::INTERNAL_SERVER_ERROR, "internal"), "internal server error");
         let text = String::from_utf8_lossy(&r.body);
@@ -475,7 +514,10 @@ fn openapi_matches_the_route_table() {
     let spec = spec_routes();
     let missing: Vec<_> = table.difference(&spec).collect();
     let extra: Vec<_> = spec.difference(&table).collect();
-    assert!(missing.is_empty() && extra.is_empty(), "not in spec: {missing:?}; not routed: {extra:?}");
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "not in spec: {missing:?}; not routed: {extra:?}"
+    );
     // Authenticated routes and only those declare bearer security; summaries agree.
     let doc: Value = serde_json::from_str(OPENAPI_JSON).unwrap();
     for r in ROUTES {
@@ -506,9 +548,19 @@ async fn every_table_route_is_served() {
         } else {
             None
         };
-        assert!(reply.status.is_success() || code.as_deref() == Some("no_pose_results"),
-            "{} {uri}: {} {:?}", r.method, reply.status, code);
+        assert!(
+            reply.status.is_success() || code.as_deref() == Some("no_pose_results"),
+            "{} {uri}: {} {:?}",
+            r.method,
+            reply.status,
+            code
+        );
     }
-    let resp = f.app.clone().oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap()).await.unwrap();
+    let resp = f
+        .app
+        .clone()
+        .oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap())
+        .await
+        .unwrap();
     assert_eq!(resp.status(), StatusCode::OK);
 }

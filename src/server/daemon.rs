@@ -303,7 +303,10 @@ where
     serve_listener(listener, config, camera, repo, shutdown).await
 }
 
-fn spawn(name: &'static str, f: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>, DaemonError> {
+fn spawn(
+    name: &'static str,
+    f: impl FnOnce() + Send + 'static,
+) -> Result<JoinHandle<()>, DaemonError> {
     std::thread::Builder::new()
         .name(format!("glint-{name}"))
         .spawn(f)

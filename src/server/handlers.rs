@@ -280,11 +280,8 @@ async fn scene_png(
     let max_width = thumb_width(&p)?;
     let bytes = blocking(&state, move |r| {
         let frame = r.frame(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
-        let png = if depth {
-            depth_colormap_png(&frame, max_width)
-        } else {
-            rgb_png(&frame, max_width)
-        };
+        let png =
+            if depth { depth_colormap_png(&frame, max_width) } else { rgb_png(&frame, max_width) };
         png.map_err(ApiError::internal)
     })
     .await?;

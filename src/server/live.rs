@@ -116,8 +116,11 @@ impl LiveView {
     /// Status at `now`.
     pub fn status(&self, now: Instant) -> LiveStatus {
         let g = self.lock();
-        let recent: Vec<&Instant> =
-            g.arrivals.iter().filter(|t| now.saturating_duration_since(**t) <= FPS_WINDOW).collect();
+        let recent: Vec<&Instant> = g
+            .arrivals
+            .iter()
+            .filter(|t| now.saturating_duration_since(**t) <= FPS_WINDOW)
+            .collect();
         let fps = match (recent.first(), recent.last()) {
             (Some(a), Some(b)) if recent.len() >= 2 => {
                 let span = b.saturating_duration_since(**a).as_secs_f64();

@@ -94,7 +94,10 @@ impl HttpMetrics {
         for ((m, r), s) in &routes {
             let l = format!("method=\"{}\",route=\"{}\"", label(m), label(r));
             for (n, le) in s.buckets.iter().zip(LATENCY_BUCKETS_S) {
-                let _ = writeln!(o, "glint_http_request_duration_seconds_bucket{{{l},le=\"{le}\"}} {n}");
+                let _ = writeln!(
+                    o,
+                    "glint_http_request_duration_seconds_bucket{{{l},le=\"{le}\"}} {n}"
+                );
             }
             let _ = writeln!(
                 o,
@@ -107,7 +110,13 @@ impl HttpMetrics {
         let gauge = |o: &mut String, name: &str, kind: &str, help: &str, v: String| {
             let _ = writeln!(o, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");
         };
-        gauge(&mut o, "glint_camera_fps", "gauge", "Camera frames per second.", camera.fps.to_string());
+        gauge(
+            &mut o,
+            "glint_camera_fps",
+            "gauge",
+            "Camera frames per second.",
+            camera.fps.to_string(),
+        );
         gauge(
             &mut o,
             "glint_camera_frames_total",
@@ -130,10 +139,22 @@ impl HttpMetrics {
             camera.errors_total.to_string(),
         );
         let streaming = u8::from(camera.state == crate::camera::CameraState::Streaming);
-        gauge(&mut o, "glint_camera_streaming", "gauge", "1 while streaming.", streaming.to_string());
+        gauge(
+            &mut o,
+            "glint_camera_streaming",
+            "gauge",
+            "1 while streaming.",
+            streaming.to_string(),
+        );
         if let Some(s) = store {
             gauge(&mut o, "glint_store_scenes", "gauge", "Scenes stored.", s.scenes.to_string());
-            gauge(&mut o, "glint_store_bytes", "gauge", "Bytes used by the store.", s.bytes.to_string());
+            gauge(
+                &mut o,
+                "glint_store_bytes",
+                "gauge",
+                "Bytes used by the store.",
+                s.bytes.to_string(),
+            );
         }
         o
     }
@@ -150,7 +171,8 @@ mod tests {
         m.record("GET", "/a", 404, Duration::from_secs(10));
         let live = super::super::live::LiveView::new().status(std::time::Instant::now());
         let text = m.render(&live, Some(StoreFigures { scenes: 2, bytes: 10 }));
-        assert!(text.contains("glint_http_requests_total{method=\"GET\",route=\"/a\",status=\"404\"} 1"));
+        assert!(text
+            .contains("glint_http_requests_total{method=\"GET\",route=\"/a\",status=\"404\"} 1"));
         assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"0.001\"} 0"));
         assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"0.005\"} 1"));
         assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"+Inf\"} 2"));

@@ -1,6 +1,7 @@
 //! The daemon over a real socket: a fake camera streams, the API reports fps, a capture
 //! stores a scene, and the shutdown future stops everything within the drain timeout.
 //! Also: the shipped example config parses into the documented defaults.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -164,7 +165,10 @@ fn example_config_is_valid_and_matches_defaults() {
     let c = Config::load(&path).unwrap();
     assert_eq!(c.server.listen, config::DEFAULT_LISTEN.parse().unwrap());
     assert_eq!(c.server.body_limit_bytes, config::DEFAULT_BODY_LIMIT_BYTES);
-    assert_eq!(c.server.request_timeout, Duration::from_secs_f64(config::DEFAULT_REQUEST_TIMEOUT_S));
+    assert_eq!(
+        c.server.request_timeout,
+        Duration::from_secs_f64(config::DEFAULT_REQUEST_TIMEOUT_S)
+    );
     assert_eq!(c.server.drain_timeout, Duration::from_secs_f64(config::DEFAULT_DRAIN_TIMEOUT_S));
     assert_eq!(c.server.event_buffer, config::DEFAULT_EVENT_BUFFER);
     assert_eq!(c.capture.frame_timeout, Duration::from_millis(config::DEFAULT_FRAME_TIMEOUT_MS));
@@ -175,7 +179,8 @@ fn example_config_is_valid_and_matches_defaults() {
 
 #[test]
 fn service_unit_has_the_hardening_asked_for() {
-    let unit = std::fs::read_to_string(crate::support::repo_root().join("systemd/glint.service")).unwrap();
+    let unit =
+        std::fs::read_to_string(crate::support::repo_root().join("systemd/glint.service")).unwrap();
     for line in [
         "Type=notify",
         "Restart=on-failure",
