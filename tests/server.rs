@@ -564,3 +564,31 @@ async fn every_table_route_is_served() {
         .unwrap();
     assert_eq!(resp.status(), StatusCode::OK);
 }
+
+struct SlowCapture;
+
+impl glint::server::CaptureTrigger for SlowCapture {
+    fn capture(
+        &self,
+        _: glint::server::CaptureRequest,
+    ) -> Result<SceneSummary, glint::server::CaptureError> {
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        Err(glint::server::CaptureError::NoFrame)
+    }
+}
+
+#[tokio::test]
+async fn slow_requests_time_out_with_json_408() {
+    let mut s = settings();
+    s.request_timeout = std::time::Duration::from_millis(50);
+    let state = AppState::new(
+        s,
+        Arc::new(MemoryRepository::new()),
+        Arc::new(SlowCapture),
+        Arc::new(LiveView::new()),
+    );
+    let app = app(state.clone());
+    let r = send(&app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), Body::empty())).await;
+    r.error(StatusCode::REQUEST_TIMEOUT, "timeout");
+    assert_eq!(state.http_metrics().count("POST", "/api/v1/capture", 408), 1);
+}
