@@ -361,6 +361,17 @@ async fn events_stream_new_scenes() {
     let data = text.lines().find_map(|l| l.strip_prefix("data: ")).unwrap();
     let v: Value = serde_json::from_str(data).unwrap();
     assert_eq!(v["scene"]["id"], id);
+    let del = format!("/api/v1/scenes/{id}");
+    let r = send(&f.app, authed(Method::DELETE, &del, Some(TOKEN), Body::empty())).await;
+    assert_eq!(r.status, StatusCode::NO_CONTENT);
+    let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let text = String::from_utf8(chunk.to_vec()).unwrap();
+    assert!(text.contains("event: scene_deleted"), "{text}");
+    assert!(text.contains(&format!(r#""id":{id}"#)), "{text}");
     // Shutdown ends the stream so graceful shutdown can finish.
     f.state.begin_shutdown();
     let end = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next()).await.unwrap();
@@ -416,6 +427,13 @@ async fn dashboard_is_served() {
     // The script only calls routes that exist.
     let js = String::from_utf8(get(&f.app, "/app.js").await.body).unwrap();
     assert!(js.contains(r#"const API = "api/v1";"#));
+    // Every element the script looks up exists in the page.
+    let html = String::from_utf8(get(&f.app, "/").await.body).unwrap();
+    let ids: Vec<&str> = js.split("$(\"").skip(1).filter_map(|s| s.split('"').next()).collect();
+    assert!(ids.len() > 10, "{ids:?}");
+    for id in ids {
+        assert!(html.contains(&format!("id=\"{id}\"")), "web/index.html lacks id {id}");
+    }
     for path in
         ["${API}/status", "${API}/scenes", "${API}/events", "${API}/capture", "${API}/live/"]
     {

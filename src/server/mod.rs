@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use tokio::sync::{broadcast, watch};
 
+pub use daemon::{serve, shutdown_signal, DaemonError};
 pub use error::ApiError;
 pub use live::{LiveStatus, LiveView};
 pub use repo::{
