@@ -152,10 +152,19 @@ fn daemon_streams_captures_and_shuts_down() {
     let (code, _) = http(addr, "GET", "/api/v1/live/depth.png", None);
     assert_eq!(code, 200);
 
+    // An open event stream must not hold the shutdown up until the drain timeout.
+    let mut sse = TcpStream::connect(addr).unwrap();
+    write!(sse, "GET /api/v1/events HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    sse.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut head = [0u8; 256];
+    let n = sse.read(&mut head).unwrap();
+    assert!(String::from_utf8_lossy(&head[..n]).contains("text/event-stream"));
+
     let t0 = Instant::now();
     stop_tx.send(()).unwrap();
     rt.block_on(daemon).unwrap().unwrap();
-    assert!(t0.elapsed() < Duration::from_secs(5), "shutdown took {:?}", t0.elapsed());
+    // Below the 2 s drain timeout: the stream ended instead of being cut off.
+    assert!(t0.elapsed() < Duration::from_millis(1500), "shutdown took {:?}", t0.elapsed());
     assert!(TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err());
 }
 
