@@ -10,6 +10,7 @@ mod linemod;
 mod mesh_io;
 mod parts;
 mod render;
+mod server;
 mod sim;
 mod store;
 mod support;
