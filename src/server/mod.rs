@@ -17,6 +17,7 @@ pub mod live;
 pub mod metrics;
 pub mod repo;
 pub mod routes;
+pub mod sled_repo;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
