@@ -5,6 +5,7 @@ mod bgmm;
 mod camera;
 mod icp;
 mod linemod;
+mod linemod_templates;
 mod mesh_io;
 mod parts;
 mod render;

@@ -14,6 +14,7 @@ pub mod quantize;
 pub mod response;
 pub mod simd;
 pub mod template;
+pub mod templates;
 
 pub use matcher::{dedupe_matches, Detector, Match, PreparedImage};
 pub use occlusion::{OcclusionMatch, OcclusionParams};

@@ -1,0 +1,280 @@
+//! Pose hypotheses from template matches (paper §III-B-1 Case 2: the top-K LINE-2D matches
+//! of an instance, K = 50, seed MoPR).
+//!
+//! A template rendered at distance d with the model origin on the optical axis, matched with
+//! its corner at (x, y), puts the projected origin at `(x, y) + origin_offset_px`. The same
+//! appearance off-axis is (to first order) the on-axis view seen by a camera rotated about its
+//! centre, so the pose is `cam_R_obj = R_ray · R_template`, `cam_t_obj = d · ray`, where
+//! `R_ray` is the smallest rotation taking +z onto the unit ray through the origin pixel.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use super::{median, TemplateSet, TemplatesError};
+use crate::geometry::Intrinsics;
+use crate::linemod::{Match, OcclusionParams, PreparedImage, Template};
+use crate::vision::{Image, Roi};
+
+/// Observed depth of one instance: a full-image z-depth map (metres, 0 = invalid) and the
+/// instance's mask (one channel, nonzero = instance) of the same size.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneDepth<'a> {
+    /// Row-major depth, `width × height` of the intrinsics.
+    pub depth_m: &'a [f32],
+    /// Instance mask.
+    pub mask: &'a Image<u8>,
+}
+
+/// Depth evidence for refining a template's distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthCue {
+    /// Median observed z-depth over the instance mask, metres ([`observed_depth_median`]).
+    pub median_depth_m: f64,
+    /// The template's rendered median surface depth minus its distance, metres
+    /// ([`super::TemplateView::surface_offset_m`]).
+    pub surface_offset_m: f64,
+}
+
+/// Median of the valid (finite, > 0) depths under the mask; `None` when there are none.
+///
+/// # Errors
+/// [`TemplatesError::BadInput`] when the depth map and mask sizes differ.
+pub fn observed_depth_median(depth: &SceneDepth<'_>) -> Result<Option<f64>, TemplatesError> {
+    let n = depth.mask.width() * depth.mask.height();
+    if depth.mask.channels() != 1 || depth.depth_m.len() != n {
+        return Err(TemplatesError::BadInput {
+            what: "scene depth",
+            detail: format!(
+                "{} depths for a {}x{}x{} mask",
+                depth.depth_m.len(),
+                depth.mask.width(),
+                depth.mask.height(),
+                depth.mask.channels()
+            ),
+        });
+    }
+    let mut v: Vec<f32> = depth
+        .depth_m
+        .iter()
+        .zip(depth.mask.data())
+        .filter(|&(&z, &m)| m != 0 && z.is_finite() && z > 0.0)
+        .map(|(&z, _)| z)
+        .collect();
+    Ok(median(&mut v))
+}
+
+/// The 6-D pose of a match of a model-rendered template (module docs). With `depth`, the
+/// distance along the ray is set so that the template's median surface depth equals the
+/// observed median: `d = z_obs / ray_z − surface_offset`.
+///
+/// # Errors
+/// [`TemplatesError::MissingMetadata`] for a template without viewpoint metadata (the id in
+/// the error is `m.template_id`).
+pub fn pose_from_match(
+    m: &Match,
+    template: &Template,
+    intrinsics: &Intrinsics,
+    depth: Option<&DepthCue>,
+) -> Result<Isometry3<f64>, TemplatesError> {
+    let md = template
+        .metadata
+        .as_ref()
+        .ok_or(TemplatesError::MissingMetadata { template_id: m.template_id })?;
+    let u = f64::from(m.x) + md.origin_offset_px.x;
+    let v = f64::from(m.y) + md.origin_offset_px.y;
+    let ray =
+        Vector3::new((u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, 1.0)
+            .normalize();
+    let r_ray = UnitQuaternion::rotation_between(&Vector3::z(), &ray).unwrap_or_default();
+    let distance = match depth {
+        Some(c) if c.median_depth_m.is_finite() && c.median_depth_m > 0.0 => {
+            (c.median_depth_m / ray.z - c.surface_offset_m).max(f64::EPSILON)
+        }
+        _ => md.distance_m,
+    };
+    let rotation = r_ray * UnitQuaternion::from_rotation_matrix(&md.cam_r_obj);
+    Ok(Isometry3::from_parts(Translation3::from(ray * distance), rotation))
+}
+
+/// One pose hypothesis of an instance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseHypothesis {
+    /// Pose of the model in the camera frame.
+    pub cam_t_obj: Isometry3<f64>,
+    /// LINE-2D similarity (0–100; visible-feature score R_lm in the occlusion-aware case).
+    pub score: f32,
+    /// Index into [`TemplateSet::templates`].
+    pub template_id: usize,
+}
+
+/// Parameters of [`TemplateSet::hypotheses`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct HypothesisParams {
+    /// Hypotheses returned (paper: top 50).
+    pub top_k: usize,
+    /// Minimum similarity (0–100) of a match.
+    pub threshold: f32,
+    /// Without an occlusion mask: matches whose template centre lies within the instance
+    /// ROI grown by this margin are kept, px.
+    pub roi_margin_px: usize,
+    /// Keep only the best placement of each template (different rotations, not K shifts of
+    /// one view).
+    pub one_per_template: bool,
+    /// Parameters of the occlusion-aware matcher (its `top_k` is ignored: [`Self::top_k`]
+    /// applies after per-template selection).
+    pub occlusion: OcclusionParams,
+}
+
+impl Default for HypothesisParams {
+    fn default() -> Self {
+        HypothesisParams {
+            top_k: 50,
+            threshold: 50.0,
+            roi_margin_px: 16,
+            one_per_template: true,
+            occlusion: OcclusionParams::default(),
+        }
+    }
+}
+
+impl TemplateSet {
+    /// [`pose_from_match`] with this set's template `m.template_id` and its surface offset.
+    ///
+    /// # Errors
+    /// [`TemplatesError::BadInput`] for an unknown template id; as [`pose_from_match`].
+    pub fn pose_from_match(
+        &self,
+        m: &Match,
+        intrinsics: &Intrinsics,
+        median_depth_m: Option<f64>,
+    ) -> Result<Isometry3<f64>, TemplatesError> {
+        let (Some(t), Some(v)) = (self.templates.get(m.template_id), self.views.get(m.template_id))
+        else {
+            return Err(TemplatesError::BadInput {
+                what: "match",
+                detail: format!("template id {} of {}", m.template_id, self.templates.len()),
+            });
+        };
+        let cue = median_depth_m
+            .map(|z| DepthCue { median_depth_m: z, surface_offset_m: v.surface_offset_m });
+        pose_from_match(m, t, intrinsics, cue.as_ref())
+    }
+
+    /// Top-K pose hypotheses for one instance occupying `roi` (its bounding box) in a scene
+    /// image prepared with [`TemplateSet::detector`]: with `occluded_boundary` (one channel,
+    /// image size) the occlusion-aware matcher (Case 2) over the ROI, otherwise the plain
+    /// matcher restricted to templates centred in the ROI; then one match per template
+    /// (optional), the K best, and their poses, refined by `depth` when given.
+    /// `intrinsics` must be the camera the set was built with (same focal lengths).
+    ///
+    /// # Errors
+    /// [`TemplatesError::BadInput`] for other focal lengths or mismatched sizes; LINE-2D
+    /// errors.
+    pub fn hypotheses(
+        &self,
+        prepared: &PreparedImage,
+        intrinsics: &Intrinsics,
+        roi: Roi,
+        occluded_boundary: Option<&Image<u8>>,
+        depth: Option<&SceneDepth<'_>>,
+        params: &HypothesisParams,
+    ) -> Result<Vec<PoseHypothesis>, TemplatesError> {
+        let k = &self.params.intrinsics;
+        let rel = |a: f64, b: f64| (a - b).abs() / b;
+        if rel(intrinsics.fx, k.fx) > FOCAL_TOLERANCE || rel(intrinsics.fy, k.fy) > FOCAL_TOLERANCE
+        {
+            return Err(TemplatesError::BadInput {
+                what: "intrinsics",
+                detail: format!(
+                    "fx, fy = {}, {}; templates were rendered with {}, {}",
+                    intrinsics.fx, intrinsics.fy, k.fx, k.fy
+                ),
+            });
+        }
+        if prepared.width() != intrinsics.width as usize
+            || prepared.height() != intrinsics.height as usize
+        {
+            return Err(TemplatesError::BadInput {
+                what: "prepared image",
+                detail: format!(
+                    "{}x{} for {}x{} intrinsics",
+                    prepared.width(),
+                    prepared.height(),
+                    intrinsics.width,
+                    intrinsics.height
+                ),
+            });
+        }
+        let detector = self.detector()?;
+        let (w, h) = (prepared.width(), prepared.height());
+        let mut matches: Vec<Match> = match occluded_boundary {
+            Some(mask) => {
+                let op = OcclusionParams { top_k: usize::MAX, ..params.occlusion.clone() };
+                detector
+                    .match_occlusion_aware(
+                        prepared,
+                        &self.templates,
+                        mask,
+                        roi,
+                        params.threshold,
+                        &op,
+                    )?
+                    .into_iter()
+                    .map(|o| o.detection)
+                    .collect()
+            }
+            None => {
+                let (max_w, max_h) = self.templates.iter().fold((0, 0), |(a, b), t| {
+                    let l = t.levels.first();
+                    (a.max(l.map_or(0, |l| l.width)), b.max(l.map_or(0, |l| l.height)))
+                });
+                let grown = roi.expanded_clipped(params.roi_margin_px, w, h);
+                let search = Roi {
+                    x: grown.x.saturating_sub(max_w as usize),
+                    y: grown.y.saturating_sub(max_h as usize),
+                    width: grown.width + max_w as usize,
+                    height: grown.height + max_h as usize,
+                };
+                let all = detector.match_templates(
+                    prepared,
+                    &self.templates,
+                    params.threshold,
+                    Some(search),
+                )?;
+                all.into_iter()
+                    .filter(|m| {
+                        let l = &self.templates[m.template_id].levels[0];
+                        let cx = m.x as usize + l.width as usize / 2;
+                        let cy = m.y as usize + l.height as usize / 2;
+                        cx >= grown.x
+                            && cy >= grown.y
+                            && cx < grown.x + grown.width
+                            && cy < grown.y + grown.height
+                    })
+                    .collect()
+            }
+        };
+        if params.one_per_template {
+            // Matches are sorted by score (desc), so the first of each template is its best.
+            let mut seen = vec![false; self.templates.len()];
+            matches.retain(|m| !std::mem::replace(&mut seen[m.template_id], true));
+        }
+        matches.truncate(params.top_k);
+        let median_depth = match depth {
+            Some(d) => observed_depth_median(d)?,
+            None => None,
+        };
+        matches
+            .iter()
+            .map(|m| {
+                Ok(PoseHypothesis {
+                    cam_t_obj: self.pose_from_match(m, intrinsics, median_depth)?,
+                    score: m.similarity,
+                    template_id: m.template_id,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Largest relative focal-length difference between the scene camera and the templates'.
+const FOCAL_TOLERANCE: f64 = 0.01;
