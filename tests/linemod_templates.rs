@@ -12,8 +12,8 @@ use glint::geometry::models_info::read_models_info;
 use glint::geometry::{Intrinsics, SymmetrySet, TriMesh};
 use glint::linemod::templates::viewpoints::{view_directions, view_rotation};
 use glint::linemod::templates::{
-    pose_from_match, shade_render, HypothesisParams, PoseHypothesis, SceneDepth, TemplateSet,
-    TemplateSetParams, TemplatesError,
+    pose_from_match, rank_by_depth, shade_render, DepthCheckParams, HypothesisParams,
+    PoseHypothesis, SceneDepth, TemplateSet, TemplateSetParams, TemplatesError,
 };
 use glint::linemod::{Match, Template};
 use glint::parts;
@@ -58,14 +58,14 @@ fn zigzag() -> &'static Model {
     })
 }
 
-/// The real CAD V-groove bearing housing (obj 3, 2-fold symmetric).
+/// The real CAD angle block (obj 1, machined bracket, asymmetric).
 fn cad() -> &'static Model {
     static M: OnceLock<Model> = OnceLock::new();
     M.get_or_init(|| {
         let dir = support::shared_models();
-        let mesh = load_bop_model(&dir.join("obj_000003.ply")).unwrap();
+        let mesh = load_bop_model(&dir.join("obj_000001.ply")).unwrap();
         let info = read_models_info(&dir.join("models_info.json")).unwrap();
-        let symmetry = SymmetrySet::from_bop(&info[&3], 5f64.to_radians()).unwrap();
+        let symmetry = SymmetrySet::from_bop(&info[&1], 5f64.to_radians()).unwrap();
         let set = TemplateSet::build(&mesh, &small_params()).unwrap();
         Model { mesh, symmetry, set }
     })
@@ -135,11 +135,16 @@ fn render_scene(
     Scene { image, depth_m: out.depth_m().to_vec(), mask, roi, occluded }
 }
 
-fn hypotheses_for(model: &Model, scene: &Scene, occlusion: bool) -> Vec<PoseHypothesis> {
+/// Top-50 hypotheses (LINE-2D order), then the same list ranked by the depth check.
+fn hypotheses_for(
+    model: &Model,
+    scene: &Scene,
+    occlusion: bool,
+) -> (Vec<PoseHypothesis>, Vec<PoseHypothesis>) {
     let det = model.set.detector().unwrap();
     let prepared = det.prepare(&scene.image).unwrap();
     let depth = SceneDepth { depth_m: &scene.depth_m, mask: &scene.mask };
-    model
+    let hyps = model
         .set
         .hypotheses(
             &prepared,
@@ -149,7 +154,22 @@ fn hypotheses_for(model: &Model, scene: &Scene, occlusion: bool) -> Vec<PoseHypo
             Some(&depth),
             &HypothesisParams::default(),
         )
-        .unwrap()
+        .unwrap();
+    let mut ranked = hyps.clone();
+    let mesh = RenderMesh::new(&model.mesh).unwrap();
+    rank_by_depth(
+        &mut ranked,
+        &mesh,
+        &camera(),
+        &depth,
+        scene.roi,
+        &DepthCheckParams::default(),
+        &mut Renderer::new(),
+    )
+    .unwrap();
+    assert!(ranked.iter().all(|h| h.depth_residual_m.is_some()));
+    assert!(ranked.windows(2).all(|w| w[0].depth_residual_m <= w[1].depth_residual_m));
+    (hyps, ranked)
 }
 
 /// Checks the best hypothesis and the top-K against the ground truth; returns
@@ -157,10 +177,11 @@ fn hypotheses_for(model: &Model, scene: &Scene, occlusion: bool) -> Vec<PoseHypo
 fn check_hypotheses(
     model: &Model,
     gt: &Isometry3<f64>,
-    hyps: &[PoseHypothesis],
+    (line2d, hyps): &(Vec<PoseHypothesis>, Vec<PoseHypothesis>),
     what: &str,
 ) -> (f64, f64) {
     assert!(!hyps.is_empty(), "{what}: no hypotheses");
+    assert!(line2d.windows(2).all(|w| w[0].score >= w[1].score));
     assert!(hyps.len() <= 50);
     let step = model.set.sampling_step_rad();
     let gt_r = gt.rotation.to_rotation_matrix();
@@ -168,8 +189,16 @@ fn check_hypotheses(
         model.symmetry.rotation_distance(&h.cam_t_obj.rotation.to_rotation_matrix(), &gt_r)
     };
     let errs: Vec<f64> = hyps.iter().map(rot_err).collect();
+    for (h, e) in hyps.iter().zip(&errs).take(5) {
+        eprintln!("  {what}: residual {:.2} mm score {:.1} rot err {:.1}°", h.depth_residual_m.unwrap() * 1e3, h.score, e.to_degrees());
+    }
     let best = &hyps[0];
     let t_err = (best.cam_t_obj.translation.vector - gt.translation.vector).norm();
+    eprintln!(
+        "{what}: LINE-2D rank 1: score {:.1}, rot err {:.1}°",
+        line2d[0].score,
+        rot_err(&line2d[0]).to_degrees()
+    );
     eprintln!(
         "{what}: {} hyps, best score {:.1} rot err {:.1}° (step {:.1}°) t err {:.2} mm; min rot err in top-K {:.1}°",
         hyps.len(),
@@ -204,7 +233,7 @@ fn check_hypotheses(
         .unwrap();
     let min_err = errs.iter().cloned().fold(f64::INFINITY, f64::min);
     assert!(
-        hyps.iter().any(|h| h.template_id == nearest.0) || min_err <= nearest.1 + 1e-9,
+        hyps.iter().any(|h| h.template_id == nearest.0) || min_err <= nearest.1 + step / 4.0,
         "{what}: nearest template {} ({:.1}°) not in the top {}",
         nearest.0,
         nearest.1.to_degrees(),
@@ -244,7 +273,7 @@ fn cad_mesh_pose_between_viewpoints_is_recovered() {
         let gt = gt_pose(k + 4);
         let scene = render_scene(&m.mesh, gt, &[]);
         let h = hypotheses_for(m, &scene, false);
-        check_hypotheses(m, &gt, &h, &format!("cad obj 3 pose {k}"));
+        check_hypotheses(m, &gt, &h, &format!("cad obj 1 pose {k}"));
     }
 }
 

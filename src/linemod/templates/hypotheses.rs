@@ -104,6 +104,9 @@ pub struct PoseHypothesis {
     pub score: f32,
     /// Index into [`TemplateSet::templates`].
     pub template_id: usize,
+    /// Mean clipped depth residual of the rendered hypothesis, metres, once checked with
+    /// [`super::rank_by_depth`]; `None` before.
+    pub depth_residual_m: Option<f64>,
 }
 
 /// Parameters of [`TemplateSet::hypotheses`].
@@ -270,6 +273,7 @@ impl TemplateSet {
                     cam_t_obj: self.pose_from_match(m, intrinsics, median_depth)?,
                     score: m.similarity,
                     template_id: m.template_id,
+                    depth_residual_m: None,
                 })
             })
             .collect()

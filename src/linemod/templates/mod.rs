@@ -13,6 +13,7 @@
 
 pub mod cache;
 mod hypotheses;
+mod verify;
 pub mod viewpoints;
 
 use std::path::{Path, PathBuf};
@@ -33,6 +34,7 @@ use crate::render::{
     Renderer,
 };
 use crate::vision::{Image, Roi, VisionError};
+pub use verify::{rank_by_depth, DepthCheckParams};
 
 /// Grey level of a surface seen edge-on (n·v = 0); background is 0, so every silhouette pixel
 /// has a step of at least this much (well above LINE-2D's strong threshold after blurring).
