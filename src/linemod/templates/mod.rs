@@ -570,8 +570,8 @@ fn render_view(
         Err(LinemodError::NotEnoughFeatures { .. }) => return Ok(None),
         Err(e) => return Err(e.into()),
     };
-    let crop_x = i64::from(x0 + cx0) as i32;
-    let crop_y = i64::from(y0 + cy0) as i32;
+    let crop_x = (x0 + cx0) as i32;
+    let crop_y = (y0 + cy0) as i32;
     t.source_x += crop_x;
     t.source_y += crop_y;
     let origin = k.project(&Point3::from(spec.pose.translation.vector)).unwrap_or_default();
