@@ -30,6 +30,18 @@ enum Command {
         #[command(subcommand)]
         command: PartsCommand,
     },
+    /// The appliance daemon: camera capture, scene store, HTTP API and dashboard.
+    Serve {
+        /// TOML config (see systemd/glint.example.toml).
+        #[arg(long, default_value = "/etc/glint/glint.toml")]
+        config: PathBuf,
+        /// Camera: `sim[:PART]`, `replay:DIR` (a BOP folder) or `realsense[:SERIAL]`.
+        #[arg(long, default_value = "sim")]
+        camera: String,
+        /// Scene store folder (overrides the config's `store.path`).
+        #[arg(long)]
+        store: Option<PathBuf>,
+    },
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
         /// A part of the embedded library (see `glint parts list`).
@@ -108,6 +120,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             PartsCommand::Export { out } => cli::parts_export(&out).map(|_| ()),
             PartsCommand::Render { out } => cli::parts_render(&out),
         },
+        Command::Serve { config, camera, store } => cli::serve(&config, &camera, store.as_deref()),
         Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
             let source = match (parts, models, obj_id) {
                 (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },

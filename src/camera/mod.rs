@@ -17,6 +17,7 @@ pub mod intrinsics;
 pub mod realsense;
 pub mod reconnect;
 pub mod replay;
+pub mod sim;
 
 use std::time::Duration;
 

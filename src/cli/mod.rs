@@ -12,9 +12,11 @@ use glint::geometry::model::diameter;
 use glint::geometry::models_info::MM_PER_M;
 
 mod parts;
+mod serve;
 mod synth;
 
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
+pub use serve::serve;
 pub use synth::{synth, PartSource};
 
 /// `glint mesh FILE`.

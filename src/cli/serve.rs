@@ -1,0 +1,70 @@
+//! `glint serve`: the appliance daemon (DESIGN.md §7) with the sim, replay or RealSense camera.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Context;
+
+use glint::camera::replay::{ReplayCamera, ReplayConfig};
+use glint::camera::sim::{SimCamera, SimCameraParams};
+use glint::camera::Camera;
+use glint::config::Config;
+use glint::parts::by_name;
+use glint::server::daemon::{serve as run_daemon, shutdown_signal};
+use glint::server::sled_repo::SledRepository;
+use glint::store::{Store, StoreConfig};
+
+/// Default part of the simulated camera.
+const DEFAULT_SIM_PART: &str = "zigzag";
+/// Split a replay camera reads by default.
+const DEFAULT_REPLAY_SPLIT: &str = "test";
+
+/// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`.
+fn camera_from_spec(spec: &str) -> anyhow::Result<Box<dyn Camera>> {
+    let (kind, arg) = spec.split_once(':').map_or((spec, None), |(k, a)| (k, Some(a)));
+    match kind {
+        "sim" => {
+            let name = arg.unwrap_or(DEFAULT_SIM_PART);
+            let part = by_name(name)?;
+            Ok(Box::new(SimCamera::new(part.mesh, name, SimCameraParams::default())))
+        }
+        "replay" => {
+            let dir = arg.context("replay needs a BOP folder: --camera replay:DIR")?;
+            let config = ReplayConfig { looping: true, ..ReplayConfig::new(DEFAULT_REPLAY_SPLIT) };
+            Ok(Box::new(ReplayCamera::new(PathBuf::from(dir), config)))
+        }
+        "realsense" => anyhow::bail!(
+            "the RealSense V4L2 capture backend is not built yet (the D4xx protocol layer is in \
+             glint::camera::realsense); use --camera sim or replay:DIR"
+        ),
+        other => anyhow::bail!(
+            "unknown camera `{other}`: use sim[:PART], replay:DIR or realsense[:SERIAL]"
+        ),
+    }
+}
+
+/// `glint serve`.
+pub fn serve(
+    config_path: &Path,
+    camera_spec: &str,
+    store_override: Option<&Path>,
+) -> anyhow::Result<()> {
+    let mut config = Config::load(config_path)?;
+    if let Some(dir) = store_override {
+        config.store.path = dir.to_path_buf();
+    }
+    let camera = camera_from_spec(camera_spec)?;
+    let store = Store::open(&config.store.path, &StoreConfig::default())
+        .with_context(|| format!("opening the scene store at {}", config.store.path.display()))?;
+    let repo = Arc::new(SledRepository::new(store));
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    println!(
+        "glint serving on http://{} (camera {camera_spec}; dashboard at /)",
+        config.server.listen
+    );
+    runtime.block_on(run_daemon(&config, camera, repo, shutdown_signal()))?;
+    Ok(())
+}
