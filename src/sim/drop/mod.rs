@@ -150,6 +150,8 @@ impl PartModel {
         }
         let vertices: Vec<Vector> =
             mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+        let envf = |n: &str, d: f64| std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d); // TMPENV
+        let params = &DecompositionParams { resolution: envf("GD_RES", params.resolution as f64) as u32, max_convex_hulls: envf("GD_HULLS", params.max_convex_hulls as f64) as u32, concavity: envf("GD_CONC", params.concavity as f64) as f32, ..params.clone() }; // TMPENV
         let vhacd = VHACDParameters {
             resolution: params.resolution,
             concavity: params.concavity,
@@ -248,6 +250,27 @@ pub struct DropParams {
     /// rapier's length unit, metres: its tolerances (allowed penetration 0.5 % of this) scale
     /// with it, so it is set to the part scale rather than the 1 m default.
     pub length_unit_m: f64,
+    /// Steps after which the damping of every body switches to [`Self::rest_linear_damping`]
+    /// and [`Self::rest_angular_damping`]: round parts (screws, gears, cylindrical
+    /// connectors) otherwise keep rolling on the floor or rocking on hull edges for longer
+    /// than `max_steps`. The pile has formed by then, so the stronger damping only stands in
+    /// for rolling resistance (which rapier lacks) while the last bodies come to rest.
+    pub rest_damping_after_steps: usize,
+    /// Linear damping after [`Self::rest_damping_after_steps`], 1/s.
+    pub rest_linear_damping: f64,
+    /// Angular damping after [`Self::rest_damping_after_steps`], 1/s.
+    pub rest_angular_damping: f64,
+    /// Rest, alternatively: over a window of this many steps no point of any body moved more
+    /// than [`Self::rest_window_motion_m`]. Resting hull contacts jitter (velocities of a
+    /// few mm/s and tenths of rad/s that flip sign every step) without the pose drifting, so
+    /// the instantaneous speed test alone can fail on a settled pile.
+    pub rest_window_steps: usize,
+    /// Largest motion of a body over [`Self::rest_window_steps`] for rest, metres (translation
+    /// plus rotation angle × bounding radius).
+    pub rest_window_motion_m: f64,
+    /// Velocity-solver iterations per step (rapier default 4): more iterations lower the
+    /// residual penetration of stacked thin parts (washers, nuts).
+    pub solver_iterations: usize,
 }
 
 impl Default for DropParams {
@@ -274,6 +297,12 @@ impl Default for DropParams {
             angular_damping: 2.0,
             contact_skin_m: 0.001,
             length_unit_m: 0.05,
+            rest_damping_after_steps: 960,
+            rest_linear_damping: 5.0,
+            rest_angular_damping: 20.0,
+            solver_iterations: 8,
+            rest_window_steps: 120,
+            rest_window_motion_m: 0.0005,
         }
     }
 }
@@ -287,6 +316,7 @@ impl DropParams {
             ("length_unit_m", self.length_unit_m),
             ("rest_linear_velocity_m_s", self.rest_linear_velocity_m_s),
             ("rest_angular_velocity_rad_s", self.rest_angular_velocity_rad_s),
+            ("rest_window_motion_m", self.rest_window_motion_m),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -305,6 +335,20 @@ impl DropParams {
                 field: "instance_count_max",
                 value: self.instance_count_max as f64,
                 reason: "expected at most MAX_INSTANCES (64)",
+            });
+        }
+        if self.rest_window_steps == 0 {
+            return Err(DropError::Param {
+                field: "rest_window_steps",
+                value: 0.0,
+                reason: "expected at least 1",
+            });
+        }
+        if self.solver_iterations == 0 {
+            return Err(DropError::Param {
+                field: "solver_iterations",
+                value: 0.0,
+                reason: "expected at least 1",
             });
         }
         if self.max_attempts == 0 {
@@ -390,6 +434,7 @@ pub fn drop_instances(
     params: &DropParams,
     seed: u64,
 ) -> Result<DropState, DropError> {
+    let params = &tmp_env_params(params);
     params.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let count = rng.random_range(params.instance_count_min..=params.instance_count_max);
@@ -398,7 +443,7 @@ pub fn drop_instances(
     for attempt in 1..=params.max_attempts {
         let spawn = spawn_poses(part, params, count, &mut rng);
         let (mut world, handles) = build_world(part, params, &tote, &spawn);
-        let steps = run_until_rest(&mut world, &handles, params);
+        let steps = run_until_rest(&mut world, &handles, params, part.bounding_radius_m);
         let poses = read_poses(&world, &handles);
         let mut report = check::verify(part, &tote, &poses);
         report.max_contact_penetration_m = check::max_contact_depth(&world);
@@ -422,6 +467,22 @@ pub fn drop_instances(
     Err(DropError::NoValidScene { attempts: params.max_attempts, last_failure })
 }
 
+// TMPENV
+fn tmp_env_params(p: &DropParams) -> DropParams {
+    let f = |n: &str, d: f64| std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+    let mut q = p.clone();
+    q.rest_damping_after_steps = f("GD_AFTER", q.rest_damping_after_steps as f64) as usize;
+    q.rest_linear_damping = f("GD_RLD", q.rest_linear_damping);
+    q.rest_angular_damping = f("GD_RAD", q.rest_angular_damping);
+    q.solver_iterations = f("GD_ITER", q.solver_iterations as f64) as usize;
+    q.timestep_s = 1.0 / f("GD_HZ", 1.0 / q.timestep_s);
+    q.max_steps = f("GD_STEPS", q.max_steps as f64) as usize;
+    q.contact_skin_m = f("GD_SKIN", q.contact_skin_m);
+    q.max_attempts = f("GD_ATT", q.max_attempts as f64) as usize;
+    if std::env::var("GD_DBG").is_ok() { eprintln!("{q:?}"); }
+    q
+}
+
 /// Removes instance `removed_index` (an index into the current `world_t_obj`; later instances
 /// shift down by one) and lets the others re-settle. The returned report tells whether they
 /// came to rest and how deep the meshes interpenetrate; the state's scene is updated.
@@ -439,7 +500,7 @@ pub fn settle_after_pick(
     let handle = state.handles.remove(removed_index);
     state.world.remove_body(handle);
     state.world.wake_up_all(true);
-    let steps = run_until_rest(&mut state.world, &state.handles, &state.params);
+    let steps = run_until_rest(&mut state.world, &state.handles, &state.params, state.part.bounding_radius_m);
     let poses = read_poses(&state.world, &state.handles);
     let mut report = check::verify(&state.part, &state.scene.tote, &poses);
     report.max_contact_penetration_m = check::max_contact_depth(&state.world);
@@ -568,6 +629,7 @@ fn build_world(
     world.integration_parameters = IntegrationParameters {
         dt: params.timestep_s as f32,
         length_unit: params.length_unit_m as f32,
+        num_solver_iterations: params.solver_iterations,
         ..IntegrationParameters::default()
     };
     for b in &tote.boxes {
@@ -599,17 +661,25 @@ fn build_world(
     (world, handles)
 }
 
-/// Steps until every body is asleep or quiet for `rest_consecutive_steps` steps; the step count
-/// on success, `None` at the cap.
+/// Steps until every body is asleep or quiet for `rest_consecutive_steps` steps, or no body
+/// moved more than `rest_window_motion_m` over the last `rest_window_steps` steps
+/// (`reach_m`: the part's bounding radius, which turns a rotation into a motion); the step
+/// count on success, `None` at the cap.
 fn run_until_rest(
     world: &mut PhysicsWorld,
     handles: &[RigidBodyHandle],
     params: &DropParams,
+    reach_m: f64,
 ) -> Option<usize> {
+    let mut window_start = read_poses(world, handles);
     let lin = params.rest_linear_velocity_m_s as f32;
     let ang = params.rest_angular_velocity_rad_s as f32;
     let mut quiet = 0usize;
+    set_damping(world, handles, params.linear_damping, params.angular_damping);
     for step in 1..=params.max_steps {
+        if step == params.rest_damping_after_steps {
+            set_damping(world, handles, params.rest_linear_damping, params.rest_angular_damping);
+        }
         world.step();
         let all_quiet = handles.iter().all(|&h| {
             world.bodies.get(h).is_none_or(|b| {
@@ -620,8 +690,36 @@ fn run_until_rest(
         if quiet >= params.rest_consecutive_steps {
             return Some(step);
         }
+        if step % params.rest_window_steps == 0 {
+            let now = read_poses(world, handles);
+            let motion = window_start
+                .iter()
+                .zip(&now)
+                .map(|(a, b)| {
+                    (a.translation.vector - b.translation.vector).norm()
+                        + a.rotation.angle_to(&b.rotation) * reach_m
+                })
+                .fold(0.0_f64, f64::max);
+            if motion < params.rest_window_motion_m {
+                return Some(step);
+            }
+            window_start = now;
+        }
+    }
+    if std::env::var("GD_DBG").is_ok() { // TMPENV
+        for &h in handles { if let Some(b) = world.bodies.get(h) { eprintln!("body t={:?} v={:.4} w={:.4} sleep={}", b.translation(), b.linvel().length(), b.angvel().length(), b.is_sleeping()); } }
     }
     None
+}
+
+/// Sets the damping of every listed body.
+fn set_damping(world: &mut PhysicsWorld, handles: &[RigidBodyHandle], linear: f64, angular: f64) {
+    for &h in handles {
+        if let Some(b) = world.bodies.get_mut(h) {
+            b.set_linear_damping(linear as f32);
+            b.set_angular_damping(angular as f32);
+        }
+    }
 }
 
 fn read_poses(world: &PhysicsWorld, handles: &[RigidBodyHandle]) -> Vec<Isometry3<f64>> {
