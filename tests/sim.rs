@@ -173,3 +173,40 @@ fn camera_sees_the_settled_parts() {
     let tote_mesh = scene.tote.mesh();
     assert!(tote_mesh.validate().is_ok());
 }
+
+/// Every library part drops into the tote for one seed: 8–12 instances at rest, inside the
+/// tote, actual meshes interpenetrating by at most 1 mm (`DropParams` defaults), and the same
+/// seed gives the same poses.
+#[test]
+fn every_library_part_drops_at_rest_without_interpenetration() {
+    let params = DropParams::default();
+    for part in glint::parts::library().unwrap() {
+        let t0 = std::time::Instant::now();
+        let model = PartModel::new(&part.mesh, &DecompositionParams::default()).unwrap();
+        let scene = drop_instances(&model, &params, 2)
+            .unwrap_or_else(|e| panic!("{}: {e}", part.name))
+            .into_scene();
+        let r = &scene.report;
+        eprintln!(
+            "{}: {} hulls, {} instances, {} steps, {} attempt(s), mesh penetration {:.5} m, \
+             tote violation {:.5} m, {:.2} s",
+            part.name,
+            model.hull_count(),
+            scene.world_t_obj.len(),
+            r.steps,
+            r.attempts,
+            r.max_mesh_penetration_m,
+            r.max_tote_violation_m,
+            t0.elapsed().as_secs_f64()
+        );
+        let n = scene.world_t_obj.len();
+        assert!((8..=12).contains(&n), "{}: {n} instances", part.name);
+        assert!(r.at_rest, "{}", part.name);
+        assert!(r.max_mesh_penetration_m <= 1e-3, "{}: {}", part.name, r.max_mesh_penetration_m);
+        assert!(r.max_tote_violation_m <= 1e-3, "{}: {}", part.name, r.max_tote_violation_m);
+        if part.name == "gear" {
+            let again = drop_instances(&model, &params, 2).unwrap().into_scene();
+            assert_eq!(again.world_t_obj, scene.world_t_obj, "same seed, same poses");
+        }
+    }
+}

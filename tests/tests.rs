@@ -1,7 +1,6 @@
 //! glint's integration tests: one binary (`autotests = false`), one module per area.
 //! Heavy end-to-end checks are named `e2e_*` and kept small.
 
-
 // Test helpers outside `#[test]` functions may unwrap: this whole crate is test code.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 mod bgmm;

@@ -6,8 +6,8 @@
 //! World frame: z up, origin at the centre of the tote's inner floor (floor top at z = 0),
 //! tote inner size along x × y. The part's collision shape is a compound of convex hulls from
 //! VHACD (`SharedShape::convex_decomposition_with_params`), computed once per part by
-//! [`PartModel::new`] and shared (`Arc`) by every instance. VHACD at resolution 32 costs tens
-//! of milliseconds for a small mesh and up to ~1 s for a 10k-triangle CAD part; the exact
+//! [`PartModel::new`] and shared (`Arc`) by every instance. VHACD at the default resolution 96 costs
+//! up to a few tenths of a second for the library parts (it grows with the cube of the resolution); the exact
 //! convex hulls of the clusters enclose the mesh, so hull contacts are conservative.
 //!
 //! After the bodies come to rest the scene is verified against the *actual* meshes
@@ -87,9 +87,13 @@ pub enum DropError {
 /// tight fits; the resting check uses the real mesh).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecompositionParams {
-    /// Voxel resolution of VHACD (parry default 64; 32 is ~8× cheaper).
+    /// Voxel resolution of VHACD (parry default 64). 96 resolves the eye bolt's ring and the
+    /// gear's teeth: at 32 the ring's hulls leave gaps another bolt's shank slips into
+    /// (3–4 mm mesh overlap) and the gear becomes one many-sided hull that wobbles like
+    /// Euler's disk instead of coming to rest.
     pub resolution: u32,
-    /// Maximum concavity, relative to the mesh size (parry default 0.01).
+    /// Maximum concavity, relative to the mesh size (parry default 0.01; 0.005 splits the
+    /// gear's toothed rim and the eye bolt's ring into several hulls).
     pub concavity: f32,
     /// Upper bound on the number of convex hulls.
     pub max_convex_hulls: u32,
@@ -99,7 +103,7 @@ pub struct DecompositionParams {
 
 impl Default for DecompositionParams {
     fn default() -> Self {
-        Self { resolution: 32, concavity: 0.02, max_convex_hulls: 16, penetration_samples: 1500 }
+        Self { resolution: 96, concavity: 0.005, max_convex_hulls: 64, penetration_samples: 1500 }
     }
 }
 
@@ -150,8 +154,6 @@ impl PartModel {
         }
         let vertices: Vec<Vector> =
             mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
-        let envf = |n: &str, d: f64| std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d); // TMPENV
-        let params = &DecompositionParams { resolution: envf("GD_RES", params.resolution as f64) as u32, max_convex_hulls: envf("GD_HULLS", params.max_convex_hulls as f64) as u32, concavity: envf("GD_CONC", params.concavity as f64) as f32, ..params.clone() }; // TMPENV
         let vhacd = VHACDParameters {
             resolution: params.resolution,
             concavity: params.concavity,
@@ -434,7 +436,6 @@ pub fn drop_instances(
     params: &DropParams,
     seed: u64,
 ) -> Result<DropState, DropError> {
-    let params = &tmp_env_params(params);
     params.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let count = rng.random_range(params.instance_count_min..=params.instance_count_max);
@@ -467,22 +468,6 @@ pub fn drop_instances(
     Err(DropError::NoValidScene { attempts: params.max_attempts, last_failure })
 }
 
-// TMPENV
-fn tmp_env_params(p: &DropParams) -> DropParams {
-    let f = |n: &str, d: f64| std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-    let mut q = p.clone();
-    q.rest_damping_after_steps = f("GD_AFTER", q.rest_damping_after_steps as f64) as usize;
-    q.rest_linear_damping = f("GD_RLD", q.rest_linear_damping);
-    q.rest_angular_damping = f("GD_RAD", q.rest_angular_damping);
-    q.solver_iterations = f("GD_ITER", q.solver_iterations as f64) as usize;
-    q.timestep_s = 1.0 / f("GD_HZ", 1.0 / q.timestep_s);
-    q.max_steps = f("GD_STEPS", q.max_steps as f64) as usize;
-    q.contact_skin_m = f("GD_SKIN", q.contact_skin_m);
-    q.max_attempts = f("GD_ATT", q.max_attempts as f64) as usize;
-    if std::env::var("GD_DBG").is_ok() { eprintln!("{q:?}"); }
-    q
-}
-
 /// Removes instance `removed_index` (an index into the current `world_t_obj`; later instances
 /// shift down by one) and lets the others re-settle. The returned report tells whether they
 /// came to rest and how deep the meshes interpenetrate; the state's scene is updated.
@@ -500,7 +485,12 @@ pub fn settle_after_pick(
     let handle = state.handles.remove(removed_index);
     state.world.remove_body(handle);
     state.world.wake_up_all(true);
-    let steps = run_until_rest(&mut state.world, &state.handles, &state.params, state.part.bounding_radius_m);
+    let steps = run_until_rest(
+        &mut state.world,
+        &state.handles,
+        &state.params,
+        state.part.bounding_radius_m,
+    );
     let poses = read_poses(&state.world, &state.handles);
     let mut report = check::verify(&state.part, &state.scene.tote, &poses);
     report.max_contact_penetration_m = check::max_contact_depth(&state.world);
@@ -705,9 +695,6 @@ fn run_until_rest(
             }
             window_start = now;
         }
-    }
-    if std::env::var("GD_DBG").is_ok() { // TMPENV
-        for &h in handles { if let Some(b) = world.bodies.get(h) { eprintln!("body t={:?} v={:.4} w={:.4} sleep={}", b.translation(), b.linvel().length(), b.angvel().length(), b.is_sleeping()); } }
     }
     None
 }
