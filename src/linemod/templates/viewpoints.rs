@@ -2,8 +2,6 @@
 //! views on a subdivided icosahedron × in-plane rotations × distances; paper §III-B-1 uses
 //! LINE-2D templates rendered from the CAD model).
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 
 /// Views with `dir.z` below `−HEMISPHERE_TOLERANCE` are dropped in hemisphere mode (keeps the
@@ -17,65 +15,7 @@ const POLE_COS: f64 = 0.99;
 /// Unit vertices of an icosahedron subdivided `level` times (10·4ˡ + 2 points, deterministic
 /// order: the 12 base vertices first, then midpoints in creation order).
 pub fn icosphere(level: u32) -> Vec<Vector3<f64>> {
-    let phi = (1.0 + 5f64.sqrt()) / 2.0;
-    let mut verts: Vec<Vector3<f64>> = [
-        (-1.0, phi, 0.0),
-        (1.0, phi, 0.0),
-        (-1.0, -phi, 0.0),
-        (1.0, -phi, 0.0),
-        (0.0, -1.0, phi),
-        (0.0, 1.0, phi),
-        (0.0, -1.0, -phi),
-        (0.0, 1.0, -phi),
-        (phi, 0.0, -1.0),
-        (phi, 0.0, 1.0),
-        (-phi, 0.0, -1.0),
-        (-phi, 0.0, 1.0),
-    ]
-    .iter()
-    .map(|&(x, y, z)| Vector3::new(x, y, z).normalize())
-    .collect();
-    let mut faces: Vec<[usize; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..level {
-        let mut mid: HashMap<(usize, usize), usize> = HashMap::new();
-        let mut next = Vec::with_capacity(faces.len() * 4);
-        let mut midpoint = |a: usize, b: usize, verts: &mut Vec<Vector3<f64>>| -> usize {
-            let key = (a.min(b), a.max(b));
-            *mid.entry(key).or_insert_with(|| {
-                verts.push((verts[a] + verts[b]).normalize());
-                verts.len() - 1
-            })
-        };
-        for [a, b, c] in faces {
-            let ab = midpoint(a, b, &mut verts);
-            let bc = midpoint(b, c, &mut verts);
-            let ca = midpoint(c, a, &mut verts);
-            next.extend_from_slice(&[[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        faces = next;
-    }
-    verts
+    crate::geometry::primitives::icosphere_directions(level as usize).0
 }
 
 /// The view directions (unit, model frame, from the object origin towards the camera) of a

@@ -720,30 +720,7 @@ mod tests {
 
     /// A closed box mesh, half extents (a, b, c).
     pub(crate) fn box_mesh(a: f64, b: f64, c: f64) -> TriMesh {
-        let v: Vec<Point3<f64>> = (0..8)
-            .map(|i| {
-                Point3::new(
-                    if i & 1 == 0 { -a } else { a },
-                    if i & 2 == 0 { -b } else { b },
-                    if i & 4 == 0 { -c } else { c },
-                )
-            })
-            .collect();
-        let t = vec![
-            [0, 2, 1],
-            [1, 2, 3],
-            [4, 5, 6],
-            [5, 7, 6],
-            [0, 1, 4],
-            [1, 5, 4],
-            [2, 6, 3],
-            [3, 6, 7],
-            [0, 4, 2],
-            [2, 4, 6],
-            [1, 3, 5],
-            [3, 7, 5],
-        ];
-        TriMesh::new(v, t).unwrap()
+        crate::geometry::primitives::cuboid(2.0 * a, 2.0 * b, 2.0 * c)
     }
 
     /// A concave L-bracket: the L polygon (legs 60 mm, 12 mm thick) extruded 20 mm, centred.

@@ -129,31 +129,7 @@ impl Tote {
 
 /// An axis-aligned (in its own frame) closed box mesh, counter-clockwise from outside.
 fn box_mesh(world_t_box: &Isometry3<f64>, h: &Vector3<f64>) -> TriMesh {
-    let vertices = (0..8)
-        .map(|i| {
-            let p = Point3::new(
-                if i & 1 == 0 { -h.x } else { h.x },
-                if i & 2 == 0 { -h.y } else { h.y },
-                if i & 4 == 0 { -h.z } else { h.z },
-            );
-            world_t_box * p
-        })
-        .collect();
-    let triangles = vec![
-        [0, 2, 1],
-        [1, 2, 3],
-        [4, 5, 6],
-        [5, 7, 6],
-        [0, 1, 4],
-        [1, 5, 4],
-        [2, 6, 3],
-        [3, 6, 7],
-        [0, 4, 2],
-        [2, 4, 6],
-        [1, 3, 5],
-        [3, 7, 5],
-    ];
-    TriMesh { vertices, triangles, normals: None, colors: None }
+    crate::geometry::primitives::cuboid(2.0 * h.x, 2.0 * h.y, 2.0 * h.z).transformed(world_t_box)
 }
 
 #[cfg(test)]
