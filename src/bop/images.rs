@@ -39,6 +39,17 @@ pub struct DepthImage {
     pub depth_m: Vec<f32>,
 }
 
+/// BOP's depth quantization: `round(depth_mm / depth_scale)`, saturating at 65535; missing
+/// (≤ 0 or non-finite) depth is 0.
+pub fn depth_units_from_m(depth_m: f32, depth_scale_mm: f64) -> u16 {
+    let v = (f64::from(depth_m) * MM_PER_M / depth_scale_mm).round();
+    if v.is_finite() && v > 0.0 {
+        v.min(f64::from(u16::MAX)) as u16
+    } else {
+        0
+    }
+}
+
 /// Writes a uint16 depth PNG: `value = round(depth_mm / depth_scale)`, saturating at 65535.
 ///
 /// # Errors
@@ -60,18 +71,8 @@ pub fn write_depth_png(
             ),
         });
     }
-    let data: Vec<u16> = depth
-        .depth_m
-        .iter()
-        .map(|&d| {
-            let v = (f64::from(d) * MM_PER_M / depth_scale).round();
-            if v.is_finite() && v > 0.0 {
-                v.min(f64::from(u16::MAX)) as u16
-            } else {
-                0
-            }
-        })
-        .collect();
+    let data: Vec<u16> =
+        depth.depth_m.iter().map(|&d| depth_units_from_m(d, depth_scale)).collect();
     let img: ImageBuffer<Luma<u16>, Vec<u16>> =
         ImageBuffer::from_raw(depth.width, depth.height, data).ok_or_else(|| {
             ImageFileError::Format { path: path.to_path_buf(), problem: "buffer size".into() }

@@ -5,7 +5,6 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 
 use crate::camera::Frame;
-use crate::geometry::models_info::MM_PER_M;
 use crate::render::viz::turbo;
 
 /// Errors of image encoding.
@@ -143,8 +142,7 @@ pub fn depth_u16_png(
     check("depth", depth_m.len(), 1, width, height)?;
     let mut bytes = Vec::with_capacity(depth_m.len() * 2);
     for &d in depth_m {
-        let v = (f64::from(d) * MM_PER_M / depth_scale_mm).round();
-        let v = if v.is_finite() && v > 0.0 { v.min(f64::from(u16::MAX)) as u16 } else { 0 };
+        let v = crate::bop::images::depth_units_from_m(d, depth_scale_mm);
         // The image crate takes 16-bit samples in native byte order (it writes PNG's
         // big-endian itself).
         bytes.extend_from_slice(&v.to_ne_bytes());
