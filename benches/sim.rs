@@ -4,30 +4,13 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glint::geometry::mesh::TriMesh;
+use glint::geometry::primitives::{fan_prism, regular_polygon};
 use glint::sim::drop::{drop_instances, DecompositionParams, DropParams, PartModel};
-use nalgebra::Point3;
 
 /// A closed hexagonal prism along z (radius 12 mm, length 70 mm).
 fn hex_prism() -> Option<TriMesh> {
-    let (r, hl) = (0.012, 0.035);
-    let ring = |z: f64| {
-        (0..6).map(move |i| {
-            let a = std::f64::consts::TAU * f64::from(i) / 6.0;
-            Point3::new(r * a.cos(), r * a.sin(), z)
-        })
-    };
-    let vertices: Vec<Point3<f64>> = ring(-hl).chain(ring(hl)).collect();
-    let mut triangles = Vec::new();
-    for i in 0..6u32 {
-        let j = (i + 1) % 6;
-        triangles.push([i, j, 6 + j]);
-        triangles.push([i, 6 + j, 6 + i]);
-    }
-    for i in 1..5u32 {
-        triangles.push([6, 6 + i, 6 + i + 1]);
-        triangles.push([0, i + 1, i]);
-    }
-    TriMesh::new(vertices, triangles).ok()
+    let m = fan_prism(&regular_polygon(0.012, 6), 0.035);
+    TriMesh::new(m.vertices, m.triangles).ok()
 }
 
 fn bench_drop(c: &mut Criterion) {

@@ -25,16 +25,6 @@ fn fixture(name: &str) -> PathBuf {
     test_data().join("mesh_io").join(name)
 }
 
-fn brute_force_diameter(p: &[Point3<f64>]) -> f64 {
-    let mut best = 0.0_f64;
-    for i in 0..p.len() {
-        for j in i + 1..p.len() {
-            best = best.max((p[i] - p[j]).norm());
-        }
-    }
-    best
-}
-
 /// |Signed volume| after flipping triangles so that every edge is used once in each
 /// direction (breadth-first propagation over edge neighbours; closed manifolds only).
 fn consistently_oriented_volume(mesh: &TriMesh) -> f64 {
@@ -340,7 +330,7 @@ fn every_shared_model_loads_with_its_diameter() {
         }
         assert!(m.signed_volume() > 0.0, "obj {obj_id} is inside out");
         let d = diameter(&m.vertices);
-        assert_eq!(d, brute_force_diameter(&m.vertices), "obj {obj_id}");
+        assert_eq!(d, glint::geometry::model::diameter_exhaustive(&m.vertices), "obj {obj_id}");
         // models_info.json was computed before the vertices were rounded to the 8 decimals
         // of the file: they agree to 10⁻⁶ mm.
         let want = info.diameter / MM_PER_M;

@@ -3,6 +3,7 @@
 //! mesh check; determinism; re-settling after a pick; the tote mesh and camera together.
 
 use glint::geometry::mesh::TriMesh;
+use glint::geometry::primitives::{fan_prism, regular_polygon};
 use glint::sim::camera::{place_camera, CameraParams};
 use glint::sim::drop::{
     drop_instances, settle_after_pick, DecompositionParams, DropParams, DropScene, PartModel,
@@ -15,24 +16,7 @@ const PRISM_HALF_LENGTH_M: f64 = 0.035;
 
 /// A closed hexagonal prism along z, outward counter-clockwise triangles.
 fn hex_prism(r: f64, hl: f64) -> TriMesh {
-    let ring = |z: f64| {
-        (0..6).map(move |i| {
-            let a = std::f64::consts::TAU * i as f64 / 6.0;
-            Point3::new(r * a.cos(), r * a.sin(), z)
-        })
-    };
-    let vertices: Vec<Point3<f64>> = ring(-hl).chain(ring(hl)).collect();
-    let mut triangles = Vec::new();
-    for i in 0..6u32 {
-        let j = (i + 1) % 6;
-        triangles.push([i, j, 6 + j]);
-        triangles.push([i, 6 + j, 6 + i]);
-    }
-    for i in 1..5u32 {
-        triangles.push([6, 6 + i, 6 + i + 1]);
-        triangles.push([0, i + 1, i]);
-    }
-    TriMesh { vertices, triangles, normals: None, colors: None }
+    fan_prism(&regular_polygon(r, 6), hl)
 }
 
 /// Outward face planes (unit normal, offset) of a convex mesh, model frame.

@@ -14,7 +14,7 @@ use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-pub use exact_diameter::diameter;
+pub use exact_diameter::{diameter, diameter_exhaustive};
 
 use super::mesh::{MeshError, TriMesh};
 use super::mesh_io::{load_bop_model, MeshIoError};
@@ -255,14 +255,16 @@ mod tests {
     use super::*;
     use crate::geometry::primitives::{cuboid_between as cuboid, icosphere};
 
-    fn brute_force_diameter(p: &[Point3<f64>]) -> f64 {
-        let mut best = 0.0_f64;
-        for i in 0..p.len() {
-            for j in i + 1..p.len() {
-                best = best.max((p[i] - p[j]).norm());
-            }
-        }
-        best
+    use super::diameter_exhaustive as brute_force_diameter;
+
+    /// A uniformly random direction scaled to the 4 cm sphere the diameter tests use.
+    fn random_sphere_point(rng: &mut ChaCha8Rng) -> Point3<f64> {
+        let v = Vector3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        );
+        Point3::from(v.normalize() * 0.04)
     }
 
     #[test]
@@ -275,16 +277,7 @@ mod tests {
             let rod: Vec<Point3<f64>> = (0..n)
                 .map(|_| Point3::new(rng.random::<f64>() * 10.0, rng.random(), 0.1))
                 .collect();
-            let sphere: Vec<Point3<f64>> = (0..n)
-                .map(|_| {
-                    let v = Vector3::new(
-                        rng.random::<f64>() - 0.5,
-                        rng.random::<f64>() - 0.5,
-                        rng.random::<f64>() - 0.5,
-                    );
-                    Point3::from(v.normalize() * 0.04)
-                })
-                .collect();
+            let sphere: Vec<Point3<f64>> = (0..n).map(|_| random_sphere_point(&mut rng)).collect();
             for cloud in [&cube, &rod, &sphere] {
                 let (fast, slow) = (diameter(cloud), brute_force_diameter(cloud));
                 assert_eq!(fast, slow, "n = {n}");
@@ -301,16 +294,8 @@ mod tests {
         // 60 k points: the grid is coarsened to stay under DIAMETER_MAX_CELLS cells.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let dir = Vector3::new(0.3, -0.5, 0.8).normalize();
-        let mut sphere: Vec<Point3<f64>> = (0..60_000)
-            .map(|_| {
-                let v = Vector3::new(
-                    rng.random::<f64>() - 0.5,
-                    rng.random::<f64>() - 0.5,
-                    rng.random::<f64>() - 0.5,
-                );
-                Point3::from(v.normalize() * 0.04)
-            })
-            .collect();
+        let mut sphere: Vec<Point3<f64>> =
+            (0..60_000).map(|_| random_sphere_point(&mut rng)).collect();
         let (a, b) = (Point3::from(dir * 0.041), Point3::from(-dir * 0.041));
         sphere.insert(12_345, a);
         sphere.push(b);

@@ -1,4 +1,4 @@
-//! Analytic primitive meshes (box, icosphere) for tests, benchmarks and the tote: one
+//! Analytic primitive meshes (box, icosphere, prism) for tests, benchmarks and the tote: one
 //! implementation shared by every caller.
 
 use std::collections::HashMap;
@@ -119,6 +119,37 @@ pub fn icosphere(radius: f64, levels: usize) -> TriMesh {
     }
 }
 
+/// The closed prism of a counter-clockwise polygon (x, y in metres) extruded over
+/// `z ∈ [-half_height, half_height]`, outward triangles. The caps are fans from the first
+/// vertex, so the polygon must be star-shaped from it (any convex polygon, an L from its
+/// inner-outer corner).
+pub fn fan_prism(polygon: &[(f64, f64)], half_height: f64) -> TriMesh {
+    let n = polygon.len() as u32;
+    let ring = |z: f64| polygon.iter().map(move |&(x, y)| Point3::new(x, y, z));
+    let vertices: Vec<Point3<f64>> = ring(-half_height).chain(ring(half_height)).collect();
+    let mut triangles = Vec::new();
+    for i in 0..n {
+        let j = (i + 1) % n;
+        triangles.push([i, j, n + j]);
+        triangles.push([i, n + j, n + i]);
+    }
+    for i in 1..n.saturating_sub(1) {
+        triangles.push([n, n + i, n + i + 1]);
+        triangles.push([0, i + 1, i]);
+    }
+    TriMesh { vertices, triangles, normals: None, colors: None }
+}
+
+/// A regular `sides`-gon of circumradius `radius`, counter-clockwise, first vertex on +x.
+pub fn regular_polygon(radius: f64, sides: usize) -> Vec<(f64, f64)> {
+    (0..sides)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / sides as f64;
+            (radius * a.cos(), radius * a.sin())
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,6 +159,15 @@ mod tests {
         let b = cuboid(0.1, 0.2, 0.3);
         assert!(b.topology().is_watertight());
         assert!((b.signed_volume() - 0.006).abs() < 1e-15);
+        // Hexagonal prism: area (3√3/2)r² times the length; an L (star-shaped from corner 0).
+        let hex = fan_prism(&regular_polygon(0.01, 6), 0.02);
+        assert!(hex.topology().is_watertight());
+        let hex_volume = 1.5 * 3f64.sqrt() * 0.01f64.powi(2) * 0.04;
+        assert!((hex.signed_volume() - hex_volume).abs() < 1e-15);
+        let l = [(0.0, 0.0), (0.06, 0.0), (0.06, 0.01), (0.01, 0.01), (0.01, 0.06), (0.0, 0.06)];
+        let l_prism = fan_prism(&l, 0.005);
+        assert!(l_prism.topology().is_watertight());
+        assert!((l_prism.signed_volume() - 0.0011 * 0.01).abs() < 1e-15);
         let s = icosphere(0.05, 4);
         assert!(s.topology().is_watertight());
         assert_eq!(s.triangles.len(), 20 * 256);

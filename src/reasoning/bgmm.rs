@@ -13,7 +13,7 @@
 //! dimension (D ≤ 6 take unrolled kernels). The fit allocates its buffers once; no loop
 //! allocates per sample.
 
-mod kmeans;
+pub(crate) mod kmeans;
 mod setup;
 pub(crate) mod special;
 pub(crate) mod vb;

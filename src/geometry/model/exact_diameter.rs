@@ -174,3 +174,13 @@ fn point_box_max_distance(p: &Point3<f64>, b: &(Point3<f64>, Point3<f64>)) -> f6
     }
     s.sqrt() * (1.0 + BOUND_SLACK)
 }
+/// Diameter by comparing every pair, O(n²): the reference [`diameter`] is checked against.
+pub fn diameter_exhaustive(points: &[Point3<f64>]) -> f64 {
+    let mut best = 0.0_f64;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            best = best.max((a - b).norm());
+        }
+    }
+    best
+}

@@ -104,23 +104,27 @@ fn sq_dist_to(cols: &[Vec<f64>], center: &[f64], out: &mut [f64]) {
 /// Greedy k-means++ (Arthur & Vassilvitskii; `2 + ln k` local trials as scikit-learn): the
 /// first centre uniformly, each next one drawn ∝ D² among the trials, keeping the trial that
 /// lowers the potential most. With duplicate points (potential 0) it draws uniformly.
-fn seed_plus_plus(cols: &[Vec<f64>], n: usize, k: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    let d = cols.len();
-    let mut centers = vec![0.0; k * d];
-    let first = rng.random_range(0..n);
-    for j in 0..d {
-        centers[j] = cols[j][first];
+/// `sq_dist_from(i, out)` writes the squared distance of every point to point `i`; the
+/// result holds the indices of the `k` seeds (shared by Euclidean and geodesic k-means).
+pub(crate) fn kmeans_plus_plus_seeds(
+    n: usize,
+    k: usize,
+    rng: &mut ChaCha8Rng,
+    mut sq_dist_from: impl FnMut(usize, &mut [f64]),
+) -> Vec<usize> {
+    if n == 0 || k == 0 {
+        return Vec::new();
     }
+    let mut seeds = Vec::with_capacity(k);
+    seeds.push(rng.random_range(0..n));
     let mut closest = vec![0.0; n];
-    sq_dist_to(cols, &centers[0..d], &mut closest);
+    sq_dist_from(seeds[0], &mut closest);
     let trials = 2 + (k as f64).ln().floor() as usize;
-    let mut cand = vec![0.0; d];
     let mut dist = vec![0.0; n];
     let mut best_dist = vec![0.0; n];
-    for c in 1..k {
+    while seeds.len() < k {
         let potential: f64 = closest.iter().sum();
-        let mut best_pot = f64::INFINITY;
-        let mut best_idx = 0;
+        let mut best = (f64::INFINITY, 0usize);
         for _ in 0..trials {
             let idx = if potential > 0.0 {
                 let target = rng.random::<f64>() * potential;
@@ -137,22 +141,35 @@ fn seed_plus_plus(cols: &[Vec<f64>], n: usize, k: usize, rng: &mut ChaCha8Rng) -
             } else {
                 rng.random_range(0..n)
             };
-            for j in 0..d {
-                cand[j] = cols[j][idx];
-            }
-            sq_dist_to(cols, &cand, &mut dist);
+            sq_dist_from(idx, &mut dist);
             let pot: f64 = dist.iter().zip(&closest).map(|(a, b)| a.min(*b)).sum();
-            if pot < best_pot {
-                best_pot = pot;
-                best_idx = idx;
+            if pot < best.0 {
+                best = (pot, idx);
                 best_dist.copy_from_slice(&dist);
             }
         }
-        for j in 0..d {
-            centers[c * d + j] = cols[j][best_idx];
-        }
+        seeds.push(best.1);
         for (cl, b) in closest.iter_mut().zip(&best_dist) {
             *cl = cl.min(*b);
+        }
+    }
+    seeds
+}
+
+/// k-means++ seeds of the columns as a row-major `k × d` centre array.
+fn seed_plus_plus(cols: &[Vec<f64>], n: usize, k: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    let d = cols.len();
+    let mut point = vec![0.0; d];
+    let seeds = kmeans_plus_plus_seeds(n, k, rng, |i, out| {
+        for (p, col) in point.iter_mut().zip(cols) {
+            *p = col[i];
+        }
+        sq_dist_to(cols, &point, out);
+    });
+    let mut centers = vec![0.0; k * d];
+    for (c, &idx) in seeds.iter().enumerate() {
+        for j in 0..d {
+            centers[c * d + j] = cols[j][idx];
         }
     }
     centers

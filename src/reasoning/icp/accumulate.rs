@@ -18,6 +18,26 @@ const PLANE_DAMPING_REL: f64 = 1e-9;
 /// Stronger damping tried once when Cholesky fails with [`PLANE_DAMPING_REL`].
 const PLANE_DAMPING_FALLBACK_REL: f64 = 1e-6;
 
+/// Inlier count and squared-distance sum, kept alike by every accumulator.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct InlierTally {
+    inliers: usize,
+    sum_d2: f64,
+}
+
+impl InlierTally {
+    #[inline(always)]
+    fn record(&mut self, d2: f64) {
+        self.inliers += 1;
+        self.sum_d2 += d2;
+    }
+
+    fn merge(&mut self, o: &Self) {
+        self.inliers += o.inliers;
+        self.sum_d2 += o.sum_d2;
+    }
+}
+
 /// The statistics an ICP iteration accumulates per inlier correspondence.
 pub(super) trait Accumulator: Default + Clone + Send + Sync {
     /// Adds one correspondence: source point `p`, target point `q` (both relative to `c`),
@@ -32,10 +52,16 @@ pub(super) trait Accumulator: Default + Clone + Send + Sync {
     );
     /// Sums another accumulator into this one.
     fn merge(&mut self, other: &Self);
+    /// Inlier count and squared-distance sum so far.
+    fn tally(&self) -> &InlierTally;
     /// Number of inliers added.
-    fn inliers(&self) -> usize;
+    fn inliers(&self) -> usize {
+        self.tally().inliers
+    }
     /// Sum of squared point distances of the inliers.
-    fn sum_distance_sq(&self) -> f64;
+    fn sum_distance_sq(&self) -> f64 {
+        self.tally().sum_d2
+    }
     /// The update `c_T_c`, or `None` for a singular system.
     fn solve(&self) -> Option<Isometry3<f64>>;
     /// This accumulator's chunk buffer in the workspace.
@@ -48,8 +74,7 @@ pub(super) trait Accumulator: Default + Clone + Send + Sync {
 pub(super) struct PlaneAccumulator {
     jtj: [f64; 21],
     jtr: [f64; 6],
-    inliers: usize,
-    sum_d2: f64,
+    tally: InlierTally,
 }
 
 impl Accumulator for PlaneAccumulator {
@@ -75,8 +100,7 @@ impl Accumulator for PlaneAccumulator {
             }
             self.jtr[a] += wja * r;
         }
-        self.inliers += 1;
-        self.sum_d2 += d2;
+        self.tally.record(d2);
     }
 
     fn merge(&mut self, o: &Self) {
@@ -86,16 +110,11 @@ impl Accumulator for PlaneAccumulator {
         for (a, b) in self.jtr.iter_mut().zip(o.jtr.iter()) {
             *a += b;
         }
-        self.inliers += o.inliers;
-        self.sum_d2 += o.sum_d2;
+        self.tally.merge(&o.tally);
     }
 
-    fn inliers(&self) -> usize {
-        self.inliers
-    }
-
-    fn sum_distance_sq(&self) -> f64 {
-        self.sum_d2
+    fn tally(&self) -> &InlierTally {
+        &self.tally
     }
 
     fn solve(&self) -> Option<Isometry3<f64>> {
@@ -140,8 +159,7 @@ pub(super) struct PointAccumulator {
     sum_p: Vector3<f64>,
     sum_q: Vector3<f64>,
     sum_pq: Matrix3<f64>,
-    inliers: usize,
-    sum_d2: f64,
+    tally: InlierTally,
 }
 
 impl Accumulator for PointAccumulator {
@@ -159,8 +177,7 @@ impl Accumulator for PointAccumulator {
         self.sum_p += p * w;
         self.sum_q += q * w;
         self.sum_pq += (p * w) * q.transpose();
-        self.inliers += 1;
-        self.sum_d2 += d2;
+        self.tally.record(d2);
     }
 
     fn merge(&mut self, o: &Self) {
@@ -168,16 +185,11 @@ impl Accumulator for PointAccumulator {
         self.sum_p += o.sum_p;
         self.sum_q += o.sum_q;
         self.sum_pq += o.sum_pq;
-        self.inliers += o.inliers;
-        self.sum_d2 += o.sum_d2;
+        self.tally.merge(&o.tally);
     }
 
-    fn inliers(&self) -> usize {
-        self.inliers
-    }
-
-    fn sum_distance_sq(&self) -> f64 {
-        self.sum_d2
+    fn tally(&self) -> &InlierTally {
+        &self.tally
     }
 
     fn solve(&self) -> Option<Isometry3<f64>> {

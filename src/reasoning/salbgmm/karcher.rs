@@ -2,10 +2,10 @@
 //! the data mean and the k-means initializer of the Euclidean BGMM.
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::geometry::lie::{exp_at, geodesic_distance, log_at};
+use crate::reasoning::bgmm::kmeans::kmeans_plus_plus_seeds;
 
 /// Gauss–Newton steps of the Karcher mean stop below this step norm (rad).
 pub const KARCHER_TOL_RAD: f64 = 1e-12;
@@ -74,45 +74,12 @@ pub fn geodesic_kmeans(rots: &[Rotation3<f64>], k: usize, rng: &mut ChaCha8Rng) 
     if n == 0 || k == 0 {
         return GeodesicKMeans { labels: vec![0; n], centers: vec![Rotation3::identity(); k] };
     }
-    centers.push(rots[rng.random_range(0..n)]);
-    let mut closest: Vec<f64> =
-        rots.iter().map(|r| geodesic_distance(&centers[0], r).powi(2)).collect();
-    let trials = 2 + (k as f64).ln().floor() as usize;
-    let mut dist = vec![0.0; n];
-    let mut best_dist = vec![0.0; n];
-    while centers.len() < k {
-        let potential: f64 = closest.iter().sum();
-        let mut best = (f64::INFINITY, 0usize);
-        for _ in 0..trials {
-            let idx = if potential > 0.0 {
-                let target = rng.random::<f64>() * potential;
-                let mut acc = 0.0;
-                let mut pick = n - 1;
-                for (i, &p) in closest.iter().enumerate() {
-                    acc += p;
-                    if acc > target {
-                        pick = i;
-                        break;
-                    }
-                }
-                pick
-            } else {
-                rng.random_range(0..n)
-            };
-            for (d, r) in dist.iter_mut().zip(rots) {
-                *d = geodesic_distance(&rots[idx], r).powi(2);
-            }
-            let pot: f64 = dist.iter().zip(&closest).map(|(a, b)| a.min(*b)).sum();
-            if pot < best.0 {
-                best = (pot, idx);
-                best_dist.copy_from_slice(&dist);
-            }
+    let seeds = kmeans_plus_plus_seeds(n, k, rng, |i, out| {
+        for (d, r) in out.iter_mut().zip(rots) {
+            *d = geodesic_distance(&rots[i], r).powi(2);
         }
-        centers.push(rots[best.1]);
-        for (c, b) in closest.iter_mut().zip(&best_dist) {
-            *c = c.min(*b);
-        }
-    }
+    });
+    centers.extend(seeds.iter().map(|&i| rots[i]));
     let mut labels = vec![usize::MAX; n];
     for _ in 0..GEODESIC_KMEANS_MAX_ITER {
         let mut changed = false;

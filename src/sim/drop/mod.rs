@@ -716,7 +716,6 @@ fn read_poses(world: &PhysicsWorld, handles: &[RigidBodyHandle]) -> Vec<Isometry
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Point3;
 
     /// A closed box mesh, half extents (a, b, c).
     pub(crate) fn box_mesh(a: f64, b: f64, c: f64) -> TriMesh {
@@ -726,23 +725,12 @@ mod tests {
     /// A concave L-bracket: the L polygon (legs 60 mm, 12 mm thick) extruded 20 mm, centred.
     fn l_bracket() -> TriMesh {
         let (a, t, hz) = (0.06, 0.012, 0.01);
-        let poly = [(0.0, 0.0), (a, 0.0), (a, t), (t, t), (t, a), (0.0, a)];
         let c = 0.5 * a;
-        let mut v: Vec<Point3<f64>> =
-            poly.iter().map(|&(x, y)| Point3::new(x - c, y - c, -hz)).collect();
-        v.extend(poly.iter().map(|&(x, y)| Point3::new(x - c, y - c, hz)));
-        let mut tri = Vec::new();
-        for i in 0..6u32 {
-            let j = (i + 1) % 6;
-            tri.push([i, j, 6 + j]);
-            tri.push([i, 6 + j, 6 + i]);
-        }
+        let poly =
+            [(0.0, 0.0), (a, 0.0), (a, t), (t, t), (t, a), (0.0, a)].map(|(x, y)| (x - c, y - c));
         // Both caps are fans from corner 0, which sees the whole L.
-        for i in 1..5u32 {
-            tri.push([6, 6 + i, 6 + i + 1]);
-            tri.push([0, i + 1, i]);
-        }
-        TriMesh::new(v, tri).unwrap()
+        let m = crate::geometry::primitives::fan_prism(&poly, hz);
+        TriMesh::new(m.vertices, m.triangles).unwrap()
     }
 
     #[test]
