@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 mod bgmm;
 mod camera;
+mod dashboard;
 mod icp;
 mod linemod;
 mod linemod_templates;

@@ -33,13 +33,34 @@ function authHeaders() {
   return t ? { Authorization: "Bearer " + t } : {};
 }
 
-// Live view: reload each image only after the previous one finished (no pile-up).
+// Whether the server has a live frame (from the last status poll): until it has one the
+// live images are not requested, so a starting or unplugged camera does not fill the
+// browser console with 503s.
+let hasFrame = false;
+
+// Live view: fetch the next frame only after the previous one is shown (no pile-up). The
+// PNG is fetched with `cache: "no-store"` (the server also sends `Cache-Control: no-store`)
+// and shown from an object URL, so no cache-busting query is needed: the image routes accept
+// only `max_width`.
 function pollImage(img, path) {
-  const load = () => {
-    const next = new Image();
-    next.onload = () => { img.src = next.src; setTimeout(load, LIVE_PERIOD_MS); };
-    next.onerror = () => setTimeout(load, 4 * LIVE_PERIOD_MS);
-    next.src = `${API}/live/${path}?t=${Date.now()}`;
+  let shown = null; // object URL currently on screen
+  const load = async () => {
+    if (!hasFrame) { setTimeout(load, LIVE_PERIOD_MS); return; }
+    try {
+      const r = await fetch(`${API}/live/${path}`, { cache: "no-store" });
+      if (!r.ok) throw new Error(r.statusText);
+      const url = URL.createObjectURL(await r.blob());
+      await new Promise((resolve, reject) => {
+        img.onload = resolve;
+        img.onerror = reject;
+        img.src = url;
+      });
+      if (shown) URL.revokeObjectURL(shown);
+      shown = url;
+      setTimeout(load, LIVE_PERIOD_MS);
+    } catch (e) {
+      setTimeout(load, 4 * LIVE_PERIOD_MS);
+    }
   };
   load();
 }
@@ -47,6 +68,7 @@ function pollImage(img, path) {
 async function refreshStatus() {
   try {
     const s = await json(`${API}/status`);
+    hasFrame = s.camera.has_frame;
     const st = s.camera.state.state + (s.camera.state.attempt ? ` #${s.camera.state.attempt}` : "");
     setBadge($("camera-state"), `camera: ${st}`, st === "streaming" ? "ok" : "bad");
     setBadge($("fps"), `${s.camera.fps.toFixed(1)} fps`);
@@ -54,6 +76,7 @@ async function refreshStatus() {
       s.camera.dropped_frames_total ? "bad" : "");
     setBadge($("store"), `store: ${s.store.scenes} scenes, ${(s.store.bytes / 1e6).toFixed(1)} MB`);
   } catch (e) {
+    hasFrame = false;
     setBadge($("camera-state"), "server unreachable", "bad");
   }
 }
@@ -88,10 +111,26 @@ function sceneCard(s) {
   return d;
 }
 
+// Scene cards by id, with the summary they show: a refresh keeps unchanged cards, so their
+// thumbnails are not fetched again (or cut off mid-load) on every scene event.
+const cards = new Map();
+
+function cachedCard(s) {
+  const key = JSON.stringify(s);
+  const hit = cards.get(s.id);
+  if (hit && hit.key === key) return hit.el;
+  const el = sceneCard(s);
+  cards.set(s.id, { key, el });
+  return el;
+}
+
 async function refreshScenes() {
   try {
     const p = await json(`${API}/scenes?offset=${offset}&limit=${PAGE}`);
-    $("scenes").replaceChildren(...p.scenes.map(sceneCard));
+    const shown = p.scenes.map(cachedCard);
+    const ids = new Set(p.scenes.map((s) => s.id));
+    for (const id of [...cards.keys()]) if (!ids.has(id)) cards.delete(id);
+    $("scenes").replaceChildren(...shown);
     $("scene-count").textContent = `${p.total} total`;
     $("prev").disabled = offset === 0;
     $("next").disabled = offset + PAGE >= p.total;
@@ -101,8 +140,11 @@ async function refreshScenes() {
 async function refreshMetrics() {
   try {
     const r = await fetch("metrics");
-    $("metrics").textContent = (await r.text())
-      .split("\n").filter((l) => l && !l.startsWith("#") && !l.includes("_bucket")).join("\n");
+    const lines = (await r.text())
+      .split("\n").filter((l) => l && !l.startsWith("#") && !l.includes("_bucket"));
+    // Camera figures first, then the per-route HTTP counters.
+    const camera = lines.filter((l) => l.startsWith("glint_camera_"));
+    $("metrics").textContent = [...camera, ...lines.filter((l) => !camera.includes(l))].join("\n");
   } catch (e) { /* status badge already reports an unreachable server */ }
 }
 

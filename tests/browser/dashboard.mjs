@@ -1,0 +1,193 @@
+// glint dashboard in a real headless Chromium (Debian's `chromium`, driven by playwright-core).
+//
+//   node dashboard.mjs --url http://127.0.0.1:PORT/ --token TOKEN --screenshot OUT.png
+//                      [--chromium /usr/bin/chromium] [--timeout-ms 90000]
+//
+// tests/dashboard.rs starts a real `glint` server with the simulated camera and runs this.
+// Checks, in order: the page loads; the live colour and depth images are painted (non-zero
+// natural size, pixels that are not all one colour); the status badges show a streaming
+// camera, an fps figure, a store figure and a live event stream; the metrics panel shows the
+// camera counters; a capture through the page's own form adds a scene to the list over the
+// event stream, and its thumbnail loads. Any console error, uncaught page error, failed
+// request or HTTP error response fails the run. A full-page screenshot goes to --screenshot
+// (also on failure, when the page got that far). Exit status 0 = pass, 1 = a check failed,
+// 2 = bad arguments.
+import { chromium } from "playwright-core";
+
+const USAGE =
+  "usage: node dashboard.mjs --url URL --token TOKEN --screenshot PATH [--chromium PATH] [--timeout-ms N]";
+
+function parseArgs(argv) {
+  const opts = { chromium: process.env.GLINT_CHROMIUM || "/usr/bin/chromium", timeoutMs: 90000 };
+  for (let i = 0; i < argv.length; i += 2) {
+    const [key, value] = [argv[i], argv[i + 1]];
+    if (value === undefined) throw new Error(`${key} needs a value`);
+    switch (key) {
+      case "--url": opts.url = value; break;
+      case "--token": opts.token = value; break;
+      case "--screenshot": opts.screenshot = value; break;
+      case "--chromium": opts.chromium = value; break;
+      case "--timeout-ms": opts.timeoutMs = Number(value); break;
+      default: throw new Error(`unknown option ${key}`);
+    }
+  }
+  for (const k of ["url", "token", "screenshot"]) {
+    if (!opts[k]) throw new Error(`--${k} is required`);
+  }
+  if (!(opts.timeoutMs > 0)) throw new Error("--timeout-ms must be a positive number");
+  return opts;
+}
+
+// The launch flags this machine's Chromium needs (closed network, no GPU, running as root).
+const CHROMIUM_ARGS = [
+  "--headless",
+  "--no-sandbox",
+  "--disable-gpu",
+  "--disable-quic",
+  "--no-first-run",
+  "--disable-background-networking",
+  "--disable-component-update",
+  "--disable-sync",
+];
+
+// Runs in the page: whether <img id> is loaded and painted with more than one colour.
+function paintedImage(selector) {
+  const img = document.querySelector(selector);
+  if (!img || !img.complete || img.naturalWidth === 0 || img.naturalHeight === 0) return null;
+  const canvas = document.createElement("canvas");
+  canvas.width = Math.min(img.naturalWidth, 256);
+  canvas.height = Math.min(img.naturalHeight, 256);
+  const ctx = canvas.getContext("2d");
+  ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
+  const px = ctx.getImageData(0, 0, canvas.width, canvas.height).data;
+  const colours = new Set();
+  for (let i = 0; i < px.length && colours.size < 16; i += 4 * 7) {
+    colours.add((px[i] << 16) | (px[i + 1] << 8) | px[i + 2]);
+  }
+  const r = img.getBoundingClientRect();
+  return {
+    natural: [img.naturalWidth, img.naturalHeight],
+    shown: [Math.round(r.width), Math.round(r.height)],
+    colours: colours.size,
+  };
+}
+
+async function main() {
+  let opts;
+  try {
+    opts = parseArgs(process.argv.slice(2));
+  } catch (e) {
+    console.error(`${e.message}\n${USAGE}`);
+    return 2;
+  }
+  const started = Date.now();
+  const problems = []; // console errors, page errors, failed requests, HTTP errors
+  const report = {};
+  const step = (name, value) => {
+    report[name] = value;
+    console.log(`ok  ${name}: ${JSON.stringify(value)}  (+${Date.now() - started} ms)`);
+  };
+
+  const browser = await chromium.launch({
+    executablePath: opts.chromium,
+    headless: true,
+    args: CHROMIUM_ARGS,
+    timeout: opts.timeoutMs,
+  });
+  let page;
+  try {
+    const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+    page = await context.newPage();
+    page.setDefaultTimeout(opts.timeoutMs);
+    page.on("console", (m) => {
+      if (m.type() === "error") problems.push(`console error: ${m.text()} (${m.location().url})`);
+    });
+    page.on("pageerror", (e) => problems.push(`page error: ${e.message}`));
+    page.on("requestfailed", (r) =>
+      problems.push(`request failed: ${r.method()} ${r.url()}: ${r.failure()?.errorText}`));
+    page.on("response", (r) => {
+      if (r.status() >= 400) problems.push(`HTTP ${r.status()}: ${r.request().method()} ${r.url()}`);
+    });
+
+    const resp = await page.goto(opts.url, { waitUntil: "load" });
+    if (!resp || resp.status() !== 200) throw new Error(`dashboard answered ${resp && resp.status()}`);
+    const title = await page.title();
+    if (title !== "glint") throw new Error(`page title is ${JSON.stringify(title)}, not "glint"`);
+    step("loaded", { status: resp.status(), title });
+
+    // Live frames: both images painted, with real content.
+    for (const id of ["#live-rgb", "#live-depth"]) {
+      const h = await page.waitForFunction(paintedImage, id);
+      const info = await h.jsonValue();
+      if (info.colours < 2) throw new Error(`${id} is painted in one colour only`);
+      if (info.shown[0] === 0 || info.shown[1] === 0) throw new Error(`${id} is not visible`);
+      step(`live ${id.slice(6)}`, info);
+    }
+
+    // Status badges.
+    await page.waitForFunction(() =>
+      document.getElementById("camera-state").textContent === "camera: streaming" &&
+      /^\d+(\.\d)? fps$/.test(document.getElementById("fps").textContent) &&
+      /^store: \d+ scenes, [\d.]+ MB$/.test(document.getElementById("store").textContent) &&
+      document.getElementById("conn").textContent === "events: live");
+    const badges = await page.$$eval("header .badge", (els) => els.map((e) => e.textContent));
+    step("status", badges);
+
+    // Metrics panel: the camera counters are there, the histogram buckets are not.
+    await page.waitForFunction(() => /^glint_camera_frames_total \d+/m.test(
+      document.getElementById("metrics").textContent));
+    const metrics = await page.$eval("#metrics", (e) => e.textContent);
+    if (metrics.includes("_bucket")) throw new Error("metrics panel shows histogram buckets");
+    step("metrics", metrics.split("\n").filter((l) => l.startsWith("glint_camera_")));
+
+    // Capture through the form; the event stream refreshes the list; the thumbnail loads.
+    const before = await page.$$eval("#scenes .scene", (els) => els.length);
+    await page.fill("#token", opts.token);
+    await page.fill("#note", "browser test");
+    await page.click("#capture");
+    await page.waitForFunction(() => /^captured scene #\d+$/.test(
+      document.getElementById("message").textContent));
+    const message = await page.$eval("#message", (e) => e.textContent);
+    const id = message.split("#")[1];
+    const card = `#scenes .scene img[alt="scene ${id}"]`;
+    const thumb = await (await page.waitForFunction(paintedImage, card)).jsonValue();
+    if (thumb.colours < 2) throw new Error("the scene thumbnail is painted in one colour only");
+    const scenes = await page.$$eval("#scenes .scene .meta", (els) => els.map((e) => e.textContent));
+    if (scenes.length !== before + 1) {
+      throw new Error(`scene list has ${scenes.length} cards after one capture, was ${before}`);
+    }
+    if (!scenes.some((s) => s.startsWith(`#${id} `) && s.includes("browser test"))) {
+      throw new Error(`scene #${id} with its note is not listed: ${JSON.stringify(scenes)}`);
+    }
+    await page.waitForFunction(() => /^\d+ total$/.test(document.getElementById("scene-count").textContent));
+    step("capture", { message, thumbnail: thumb, scenes,
+      count: await page.$eval("#scene-count", (e) => e.textContent) });
+
+    // Let a few more live refreshes and a status poll happen, so late errors show up too.
+    await page.waitForTimeout(1500);
+    await page.screenshot({ path: opts.screenshot, fullPage: true });
+    step("screenshot", opts.screenshot);
+  } catch (e) {
+    problems.push(`check failed: ${e.message.split("\n")[0]}`);
+    if (page) await page.screenshot({ path: opts.screenshot, fullPage: true }).catch(() => {});
+  } finally {
+    await browser.close();
+  }
+  if (problems.length) {
+    // The same failure repeats with every poll: print each once (query strings dropped).
+    const counts = new Map();
+    for (const p of problems) {
+      const key = p.replace(/\?[^\s)]*/g, "");
+      counts.set(key, (counts.get(key) || 0) + 1);
+    }
+    for (const [p, n] of counts) console.error(`FAIL ${p}${n > 1 ? ` (x${n})` : ""}`);
+    return 1;
+  }
+  console.log(`dashboard ok in ${Date.now() - started} ms`);
+  return 0;
+}
+
+process.exitCode = await main().catch((e) => {
+  console.error(`FAIL ${e.stack || e}`);
+  return 1;
+});
