@@ -82,6 +82,8 @@ async function main() {
   }
   const started = Date.now();
   const problems = []; // console errors, page errors, failed requests, HTTP errors
+  let closing = false; // requests cut off by closing the browser are not failures
+  const problem = (text) => { if (!closing) problems.push(text); };
   const report = {};
   const step = (name, value) => {
     report[name] = value;
@@ -100,13 +102,13 @@ async function main() {
     page = await context.newPage();
     page.setDefaultTimeout(opts.timeoutMs);
     page.on("console", (m) => {
-      if (m.type() === "error") problems.push(`console error: ${m.text()} (${m.location().url})`);
+      if (m.type() === "error") problem(`console error: ${m.text()} (${m.location().url})`);
     });
-    page.on("pageerror", (e) => problems.push(`page error: ${e.message}`));
+    page.on("pageerror", (e) => problem(`page error: ${e.message}`));
     page.on("requestfailed", (r) =>
-      problems.push(`request failed: ${r.method()} ${r.url()}: ${r.failure()?.errorText}`));
+      problem(`request failed: ${r.method()} ${r.url()}: ${r.failure()?.errorText}`));
     page.on("response", (r) => {
-      if (r.status() >= 400) problems.push(`HTTP ${r.status()}: ${r.request().method()} ${r.url()}`);
+      if (r.status() >= 400) problem(`HTTP ${r.status()}: ${r.request().method()} ${r.url()}`);
     });
 
     const resp = await page.goto(opts.url, { waitUntil: "load" });
@@ -171,6 +173,7 @@ async function main() {
     problems.push(`check failed: ${e.message.split("\n")[0]}`);
     if (page) await page.screenshot({ path: opts.screenshot, fullPage: true }).catch(() => {});
   } finally {
+    closing = true;
     await browser.close();
   }
   if (problems.length) {
