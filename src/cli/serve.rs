@@ -33,14 +33,39 @@ fn camera_from_spec(spec: &str) -> anyhow::Result<Box<dyn Camera>> {
             let config = ReplayConfig { looping: true, ..ReplayConfig::new(DEFAULT_REPLAY_SPLIT) };
             Ok(Box::new(ReplayCamera::new(PathBuf::from(dir), config)))
         }
-        "realsense" => anyhow::bail!(
-            "the RealSense V4L2 capture backend is not built yet (the D4xx protocol layer is in \
-             glint::camera::realsense); use --camera sim or replay:DIR"
-        ),
+        "realsense" => realsense_camera(arg.filter(|s| !s.is_empty())),
         other => anyhow::bail!(
             "unknown camera `{other}`: use sim[:PART], replay:DIR or realsense[:SERIAL]"
         ),
     }
+}
+
+/// `realsense[:SERIAL]`: finds the camera now (so that a missing one is a clear error at
+/// startup, naming the VID/PIDs, the sysfs and /dev nodes seen and what to check), then
+/// hands a [`RealSenseCamera`] over V4L2 to the daemon, which opens and streams it and
+/// reconnects with backoff after an unplug.
+#[cfg(feature = "realsense")]
+fn realsense_camera(serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
+    use glint::camera::realsense::usb::{find_cameras, RusbEnumerator, SearchRoots};
+    use glint::camera::realsense::{RealSenseCamera, RealSenseConfig, V4l2Config, V4l2Transport};
+
+    let roots = SearchRoots::default();
+    let found = find_cameras(&roots, &RusbEnumerator, serial)?;
+    if found.cameras.is_empty() {
+        anyhow::bail!("{}", found.report.explain());
+    }
+    let config = V4l2Config { roots, serial: serial.map(str::to_owned), ..V4l2Config::default() };
+    let transport = V4l2Transport::new(config);
+    Ok(Box::new(RealSenseCamera::new(transport, RealSenseConfig::default())))
+}
+
+/// Without the `realsense` feature there is no V4L2 backend.
+#[cfg(not(feature = "realsense"))]
+fn realsense_camera(_serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
+    anyhow::bail!(
+        "this glint was built without the `realsense` feature (V4L2 + libusb backend); \
+         rebuild with default features, or use --camera sim or replay:DIR"
+    )
 }
 
 /// `glint serve`.

@@ -5,6 +5,9 @@
 
 use std::time::{Duration, Instant};
 
+mod controls;
+pub use controls::LaserPowerRange;
+
 use super::calibration::{
     CoefficientsTable, RgbCalibrationTable, COEFFICIENTS_TABLE_ID, RGB_CALIBRATION_TABLE_ID,
 };
@@ -76,6 +79,9 @@ pub struct RealSenseConfig {
     pub align_depth_to_color: bool,
     /// Projector mode set on every start; `None` leaves the device's setting.
     pub emitter: Option<EmitterMode>,
+    /// Laser power (mW) set on every start, checked against the device's range; `None`
+    /// leaves the device's setting.
+    pub laser_power_mw: Option<u16>,
     /// Reconnect backoff after an unplug.
     pub reconnect: ReconnectPolicy,
 }
@@ -88,6 +94,7 @@ impl Default for RealSenseConfig {
             color_format: FourCc::YUYV,
             align_depth_to_color: true,
             emitter: None,
+            laser_power_mw: None,
             reconnect: ReconnectPolicy::default(),
         }
     }
@@ -341,6 +348,9 @@ impl<T: UvcTransport> RealSenseCamera<T> {
     fn start_device(&mut self) -> Result<(), CameraError> {
         if let Some(mode) = self.config.emitter {
             self.set_emitter(mode)?;
+        }
+        if let Some(mw) = self.config.laser_power_mw {
+            self.set_laser_power_mw(mw)?;
         }
         let (d, c) = (self.config.depth, self.config.color);
         let streams = [

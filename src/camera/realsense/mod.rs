@@ -8,6 +8,11 @@
 //! - [`metadata`]: UVC + Intel metadata (timestamps, frame counter).
 //! - [`discovery`]: VID/PID → `/dev/videoN` through sysfs.
 //! - [`device`]: [`RealSenseCamera`], the [`crate::camera::Camera`] on top of all of it.
+//! - [`modes`]: stream-mode negotiation and node roles from what V4L2 enumerates.
+//! - [`usb`]: USB (libusb) enumeration joined with sysfs; the "no camera" report.
+//! - Feature `realsense` (default): [`uvc_xu`] (`UVCIOC_CTRL_QUERY`, errno mapping),
+//!   [`v4l_stream`] (mmap streaming) and [`v4l_transport`] ([`V4l2Transport`], the Linux
+//!   [`UvcTransport`]).
 
 pub mod calibration;
 pub mod device;
@@ -16,11 +21,22 @@ pub mod formats;
 pub mod hwm;
 pub mod intrinsics;
 pub mod metadata;
+pub mod modes;
 pub mod transport;
+pub mod usb;
+#[cfg(feature = "realsense")]
+pub mod uvc_xu;
+#[cfg(feature = "realsense")]
+pub mod v4l_stream;
+#[cfg(feature = "realsense")]
+pub mod v4l_transport;
 
 pub use device::{
-    CameraStats, DeviceCalibration, EmitterMode, RealSenseCamera, RealSenseConfig, StreamProfile,
+    CameraStats, DeviceCalibration, EmitterMode, LaserPowerRange, RealSenseCamera, RealSenseConfig,
+    StreamProfile,
 };
 pub use transport::{
-    RawFrame, StreamKind, StreamRequest, TransportError, UsbIdentity, UvcTransport,
+    RawFrame, StreamKind, StreamRequest, TransportError, UsbIdentity, UvcTransport, XuQuery,
 };
+#[cfg(feature = "realsense")]
+pub use v4l_transport::{V4l2Config, V4l2Transport};

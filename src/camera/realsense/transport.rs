@@ -52,6 +52,28 @@ pub struct RawFrame {
     pub host_timestamp_us: u64,
 }
 
+/// UVC request codes of an extension-unit query (UVC 1.5 §A.8; reference/realsense.md §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum XuQuery {
+    /// Write the current value.
+    SetCur = 0x01,
+    /// Read the current value.
+    GetCur = 0x81,
+    /// Read the minimum.
+    GetMin = 0x82,
+    /// Read the maximum.
+    GetMax = 0x83,
+    /// Read the resolution (step).
+    GetRes = 0x84,
+    /// Read the control size (u16).
+    GetLen = 0x85,
+    /// Read the capabilities byte.
+    GetInfo = 0x86,
+    /// Read the default value.
+    GetDef = 0x87,
+}
+
 /// What the transport found when opening.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct UsbIdentity {
@@ -111,6 +133,28 @@ pub trait UvcTransport: Send {
     /// # Errors
     /// Disconnect, busy, I/O.
     fn xu_get(&mut self, unit: u8, selector: u8, data: &mut [u8]) -> Result<(), TransportError>;
+
+    /// Any extension-unit query; `data` is read for `SetCur`, written otherwise. The
+    /// default serves `SetCur`/`GetCur` through [`UvcTransport::xu_set`] /
+    /// [`UvcTransport::xu_get`] and refuses the rest.
+    ///
+    /// # Errors
+    /// Disconnect, busy, I/O; `Rejected` for queries the transport cannot make.
+    fn xu_query(
+        &mut self,
+        unit: u8,
+        selector: u8,
+        query: XuQuery,
+        data: &mut [u8],
+    ) -> Result<(), TransportError> {
+        match query {
+            XuQuery::SetCur => self.xu_set(unit, selector, data),
+            XuQuery::GetCur => self.xu_get(unit, selector, data),
+            other => Err(TransportError::Rejected(format!(
+                "XU query {other:?} (unit {unit}, selector {selector}) is not supported"
+            ))),
+        }
+    }
 
     /// Configures and starts the streams (and their metadata nodes).
     ///
