@@ -173,10 +173,8 @@ mod tests {
         assert_eq!(ioc_iowr(b'u', 0x21, 16), 0xC010_7521);
         // VIDIOC_QUERYBUF = _IOWR('V', 9, struct v4l2_buffer (88 B on 64-bit)).
         assert_eq!(ioc_iowr(b'V', 9, 88), 0xC058_5609);
-        assert_eq!(
-            u64::from(ioc_iowr(b'V', 9, std::mem::size_of::<v4l::v4l_sys::v4l2_buffer>())),
-            v4l::v4l2::vidioc::VIDIOC_QUERYBUF as u64
-        );
+        let querybuf = ioc_iowr(b'V', 9, std::mem::size_of::<v4l::v4l_sys::v4l2_buffer>());
+        assert_eq!(querybuf as v4l::v4l2::vidioc::_IOC_TYPE, v4l::v4l2::vidioc::VIDIOC_QUERYBUF);
     }
 
     #[test]

@@ -11,7 +11,7 @@
 use std::os::raw::{c_int, c_void};
 
 use v4l::v4l2;
-use v4l::v4l_sys::{v4l2_buffer, v4l2_format, v4l2_requestbuffers};
+use v4l::v4l_sys::{v4l2_buffer, v4l2_capability, v4l2_fmtdesc, v4l2_format, v4l2_requestbuffers};
 use v4l::Device;
 
 use super::formats::FourCc;
@@ -73,6 +73,85 @@ fn ioctl<T>(device: &Device, request: v4l2::vidioc::_IOC_TYPE, arg: &mut T) -> s
     // SAFETY: every call site passes the videodev2 struct its request number encodes.
     unsafe { v4l2::ioctl(device.handle().fd(), request, arg as *mut T as *mut c_void) }
 }
+
+/// Most formats one node is asked to list (a bound against a looping driver).
+pub const MAX_FORMATS: u32 = 64;
+
+// The three helpers below issue QUERYCAP / ENUM_FMT / S_FMT directly instead of through
+// `v4l`'s wrappers, which panic on some driver replies (`from_utf8(..).unwrap()` on the
+// description strings, `expect` on unknown colorspace / transfer-function values) and
+// hide ENUM_FMT errors behind an empty list.
+
+/// VIDIOC_QUERYCAP: fails unless `device` is a V4L2 node.
+///
+/// # Errors
+/// Mapped errno (ENOTTY for a non-V4L2 file → `Io`, ENODEV → `Disconnected`).
+pub fn query_capabilities(device: &Device, what: &str) -> Result<(), TransportError> {
+    // SAFETY: all-zero is a valid v4l2_capability.
+    let mut caps: v4l2_capability = unsafe { std::mem::zeroed() };
+    ioctl(device, v4l2::vidioc::VIDIOC_QUERYCAP, &mut caps)
+        .map_err(|e| map_io_error(e, &format!("VIDIOC_QUERYCAP on {what}"), map_control_errno))
+}
+
+/// VIDIOC_ENUM_FMT over `buf_type`: the fourccs a node lists (EINVAL ends the list).
+///
+/// # Errors
+/// Any other errno, mapped.
+pub fn enum_format_codes(device: &Device, buf_type: u32) -> Result<Vec<FourCc>, TransportError> {
+    let mut out = Vec::new();
+    for index in 0..MAX_FORMATS {
+        // SAFETY: all-zero is a valid v4l2_fmtdesc.
+        let mut desc: v4l2_fmtdesc = unsafe { std::mem::zeroed() };
+        desc.index = index;
+        desc.type_ = buf_type;
+        match ioctl(device, v4l2::vidioc::VIDIOC_ENUM_FMT, &mut desc) {
+            Ok(()) => out.push(FourCc(desc.pixelformat.to_le_bytes())),
+            Err(e) if e.raw_os_error() == Some(libc::EINVAL) => break,
+            Err(e) => return Err(map_io_error(e, "VIDIOC_ENUM_FMT", map_control_errno)),
+        }
+    }
+    Ok(out)
+}
+
+/// The format a video node took.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VideoFormat {
+    /// Pixel format.
+    pub format: FourCc,
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+}
+
+/// VIDIOC_S_FMT on a video-capture node (progressive); returns what the driver set.
+///
+/// # Errors
+/// Mapped errno.
+pub fn set_video_format(
+    device: &Device,
+    wanted: VideoFormat,
+) -> Result<VideoFormat, TransportError> {
+    // SAFETY: all-zero is a valid v4l2_format.
+    let mut f: v4l2_format = unsafe { std::mem::zeroed() };
+    f.type_ = BUF_TYPE_VIDEO_CAPTURE;
+    f.fmt.pix.width = wanted.width;
+    f.fmt.pix.height = wanted.height;
+    f.fmt.pix.pixelformat = wanted.format.to_u32();
+    f.fmt.pix.field = FIELD_NONE;
+    ioctl(device, v4l2::vidioc::VIDIOC_S_FMT, &mut f)
+        .map_err(|e| map_io_error(e, "VIDIOC_S_FMT", map_control_errno))?;
+    // SAFETY: the driver filled `pix` for a VIDEO_CAPTURE format.
+    let pix = unsafe { f.fmt.pix };
+    Ok(VideoFormat {
+        format: FourCc(pix.pixelformat.to_le_bytes()),
+        width: pix.width,
+        height: pix.height,
+    })
+}
+
+/// `V4L2_FIELD_NONE` (progressive frames).
+const FIELD_NONE: u32 = 1;
 
 /// Sets the format of a metadata node, trying `formats` in order; returns the one the
 /// driver accepted and its buffer size.
@@ -291,12 +370,30 @@ mod tests {
             assert_eq!(std::mem::size_of::<v4l2_format>(), 208);
         }
         assert_eq!(std::mem::size_of::<v4l2_requestbuffers>(), 20);
-        assert_eq!(
-            u64::from(super::super::uvc_xu::ioc_iowr(b'V', 8, 20)),
-            v4l2::vidioc::VIDIOC_REQBUFS as u64
-        );
+        assert_eq!(std::mem::size_of::<v4l2_fmtdesc>(), 64);
+        assert_eq!(std::mem::size_of::<v4l2_capability>(), 104);
+        assert_eq!(FIELD_NONE, v4l::v4l_sys::v4l2_field_V4L2_FIELD_NONE);
+        let reqbufs = super::super::uvc_xu::ioc_iowr(b'V', 8, 20);
+        assert_eq!(reqbufs as v4l2::vidioc::_IOC_TYPE, v4l2::vidioc::VIDIOC_REQBUFS);
         assert_eq!(BUF_TYPE_META_CAPTURE, 13);
         assert_eq!(META_FORMAT_D4XX.to_u32(), u32::from_le_bytes(*b"D4XX"));
+    }
+
+    #[test]
+    fn format_ioctls_on_a_non_v4l2_file_are_errors() {
+        let device =
+            Device::with_path("/dev/null").unwrap_or_else(|e| panic!("opening /dev/null: {e}"));
+        let e = query_capabilities(&device, "/dev/null").err();
+        assert!(
+            matches!(&e, Some(TransportError::Io { context, .. }) if context.ends_with("/dev/null")),
+            "{e:?}"
+        );
+        let e = enum_format_codes(&device, BUF_TYPE_VIDEO_CAPTURE).err();
+        assert!(matches!(e, Some(TransportError::Io { .. })), "{e:?}");
+        let wanted = VideoFormat { format: FourCc::Z16, width: 1280, height: 720 };
+        assert!(matches!(set_video_format(&device, wanted), Err(TransportError::Io { .. })));
+        let e = set_meta_format(&device, &[META_FORMAT_D4XX, META_FORMAT_UVCH]).err();
+        assert!(matches!(e, Some(TransportError::Io { .. })), "{e:?}");
     }
 
     #[test]

@@ -8,12 +8,12 @@
 //! - **Capture**: per stream, S_FMT + S_PARM on the mode chosen by
 //!   [`super::modes::choose_mode`], mmap streaming ([`MmapQueue`]); all nodes are
 //!   multiplexed in one `poll`.
-//! - **Timestamps**: each stream's metadata node (capture + 1) is set to `D4XX` (UVC header
-//!   + Intel capture-timing block) or else `UVCH` (UVC header only: device PTS, no frame
-//!   counter); its buffers are paired with video buffers by equal `v4l2_buffer.sequence`
-//!   (uvcvideo copies the video sequence into the metadata buffer). Without a metadata node
-//!   (kernel without `UVC_INFO_META` for the PID) frames carry only the host monotonic
-//!   buffer timestamp, which [`super::RealSenseCamera`] then uses.
+//! - **Timestamps**: each stream's metadata node (capture + 1) is set to `D4XX` (UVC
+//!   header and Intel capture-timing block) or else `UVCH` (UVC header only: device PTS,
+//!   no frame counter); its buffers are paired with video buffers by equal
+//!   `v4l2_buffer.sequence` (uvcvideo copies the video sequence into the metadata buffer).
+//!   Without a metadata node (kernel without `UVC_INFO_META` for the PID) frames carry only
+//!   the host monotonic buffer timestamp, which [`super::RealSenseCamera`] then uses.
 //! - **Controls**: extension-unit queries with `UVCIOC_CTRL_QUERY` on the depth node
 //!   ([`super::uvc_xu`]): HWM, emitter, laser power. Depth units come over HWM.
 //! - **Unplug**: `POLLHUP`, ENODEV/EIO from DQBUF/QBUF, ENODEV from ioctls →
@@ -37,8 +37,9 @@ use super::transport::{
 use super::usb::{find_cameras, RusbEnumerator, SearchRoots, UsbEnumerator};
 use super::uvc_xu::{map_control_errno, map_io_error, map_stream_errno, xu_query};
 use super::v4l_stream::{
-    set_meta_format, Dequeued, MmapQueue, BUF_FLAG_ERROR, BUF_TYPE_META_CAPTURE,
-    BUF_TYPE_VIDEO_CAPTURE, META_FORMAT_D4XX, META_FORMAT_UVCH,
+    enum_format_codes, query_capabilities, set_meta_format, set_video_format, Dequeued, MmapQueue,
+    VideoFormat, BUF_FLAG_ERROR, BUF_TYPE_META_CAPTURE, BUF_TYPE_VIDEO_CAPTURE, META_FORMAT_D4XX,
+    META_FORMAT_UVCH,
 };
 
 /// Default number of mmap buffers per node (librealsense uses 4).
@@ -130,9 +131,7 @@ pub fn open_node(path: &Path) -> Result<Device, TransportError> {
 
 /// Formats a node lists (VIDIOC_ENUM_FMT).
 fn node_formats(device: &Device) -> Result<Vec<FourCc>, TransportError> {
-    let formats =
-        device.enum_formats().map_err(|e| map_io_error(e, "VIDIOC_ENUM_FMT", map_control_errno))?;
-    Ok(formats.into_iter().map(|f| FourCc(f.fourcc.repr)).collect())
+    enum_format_codes(device, BUF_TYPE_VIDEO_CAPTURE)
 }
 
 /// Every (format, size, rates) a node offers (discrete sizes; a stepwise interval adds its
@@ -181,11 +180,8 @@ fn confirm_role(
     candidates.extend(camera.other.iter());
     for nodes in candidates {
         let device = open_node(&nodes.capture)?;
-        // Not a V4L2 node at all (ENOTTY) is an error; `enum_formats` would hide it.
-        device.query_caps().map_err(|e| {
-            let ctx = format!("VIDIOC_QUERYCAP on {}", nodes.capture.display());
-            map_io_error(e, &ctx, map_control_errno)
-        })?;
+        // Not a V4L2 node at all (ENOTTY) is an error.
+        query_capabilities(&device, &nodes.capture.display().to_string())?;
         // No formats: not a video-capture node (e.g. a mis-paired metadata node).
         let formats = node_formats(&device)?;
         if classify_node(&formats) == role {
@@ -287,15 +283,15 @@ impl<U: UsbEnumerator + Send> V4l2Transport<U> {
         let mode = choose_mode(&modes, req).map_err(|e| TransportError::Rejected(e.to_string()))?;
         let ctx =
             format!("setting {:?} to {} {}x{}", req.kind, mode.format, mode.width, mode.height);
-        let wanted = v4l::Format::new(mode.width, mode.height, v4l::FourCC::new(&mode.format.0));
-        let got =
-            device.set_format(&wanted).map_err(|e| map_io_error(e, &ctx, map_control_errno))?;
-        if (got.width, got.height, got.fourcc.repr) != (mode.width, mode.height, mode.format.0) {
+        let wanted = VideoFormat { format: mode.format, width: mode.width, height: mode.height };
+        let got = set_video_format(&device, wanted).map_err(|e| match e {
+            TransportError::Rejected(why) => TransportError::Rejected(format!("{ctx}: {why}")),
+            other => other,
+        })?;
+        if got != wanted {
             return Err(TransportError::Rejected(format!(
                 "{ctx}: the driver set {} {}x{}",
-                FourCc(got.fourcc.repr),
-                got.width,
-                got.height
+                got.format, got.width, got.height
             )));
         }
         device.set_params(&v4l::video::capture::Parameters::with_fps(mode.fps)).map_err(|e| {

@@ -154,7 +154,7 @@ mod tests {
                 XuQuery::GetMax => max,
                 XuQuery::GetRes => res,
                 XuQuery::GetCur => cur,
-                XuQuery::SetCur => return self.xu_set(DEPTH_XU_UNIT, sel, &data.to_vec()),
+                XuQuery::SetCur => return self.xu_set(DEPTH_XU_UNIT, sel, data),
                 _ => return Err(TransportError::Rejected("query".into())),
             };
             data.copy_from_slice(&v.to_le_bytes());
