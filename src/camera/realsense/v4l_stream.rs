@@ -7,6 +7,11 @@
 //! when `STREAMOFF` fails with anything but ENODEV — an unplug must never crash glint.
 //! [`MmapQueue`] does REQBUFS → QUERYBUF + mmap → QBUF all → STREAMON, then non-blocking
 //! DQBUF/QBUF, and tears down (STREAMOFF, munmap, REQBUFS 0) in `Drop` ignoring errors.
+//!
+//! What still comes from `v4l`: the device handle (its `Drop` unwraps `close(2)`, which
+//! cannot fail for a V4L2 fd it owns: V4L2 files have no `flush`, and the VFS ignores the
+//! driver's `release` result), the ioctl wrapper and request numbers, the bindgen'd structs,
+//! frame-size/interval enumeration and S_PARM.
 
 use std::os::raw::{c_int, c_void};
 

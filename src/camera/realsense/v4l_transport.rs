@@ -112,6 +112,10 @@ impl V4l2Transport<RusbEnumerator> {
 /// `NotFound` for a missing node; `Io` naming permissions for EACCES; `Disconnected` for
 /// ENODEV/ENXIO.
 pub fn open_node(path: &Path) -> Result<Device, TransportError> {
+    // `v4l` unwraps the C-string conversion: refuse interior NULs here.
+    if std::os::unix::ffi::OsStrExt::as_bytes(path.as_os_str()).contains(&0) {
+        return Err(TransportError::NotFound(format!("{} is not a node path", path.display())));
+    }
     Device::with_path(path).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => TransportError::NotFound(format!(
             "video node {} does not exist (camera unplugged, or nodes renumbered)",
@@ -591,6 +595,12 @@ mod tests {
 
     fn transport(roots: SearchRoots, usb: FakeUsb) -> V4l2Transport<FakeUsb> {
         V4l2Transport::with_enumerator(V4l2Config { roots, ..V4l2Config::default() }, usb)
+    }
+
+    #[test]
+    fn a_path_with_a_nul_is_refused_not_a_panic() {
+        let e = open_node(Path::new("/dev/video\0x")).err();
+        assert!(matches!(e, Some(TransportError::NotFound(_))), "{e:?}");
     }
 
     #[test]
