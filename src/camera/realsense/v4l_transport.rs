@@ -369,6 +369,20 @@ fn check_drained(ready: Ready, drained: usize) -> Result<(), TransportError> {
     }
 }
 
+/// Keeps a metadata buffer until its video buffer arrives (the oldest goes when full).
+fn push_metadata(ring: &mut VecDeque<(u32, Vec<u8>)>, sequence: u32, bytes: Vec<u8>) {
+    if ring.len() >= METADATA_RING {
+        ring.pop_front();
+    }
+    ring.push_back((sequence, bytes));
+}
+
+/// The metadata buffer with the video buffer's `sequence`, removed from the ring.
+fn take_metadata(ring: &mut VecDeque<(u32, Vec<u8>)>, sequence: u32) -> Option<Vec<u8>> {
+    let i = ring.iter().position(|(seq, _)| *seq == sequence)?;
+    ring.remove(i).map(|(_, bytes)| bytes)
+}
+
 impl ActiveStream {
     /// Dequeues every ready metadata buffer into the ring; returns how many.
     fn drain_metadata(&mut self) -> Result<usize, TransportError> {
@@ -379,10 +393,7 @@ impl ActiveStream {
         while let Some(d) = meta.dequeue()? {
             n += 1;
             if d.flags & BUF_FLAG_ERROR == 0 {
-                if self.meta_ring.len() == METADATA_RING {
-                    self.meta_ring.pop_front();
-                }
-                self.meta_ring.push_back((d.sequence, meta.data(&d).to_vec()));
+                push_metadata(&mut self.meta_ring, d.sequence, meta.data(&d).to_vec());
             }
             meta.requeue(d.index)?;
         }
@@ -390,12 +401,7 @@ impl ActiveStream {
     }
 
     fn frame(&mut self, d: &Dequeued) -> RawFrame {
-        let metadata = self
-            .meta_ring
-            .iter()
-            .position(|(seq, _)| *seq == d.sequence)
-            .and_then(|i| self.meta_ring.remove(i))
-            .map(|(_, bytes)| bytes);
+        let metadata = take_metadata(&mut self.meta_ring, d.sequence);
         RawFrame {
             kind: self.kind,
             format: self.format,
@@ -657,6 +663,20 @@ mod tests {
             Err(TransportError::NotFound(why)) => assert!(why.contains("video2"), "{why}"),
             other => panic!("expected NotFound, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn metadata_pairs_by_sequence_and_the_ring_is_bounded() {
+        let mut ring = VecDeque::new();
+        for seq in 0..(METADATA_RING as u32 + 3) {
+            push_metadata(&mut ring, seq, vec![seq as u8]);
+        }
+        assert_eq!(ring.len(), METADATA_RING);
+        // The three oldest were dropped; a video buffer without metadata gets none.
+        assert_eq!(take_metadata(&mut ring, 1), None);
+        assert_eq!(take_metadata(&mut ring, 5), Some(vec![5]));
+        assert_eq!(take_metadata(&mut ring, 5), None);
+        assert_eq!(ring.len(), METADATA_RING - 1);
     }
 
     #[test]
