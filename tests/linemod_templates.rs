@@ -6,6 +6,9 @@
 
 use std::sync::OnceLock;
 
+use glint::eval::hypotheses::{
+    evaluate_frame, summarize, EvalScratch, HypothesisEvalParams, PartUnderTest,
+};
 use glint::geometry::lie::geodesic_distance;
 use glint::geometry::mesh_io::load_bop_model;
 use glint::geometry::models_info::read_models_info;
@@ -18,6 +21,7 @@ use glint::linemod::templates::{
 use glint::linemod::{Match, Template};
 use glint::parts;
 use glint::render::{EdgeFlags, RenderInput, RenderInstance, RenderMesh, RenderParams, Renderer};
+use glint::sim::scene::{SceneGenerator, SceneParams};
 use glint::vision::{Image, Roi};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -413,4 +417,57 @@ fn bad_parameters_are_errors() {
     // Empty scene: no hypotheses above the threshold.
     let r = set.hypotheses(&prep, &camera(), roi, None, None, &HypothesisParams::default());
     assert!(r.unwrap().is_empty());
+}
+
+/// Issue #4 on a simulated tote: predicted (degraded) masks give the ROI and the occluders,
+/// the occlusion-aware matcher proposes the top 50 of a coarse template set, and the GT
+/// rotation must be among them for most visible instances, far above what 50 random
+/// rotations would give.
+#[test]
+fn e2e_gt_rotation_is_among_the_top_50_hypotheses_on_a_simulated_tote() {
+    let part = parts::by_name("zigzag").unwrap();
+    let mut scene = SceneParams::default();
+    scene.drop.instance_count_min = 5;
+    scene.drop.instance_count_max = 6;
+    // A fixed camera height so one template distance fits every instance.
+    scene.camera.height_min_m = 0.6;
+    scene.camera.height_max_m = 0.6;
+    // Level 2 (≈ 17° views) × 30° in-plane at one distance: 162 · 12 views; the hit
+    // threshold is widened to that in-plane step (a rotation is ≤ ≈ 18° from a template).
+    let tp = TemplateSetParams {
+        subdivisions: 2,
+        in_plane_step_rad: 30f64.to_radians(),
+        distances_m: vec![0.57],
+        ..TemplateSetParams::default()
+    };
+    let set = TemplateSet::build(&part.mesh, &tp).unwrap();
+    let symmetry = part.symmetry_set(2f64.to_radians()).unwrap();
+    let mesh = RenderMesh::new(&part.mesh).unwrap();
+    let under =
+        PartUnderTest { name: part.name, mesh: &mesh, symmetry: &symmetry, templates: &set };
+    let threshold = 25f64.to_radians();
+    let params = HypothesisEvalParams { hit_threshold_rad: threshold, ..Default::default() };
+    let mut generator = SceneGenerator::new(&part.mesh, &scene).unwrap();
+    let mut scratch = EvalScratch::new();
+    let mut frames = Vec::new();
+    for seed in 0..2u64 {
+        let frame = generator.generate(&scene, seed).unwrap();
+        frames.push(evaluate_frame(&frame, seed, &under, &params, &mut scratch).unwrap());
+    }
+    let s = summarize(&frames.iter().collect::<Vec<_>>(), &params);
+    eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
+    let (u, m) = (&s.overall.unmasked, &s.overall.masked);
+    assert!(u.instances >= 4, "{} instances evaluated", u.instances);
+    // 50 distinct random rotations fall within 25° of a given one (modulo the part's 2-fold
+    // symmetry) with probability 1 − (1 − 2·(θ − sin θ)/π)^50 ≈ 35 %.
+    let chance = 1.0 - (1.0 - 2.0 * (threshold - threshold.sin()) / std::f64::consts::PI).powi(50);
+    for (what, c) in [("unmasked", u), ("masked", m)] {
+        let r = c.rate(50, false);
+        assert!(r >= 0.7 && r > chance + 0.3, "{what}: top-50 rate {r:.2} (chance {chance:.2})");
+        // The first hit's pose, with the LC-depth distance, is a usable MoPR seed.
+        let t = c.median_translation_error_m.unwrap();
+        assert!(t < 0.015, "{what}: median first-hit translation error {:.1} mm", t * 1e3);
+    }
+    // Every evaluated instance had its occluders measured, and occluded ones exist in a pile.
+    assert!(s.occluded.unmasked.instances > 0, "no occluded instance in the pile");
 }

@@ -21,7 +21,7 @@ use crate::linemod::{Feature, Template, TemplateLevel, TemplateMetadata, MAX_FEA
 /// File magic.
 pub const CACHE_MAGIC: &[u8; 8] = b"GLNTTPL\0";
 /// Format version; bump on any change of the layout or of how templates are rendered.
-pub const CACHE_VERSION: u32 = 1;
+pub const CACHE_VERSION: u32 = 2;
 /// Largest deviation of a cached rotation from orthonormality accepted.
 const ROTATION_TOL: f64 = 1e-6;
 /// Bytes of a template record without its levels (2 i32 + 13 f64).

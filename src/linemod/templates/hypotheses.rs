@@ -9,9 +9,9 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::{median, TemplateSet, TemplatesError};
+use super::{median, DistanceRun, TemplateSet, TemplatesError};
 use crate::geometry::Intrinsics;
-use crate::linemod::{Match, OcclusionParams, PreparedImage, Template};
+use crate::linemod::{dedupe_matches, Match, OcclusionParams, PreparedImage, Template};
 use crate::vision::{Image, Roi};
 
 /// Observed depth of one instance: a full-image z-depth map (metres, 0 = invalid) and the
@@ -125,6 +125,14 @@ pub struct HypothesisParams {
     /// Parameters of the occlusion-aware matcher (its `top_k` is ignored: [`Self::top_k`]
     /// applies after per-template selection).
     pub occlusion: OcclusionParams,
+    /// With observed depth: only templates whose rendering distance d is within this
+    /// relative difference of the instance's median depth z (|d / z − 1| ≤ tolerance) are
+    /// matched (the nearest distance when none is); LINE-2D itself tolerates only about
+    /// ±10 % of scale, so other distances can only add wrong-scale matches. `None` matches
+    /// every template. Default 0.12: with distances 1.2× apart
+    /// ([`super::TemplateSetParams::distances_m`]) one or two distances, and room for the
+    /// visible surface lying a few per cent in front of the model origin.
+    pub scale_tolerance: Option<f64>,
 }
 
 impl Default for HypothesisParams {
@@ -135,6 +143,7 @@ impl Default for HypothesisParams {
             roi_margin_px: 16,
             one_per_template: true,
             occlusion: OcclusionParams::default(),
+            scale_tolerance: Some(0.12),
         }
     }
 }
@@ -208,25 +217,81 @@ impl TemplateSet {
             });
         }
         let detector = self.detector()?;
+        let median_depth = match depth {
+            Some(d) => observed_depth_median(d)?,
+            None => None,
+        };
+        let mut matches = Vec::new();
+        for run in self.selected_runs(median_depth, params.scale_tolerance) {
+            let mut m = self.match_run(&detector, prepared, run, roi, occluded_boundary, params)?;
+            for x in &mut m {
+                x.template_id += run.start;
+            }
+            matches.append(&mut m);
+        }
+        dedupe_matches(&mut matches);
+        if params.one_per_template {
+            // Matches are sorted by score (desc), so the first of each template is its best.
+            let mut seen = vec![false; self.templates.len()];
+            matches.retain(|m| !std::mem::replace(&mut seen[m.template_id], true));
+        }
+        matches.truncate(params.top_k);
+        matches
+            .iter()
+            .map(|m| {
+                Ok(PoseHypothesis {
+                    cam_t_obj: self.pose_from_match(m, intrinsics, median_depth)?,
+                    score: m.similarity,
+                    template_id: m.template_id,
+                    depth_residual_m: None,
+                })
+            })
+            .collect()
+    }
+
+    /// The distance runs to match: all, or those within `tolerance` of the median depth
+    /// (the nearest one when none is).
+    fn selected_runs(
+        &self,
+        median_depth_m: Option<f64>,
+        tolerance: Option<f64>,
+    ) -> Vec<DistanceRun> {
+        let runs = self.distance_runs();
+        let (Some(z), Some(tol)) = (median_depth_m, tolerance) else {
+            return runs;
+        };
+        let rel = |r: &DistanceRun| (r.distance_m / z - 1.0).abs();
+        let near: Vec<DistanceRun> = runs.iter().copied().filter(|r| rel(r) <= tol).collect();
+        if near.is_empty() {
+            runs.into_iter().min_by(|a, b| rel(a).total_cmp(&rel(b))).into_iter().collect()
+        } else {
+            near
+        }
+    }
+
+    /// Matches of the templates of one run (ids relative to the run).
+    fn match_run(
+        &self,
+        detector: &crate::linemod::Detector,
+        prepared: &PreparedImage,
+        run: DistanceRun,
+        roi: Roi,
+        occluded_boundary: Option<&Image<u8>>,
+        params: &HypothesisParams,
+    ) -> Result<Vec<Match>, TemplatesError> {
+        let templates = &self.templates[run.start..run.end];
         let (w, h) = (prepared.width(), prepared.height());
-        let mut matches: Vec<Match> = match occluded_boundary {
+        Ok(match occluded_boundary {
             Some(mask) => {
                 let op = OcclusionParams { top_k: usize::MAX, ..params.occlusion.clone() };
                 detector
-                    .match_occlusion_aware(
-                        prepared,
-                        &self.templates,
-                        mask,
-                        roi,
-                        params.threshold,
-                        &op,
-                    )?
+                    .match_occlusion_aware(prepared, templates, mask, roi, params.threshold, &op)?
                     .into_iter()
                     .map(|o| o.detection)
                     .collect()
             }
             None => {
-                let (max_w, max_h) = self.templates.iter().fold((0, 0), |(a, b), t| {
+                let (max_w, max_h) = templates.iter().fold((0, 0), |(a, b), t| {
                     let l = t.levels.first();
                     (a.max(l.map_or(0, |l| l.width)), b.max(l.map_or(0, |l| l.height)))
                 });
@@ -239,13 +304,13 @@ impl TemplateSet {
                 };
                 let all = detector.match_templates(
                     prepared,
-                    &self.templates,
+                    templates,
                     params.threshold,
                     Some(search),
                 )?;
                 all.into_iter()
                     .filter(|m| {
-                        let l = &self.templates[m.template_id].levels[0];
+                        let l = &templates[m.template_id].levels[0];
                         let cx = m.x as usize + l.width as usize / 2;
                         let cy = m.y as usize + l.height as usize / 2;
                         cx >= grown.x
@@ -255,28 +320,7 @@ impl TemplateSet {
                     })
                     .collect()
             }
-        };
-        if params.one_per_template {
-            // Matches are sorted by score (desc), so the first of each template is its best.
-            let mut seen = vec![false; self.templates.len()];
-            matches.retain(|m| !std::mem::replace(&mut seen[m.template_id], true));
-        }
-        matches.truncate(params.top_k);
-        let median_depth = match depth {
-            Some(d) => observed_depth_median(d)?,
-            None => None,
-        };
-        matches
-            .iter()
-            .map(|m| {
-                Ok(PoseHypothesis {
-                    cam_t_obj: self.pose_from_match(m, intrinsics, median_depth)?,
-                    score: m.similarity,
-                    template_id: m.template_id,
-                    depth_residual_m: None,
-                })
-            })
-            .collect()
+        })
     }
 }
 

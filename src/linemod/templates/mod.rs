@@ -112,8 +112,12 @@ pub struct TemplateSetParams {
     pub hemisphere: bool,
     /// In-plane (roll) step about the optical axis, radians. Default 15°.
     pub in_plane_step_rad: f64,
-    /// Camera-to-origin distances, metres. Default 0.45, 0.55, 0.65 m (a D415 above a bin;
-    /// LINE-2D tolerates roughly ±10 % of scale around each).
+    /// Camera-to-origin distances, metres. Default 0.50, 0.60, 0.72, 0.86 m: a geometric
+    /// series of ratio 1.2, so with LINE-2D's tolerance of roughly ±10 % of scale around each
+    /// they cover 0.45–0.95 m, the sim camera's 0.5–0.9 m above the tote floor
+    /// (`sim::camera::CameraParams`). (Issue #4: the former 0.45–0.65 m left the parts of
+    /// the upper half of that range at a 15–30 % scale error and the GT rotation out of the
+    /// top 50.)
     pub distances_m: Vec<f64>,
     /// Camera the templates are rendered with; match with images of the same camera.
     /// Default [`Intrinsics::d415_color_1280x720`].
@@ -130,7 +134,7 @@ impl Default for TemplateSetParams {
             subdivisions: 2,
             hemisphere: false,
             in_plane_step_rad: 15f64.to_radians(),
-            distances_m: vec![0.45, 0.55, 0.65],
+            distances_m: vec![0.50, 0.60, 0.72, 0.86],
             intrinsics: Intrinsics::d415_color_1280x720(),
             crop_margin_px: 8,
             line2d: Line2dParams::default(),
@@ -211,6 +215,17 @@ pub struct TemplateView {
     /// (negative: the visible surface is in front of the origin); used to refine the
     /// distance from observed depth ([`DepthCue`]).
     pub surface_offset_m: f64,
+}
+
+/// Consecutive templates `start..end` of one rendering distance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DistanceRun {
+    /// Camera-to-origin distance of the run's templates, metres (NaN without metadata).
+    pub distance_m: f64,
+    /// First template index.
+    pub start: usize,
+    /// One past the last template index.
+    pub end: usize,
 }
 
 /// Build (or load) facts of a template set.
@@ -320,10 +335,12 @@ impl TemplateSet {
         let dirs = viewpoints::view_directions(params.subdivisions, params.hemisphere);
         let angles = viewpoints::in_plane_angles(params.in_plane_step_rad);
         let mut specs = Vec::with_capacity(dirs.len() * angles.len() * params.distances_m.len());
-        for dir in &dirs {
-            for &a in &angles {
-                let r = viewpoints::view_rotation(dir, a);
-                for &d in &params.distances_m {
+        // Distance-major order: the templates of one distance are contiguous
+        // ([`TemplateSet::distance_runs`]), so a depth-selected scale is a sub-slice.
+        for &d in &params.distances_m {
+            for dir in &dirs {
+                for &a in &angles {
+                    let r = viewpoints::view_rotation(dir, a);
                     let pose = Isometry3::from_parts(
                         Translation3::new(0.0, 0.0, d),
                         UnitQuaternion::from_rotation_matrix(&r),
@@ -496,6 +513,20 @@ impl TemplateSet {
     /// nearest-neighbour angle between view directions) and the in-plane step, radians.
     pub fn sampling_step_rad(&self) -> f64 {
         self.sampling_step_rad
+    }
+
+    /// Runs of consecutive templates rendered at the same distance, in template order
+    /// (one run per distance for a set built by [`TemplateSet::build`]).
+    pub fn distance_runs(&self) -> Vec<DistanceRun> {
+        let mut runs: Vec<DistanceRun> = Vec::new();
+        for (i, t) in self.templates.iter().enumerate() {
+            let d = t.metadata.as_ref().map_or(f64::NAN, |m| m.distance_m);
+            match runs.last_mut() {
+                Some(r) if r.distance_m == d => r.end = i + 1,
+                _ => runs.push(DistanceRun { distance_m: d, start: i, end: i + 1 }),
+            }
+        }
+        runs
     }
 
     /// A LINE-2D detector with the set's parameters (prepare scene images with it).

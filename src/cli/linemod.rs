@@ -1,0 +1,244 @@
+//! `glint eval-hypotheses`: how often the GT rotation is among the top-K LINE-2D hypotheses
+//! on simulated totes, with and without the occlusion mask (issue #4;
+//! `glint::eval::hypotheses`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use glint::eval::hypotheses::{
+    evaluate_frame, summarize, EvalScratch, FrameOutcome, GroupRecall, HypothesisEvalParams,
+    HypothesisEvalSummary, MaskSource, PartUnderTest, RecallCounts,
+};
+use glint::linemod::templates::{TemplateSet, TemplateSetParams};
+use glint::parts::by_name;
+use glint::render::RenderMesh;
+use glint::sim::scene::{SceneGenerator, SceneParams};
+
+/// Step of the discretized continuous symmetries used by the hit test, degrees.
+const SYMMETRY_STEP_DEG: f64 = 2.0;
+
+/// Options of `glint eval-hypotheses`.
+#[derive(Debug, Clone)]
+pub struct EvalHypothesesArgs {
+    /// Library part names.
+    pub parts: Vec<String>,
+    /// Scenes per part.
+    pub scenes: u32,
+    /// First scene seed (scene i uses seed + i).
+    pub seed: u64,
+    /// K.
+    pub k: usize,
+    /// Use the GT instance map instead of the predicted one.
+    pub gt_masks: bool,
+    /// Template icosahedron subdivisions (None: library default).
+    pub subdivisions: Option<u32>,
+    /// In-plane step, degrees (None: library default).
+    pub in_plane_deg: Option<f64>,
+    /// Template distances, metres (None: library default).
+    pub distances_m: Option<Vec<f64>>,
+    /// Smallest visible area of an evaluated instance, px (None: library default).
+    pub min_visible_px: Option<u64>,
+    /// Depth-based template-distance selection tolerance (None: library default; ≤ 0: off).
+    pub scale_tolerance: Option<f64>,
+    /// ROI margin, px (None: library default).
+    pub roi_margin_px: Option<usize>,
+    /// Template cache folder.
+    pub cache: PathBuf,
+    /// JSON output file.
+    pub json: Option<PathBuf>,
+}
+
+fn pct(c: &RecallCounts, rank: usize, depth: bool) -> String {
+    if c.instances == 0 {
+        "-".into()
+    } else {
+        format!("{:.0}", 100.0 * c.rate(rank, depth))
+    }
+}
+
+fn row(name: &str, g: &GroupRecall, k: usize) -> String {
+    let mode = |c: &RecallCounts| {
+        format!(
+            "{:>5} {:>5} {:>5} | {:>5} {:>5}",
+            pct(c, 1, false),
+            pct(c, 10, false),
+            pct(c, k, false),
+            pct(c, 1, true),
+            pct(c, 10, true)
+        )
+    };
+    format!(
+        "{name:>14} {:>5} || {} || {}",
+        g.unmasked.instances,
+        mode(&g.unmasked),
+        mode(&g.masked)
+    )
+}
+
+fn header(k: usize) -> String {
+    let cols =
+        format!("{:>5} {:>5} {:>5} | {:>5} {:>5}", "@1", "@10", format!("@{k}"), "d@1", "d@10");
+    format!(
+        "{:>14} {:>5} || {cols} || {cols}\n{:>20} || {:^35} || {:^35}",
+        "group", "n", "", "unmasked", "masked"
+    )
+}
+
+fn print_summary(title: &str, groups: &[(String, &HypothesisEvalSummary)], k: usize) {
+    println!("\n{title}");
+    println!("{}", header(k));
+    for (name, s) in groups {
+        println!("{}", row(name, &s.overall, k));
+    }
+}
+
+/// `glint eval-hypotheses`.
+pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
+    let mut tp = TemplateSetParams::default();
+    if let Some(s) = args.subdivisions {
+        tp.subdivisions = s;
+    }
+    if let Some(d) = args.in_plane_deg {
+        tp.in_plane_step_rad = d.to_radians();
+    }
+    if let Some(d) = &args.distances_m {
+        tp.distances_m.clone_from(d);
+    }
+    let mut params = HypothesisEvalParams {
+        top_k: args.k,
+        masks: if args.gt_masks { MaskSource::GroundTruth } else { MaskSource::Predicted },
+        ..HypothesisEvalParams::default()
+    };
+    if let Some(v) = args.min_visible_px {
+        params.min_visible_px = v;
+    }
+    if let Some(t) = args.scale_tolerance {
+        params.hypothesis.scale_tolerance = (t > 0.0).then_some(t);
+    }
+    if let Some(m) = args.roi_margin_px {
+        params.roi_margin_px = m;
+    }
+    params.validate()?;
+    let scene_params = SceneParams::default();
+    let bar = ProgressBar::new(u64::from(args.scenes) * args.parts.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} scenes, {elapsed} elapsed, eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix("eval-hypotheses");
+    let mut per_part: Vec<(String, Vec<FrameOutcome>)> = Vec::new();
+    let mut stats = Vec::new();
+    for name in &args.parts {
+        let part = by_name(name)?;
+        bar.set_message(format!("{name}: templates"));
+        let set = TemplateSet::load_or_build(&part.mesh, &tp, &args.cache)
+            .with_context(|| format!("templates of {name}"))?;
+        stats.push(serde_json::json!({
+            "part": name,
+            "templates": set.stats().templates,
+            "views": set.stats().views,
+            "from_cache": set.stats().from_cache,
+            "build_seconds": set.stats().build_seconds,
+        }));
+        let symmetry = part.symmetry_set(SYMMETRY_STEP_DEG.to_radians())?;
+        let mesh = RenderMesh::new(&part.mesh)?;
+        let under_test =
+            PartUnderTest { name: part.name, mesh: &mesh, symmetry: &symmetry, templates: &set };
+        let mut generator = SceneGenerator::new(&part.mesh, &scene_params)
+            .with_context(|| format!("preparing {name} for simulation"))?;
+        let mut scratch = EvalScratch::new();
+        let mut frames = Vec::new();
+        for i in 0..args.scenes {
+            let seed = args.seed.wrapping_add(u64::from(i));
+            bar.set_message(format!("{name}: scene {i}"));
+            let frame = generator
+                .generate(&scene_params, seed)
+                .with_context(|| format!("{name} scene seed {seed}"))?;
+            let out = evaluate_frame(&frame, seed, &under_test, &params, &mut scratch)
+                .with_context(|| format!("{name} scene seed {seed}"))?;
+            frames.push(out);
+            bar.inc(1);
+        }
+        per_part.push((name.clone(), frames));
+    }
+    bar.finish_and_clear();
+    let all: Vec<&FrameOutcome> = per_part.iter().flat_map(|(_, f)| f).collect();
+    let overall = summarize(&all, &params);
+    let summaries: Vec<(String, HypothesisEvalSummary)> = per_part
+        .iter()
+        .map(|(n, f)| (n.clone(), summarize(&f.iter().collect::<Vec<_>>(), &params)))
+        .collect();
+    let masks = match params.masks {
+        MaskSource::Predicted => "predicted (degraded) masks",
+        MaskSource::GroundTruth => "GT masks",
+    };
+    println!(
+        "GT rotation among the top-{} hypotheses (hit: rotation error ≤ {:.0}° modulo symmetry); \
+         ROI and occluders from {masks}; occlusion state u_ij from the GT silhouettes",
+        args.k,
+        params.hit_threshold_rad.to_degrees()
+    );
+    println!(
+        "columns: hit rate % at rank 1 / 10 / K in LINE-2D order, then at 1 / 10 after depth \
+         re-ranking (d@)"
+    );
+    let mut groups: Vec<(String, &HypothesisEvalSummary)> =
+        summaries.iter().map(|(n, s)| (n.clone(), s)).collect();
+    groups.push(("all".into(), &overall));
+    print_summary("per part", &groups, args.k);
+    let vis: Vec<(String, HypothesisEvalSummary)> = overall
+        .by_visibility
+        .iter()
+        .map(|b| {
+            let s = HypothesisEvalSummary { overall: b.recall.clone(), ..overall.clone() };
+            (format!("vis {:.2}-{:.2}", b.min_fraction, b.max_fraction), s)
+        })
+        .collect();
+    let mut vgroups: Vec<(String, &HypothesisEvalSummary)> =
+        vis.iter().map(|(n, s)| (n.clone(), s)).collect();
+    let occ = HypothesisEvalSummary { overall: overall.occluded.clone(), ..overall.clone() };
+    vgroups.push(("occluded>0".into(), &occ));
+    print_summary("all parts by visibility fraction", &vgroups, args.k);
+    let med = |c: &RecallCounts| {
+        format!(
+            "first-hit rank {}, first-hit translation error {} mm",
+            c.median_first_hit_rank.map_or("-".into(), |r| format!("{r:.1}")),
+            c.median_translation_error_m.map_or("-".into(), |t| format!("{:.1}", t * 1e3))
+        )
+    };
+    println!("\nmedians, unmasked: {}", med(&overall.overall.unmasked));
+    println!("medians, masked:   {}", med(&overall.overall.masked));
+    println!(
+        "instances: {} evaluated, {} skipped (< {} visible px), {} without a covering mask",
+        overall.overall.unmasked.instances,
+        overall.skipped_small,
+        params.min_visible_px,
+        overall.missed_mask
+    );
+    if let Some(path) = &args.json {
+        let instances: Vec<_> = all.iter().flat_map(|f| &f.instances).collect();
+        let per: serde_json::Map<String, serde_json::Value> = summaries
+            .iter()
+            .map(|(n, s)| Ok((n.clone(), serde_json::to_value(s)?)))
+            .collect::<Result<_, serde_json::Error>>()?;
+        let obj = serde_json::json!({
+            "parts": args.parts,
+            "template_params": format!("{tp:?}"),
+            "eval_params": format!("{params:?}"),
+            "scenes": args.scenes,
+            "seed": args.seed,
+            "templates": stats,
+            "overall": overall,
+            "per_part": per,
+            "instances": instances,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&obj)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
