@@ -22,6 +22,13 @@
 //!
 //! [`summarize`] turns the per-instance outcomes into top-1 / top-10 / top-K hit rates, split
 //! by visibility fraction.
+//!
+//! Measured with `glint eval-hypotheses --parts zigzag,hex_nut,dsub_connector --scenes 5
+//! --seed 0` (123 instances, predicted masks): top-1 / top-10 / top-50 = 21 / 51 / 71 %
+//! unmasked and 20 / 51 / 72 % masked (46 / 66 % at 1 / 10 after depth re-ranking), against
+//! 7 / 28 / 56 % with the former template distances 0.45–0.65 m matched all at once
+//! (`--distances 0.45,0.55,0.65 --scale-tolerance 0`). The default drops occlude little
+//! (120 of the 123 instances are ≥ 90 % visible), so the mask's effect is within noise here.
 
 use serde::Serialize;
 
