@@ -7,7 +7,10 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
+
+use crate::camera::pick::DEFAULT_PICK_TOLERANCE_M;
 
 /// Default listen address: all interfaces, port 8080 (the appliance sits on a cell network).
 pub const DEFAULT_LISTEN: &str = "0.0.0.0:8080";
@@ -37,6 +40,34 @@ pub const MAX_BODY_LIMIT_BYTES: usize = 16 * 1024 * 1024;
 pub const MAX_TIMEOUT_S: f64 = 3600.0;
 /// Largest accepted queue or buffer capacity.
 pub const MAX_CAPACITY: usize = 4096;
+
+/// The placeholder `systemd/glint.example.toml` ships as `server.auth_token`; refused.
+pub const EXAMPLE_TOKEN_PLACEHOLDER: &str = "REPLACE-WITH-openssl-rand-hex-32-OUTPUT";
+/// Words that mark a token as a placeholder copied from documentation (case-insensitive).
+pub const PLACEHOLDER_TOKEN_WORDS: &[&str] =
+    &["replace", "changeme", "change-me", "placeholder", "example", "openssl", "xxxxxxxx"];
+/// Fewest distinct characters a token needs (a hex token of 32 random characters has ~14).
+pub const MIN_TOKEN_DISTINCT_CHARS: usize = 8;
+/// How to make a good token, quoted in the error.
+pub const TOKEN_HOWTO: &str = "generate one with `openssl rand -hex 32` (or `head -c 32 \
+/dev/urandom | xxd -p -c 64`) and put it in server.auth_token";
+/// Largest accepted |translation| of the hand-eye transform `base_T_cam`, metres (a value in
+/// millimetres would exceed it).
+pub const MAX_HAND_EYE_DISTANCE_M: f64 = 10.0;
+/// Largest accepted |translation| of a grasp offset from the object origin, metres.
+pub const MAX_GRASP_OFFSET_M: f64 = 1.0;
+/// Largest deviation of `R·Rᵀ` from the identity (and of `det R` from 1) accepted for a
+/// configured rotation (row-major 3×3; 6 printed decimals are enough).
+pub const ROTATION_ORTHONORMAL_TOL: f64 = 1e-5;
+/// Default distance of the pre-pick pose behind the grasp along the gripper's approach axis
+/// (grasp frame +z), metres.
+pub const DEFAULT_APPROACH_DISTANCE_M: f64 = 0.10;
+/// Default lowest pose score a next pick may have.
+pub const DEFAULT_MIN_PICK_SCORE: f64 = 0.0;
+/// Default lowest visible fraction of a next pick (when the results give one).
+pub const DEFAULT_MIN_VISIBLE_FRACTION: f64 = 0.5;
+/// Default wait for the first frame after a pick, ms (a sim re-settle and render included).
+pub const DEFAULT_PICK_FRAME_TIMEOUT_MS: u64 = 20_000;
 
 /// Configuration errors, each naming the offending key.
 #[derive(Debug, thiserror::Error)]
@@ -105,6 +136,50 @@ pub struct RawStore {
     pub path: Option<PathBuf>,
 }
 
+/// A rigid transform as written: rotation row-major 3×3 and translation in metres; each
+/// defaults to the identity.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTransform {
+    /// Rotation, row-major 3×3.
+    pub r: Option<[f64; 9]>,
+    /// Translation, metres.
+    pub t_m: Option<[f64; 3]>,
+}
+
+/// One `[[pick.part]]` grasp override as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPartGrasp {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// `obj_T_grasp` of this part.
+    pub obj_t_grasp: RawTransform,
+}
+
+/// `[pick]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPick {
+    /// Hand-eye calibration: the camera's pose in the robot base frame.
+    pub base_t_cam: Option<RawTransform>,
+    /// Grasp pose in the object frame for parts without an override.
+    pub obj_t_grasp: Option<RawTransform>,
+    /// Per-part grasp overrides.
+    #[serde(default)]
+    pub part: Vec<RawPartGrasp>,
+    /// Pre-pick distance behind the grasp, metres.
+    pub approach_distance_m: Option<f64>,
+    /// Lowest score of a next pick.
+    pub min_score: Option<f64>,
+    /// Lowest visible fraction of a next pick.
+    pub min_visible_fraction: Option<f64>,
+    /// Pick-report matching tolerance, metres.
+    pub match_tolerance_m: Option<f64>,
+    /// Wait for the frame after a pick, ms.
+    pub frame_timeout_ms: Option<u64>,
+}
+
 /// The whole file as written (phase 1).
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -118,6 +193,9 @@ pub struct RawConfig {
     /// `[store]`.
     #[serde(default)]
     pub store: RawStore,
+    /// `[pick]`.
+    #[serde(default)]
+    pub pick: RawPick,
 }
 
 /// Validated HTTP server settings.
@@ -155,6 +233,56 @@ pub struct StoreConfig {
     pub path: PathBuf,
 }
 
+/// Validated pick settings (DESIGN.md §7 "next pick … via a configured hand-eye transform,
+/// grasp point from the part's pick points, pre-pick approach").
+#[derive(Debug, Clone, PartialEq)]
+pub struct PickConfig {
+    /// Hand-eye calibration `base_T_cam` (camera → robot base), metres. Default identity:
+    /// poses come out in the camera frame until the cell is calibrated.
+    pub base_t_cam: Isometry3<f64>,
+    /// Grasp pose in the object frame `obj_T_grasp` for parts without an override; the
+    /// gripper approaches along the grasp frame's +z. Default identity: grasp at the model
+    /// origin with the object's axes.
+    pub default_obj_t_grasp: Isometry3<f64>,
+    /// Per-part `obj_T_grasp` overrides, by BOP object id.
+    pub obj_t_grasp_by_obj: Vec<(u32, Isometry3<f64>)>,
+    /// Pre-pick distance behind the grasp along the approach axis, metres.
+    pub approach_distance_m: f64,
+    /// Lowest score a next pick may have.
+    pub min_score: f64,
+    /// Lowest visible fraction a next pick may have (results that give one).
+    pub min_visible_fraction: f64,
+    /// Largest distance between a reported pick position and a simulated instance, metres.
+    pub match_tolerance_m: f64,
+    /// Wait for the first frame after a pick.
+    pub frame_timeout: Duration,
+}
+
+impl Default for PickConfig {
+    fn default() -> Self {
+        Self {
+            base_t_cam: Isometry3::identity(),
+            default_obj_t_grasp: Isometry3::identity(),
+            obj_t_grasp_by_obj: Vec::new(),
+            approach_distance_m: DEFAULT_APPROACH_DISTANCE_M,
+            min_score: DEFAULT_MIN_PICK_SCORE,
+            min_visible_fraction: DEFAULT_MIN_VISIBLE_FRACTION,
+            match_tolerance_m: DEFAULT_PICK_TOLERANCE_M,
+            frame_timeout: Duration::from_millis(DEFAULT_PICK_FRAME_TIMEOUT_MS),
+        }
+    }
+}
+
+impl PickConfig {
+    /// `obj_T_grasp` of object `obj_id` (its override, else the default).
+    pub fn obj_t_grasp(&self, obj_id: u32) -> Isometry3<f64> {
+        self.obj_t_grasp_by_obj
+            .iter()
+            .find(|(id, _)| *id == obj_id)
+            .map_or(self.default_obj_t_grasp, |(_, t)| *t)
+    }
+}
+
 /// The validated configuration (phase 2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
@@ -164,6 +292,8 @@ pub struct Config {
     pub capture: CaptureConfig,
     /// `[store]`.
     pub store: StoreConfig,
+    /// `[pick]`.
+    pub pick: PickConfig,
 }
 
 impl Config {
@@ -227,6 +357,145 @@ fn capacity(key: &'static str, value: Option<usize>, default: usize) -> Result<u
     Ok(n)
 }
 
+/// Checks a bearer token: long enough, printable, not a documentation placeholder, not a
+/// trivially guessable pattern (few distinct characters, a short unit repeated).
+///
+/// # Errors
+/// [`ConfigError::Invalid`] on `server.auth_token`, saying how to generate a good one.
+pub fn check_token(token: &str) -> Result<(), ConfigError> {
+    let invalid = |problem: String| ConfigError::Invalid {
+        key: "server.auth_token",
+        problem: format!("{problem}; {TOKEN_HOWTO}"),
+    };
+    let lower = token.to_ascii_lowercase();
+    if token == EXAMPLE_TOKEN_PLACEHOLDER
+        || PLACEHOLDER_TOKEN_WORDS.iter().any(|w| lower.contains(w))
+    {
+        return Err(invalid("is the example config's placeholder, not a secret".into()));
+    }
+    if token.len() < MIN_TOKEN_LEN || !token.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(invalid(format!(
+            "must be at least {MIN_TOKEN_LEN} printable ASCII characters without spaces"
+        )));
+    }
+    let distinct = token.bytes().collect::<std::collections::BTreeSet<u8>>().len();
+    let bytes = token.as_bytes();
+    let repeated = (1..=bytes.len() / 2)
+        .any(|p| bytes.len() % p == 0 && bytes.chunks(p).all(|c| c == &bytes[..p]));
+    if distinct < MIN_TOKEN_DISTINCT_CHARS || repeated {
+        return Err(invalid(format!(
+            "is too weak (a repeated pattern or fewer than {MIN_TOKEN_DISTINCT_CHARS} distinct \
+             characters)"
+        )));
+    }
+    Ok(())
+}
+
+fn transform(
+    key: &'static str,
+    raw: Option<&RawTransform>,
+    max_t_m: f64,
+) -> Result<Isometry3<f64>, ConfigError> {
+    let invalid = |problem: String| ConfigError::Invalid { key, problem };
+    let r = raw.and_then(|t| t.r).unwrap_or([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+    let t = raw.and_then(|t| t.t_m).unwrap_or([0.0; 3]);
+    if !r.iter().chain(&t).all(|v| v.is_finite()) {
+        return Err(invalid("rotation and translation must be finite".into()));
+    }
+    let m = Matrix3::from_row_slice(&r);
+    let err = (m * m.transpose() - Matrix3::identity()).abs().max();
+    let det = m.determinant();
+    if err > ROTATION_ORTHONORMAL_TOL || (det - 1.0).abs() > ROTATION_ORTHONORMAL_TOL {
+        return Err(invalid(format!(
+            "rotation `r` (row-major) is not a proper rotation: |R·Rᵀ − I| = {err:.2e}, \
+             det = {det:.6}"
+        )));
+    }
+    let tv = Vector3::from(t);
+    if tv.norm() > max_t_m {
+        return Err(invalid(format!(
+            "translation `t_m` is {:.3} m long, above {max_t_m} m (metres, not millimetres)",
+            tv.norm()
+        )));
+    }
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
+    Ok(Isometry3::from_parts(Translation3::from(tv), q))
+}
+
+fn fraction(key: &'static str, value: Option<f64>, default: f64) -> Result<f64, ConfigError> {
+    let v = value.unwrap_or(default);
+    if !(0.0..=1.0).contains(&v) {
+        return Err(ConfigError::Invalid { key, problem: format!("{v} is outside [0, 1]") });
+    }
+    Ok(v)
+}
+
+fn metres(key: &'static str, value: Option<f64>, default: f64) -> Result<f64, ConfigError> {
+    let v = value.unwrap_or(default);
+    if !(v.is_finite() && v > 0.0 && v <= MAX_GRASP_OFFSET_M) {
+        return Err(ConfigError::Invalid {
+            key,
+            problem: format!("{v} m is outside (0, {MAX_GRASP_OFFSET_M}] m"),
+        });
+    }
+    Ok(v)
+}
+
+impl RawPick {
+    /// Phase 2 of `[pick]`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the first bad key.
+    pub fn validate(self) -> Result<PickConfig, ConfigError> {
+        let d = PickConfig::default();
+        let mut by_obj = Vec::with_capacity(self.part.len());
+        for p in &self.part {
+            if by_obj.iter().any(|(id, _)| *id == p.obj_id) {
+                return Err(ConfigError::Invalid {
+                    key: "pick.part.obj_id",
+                    problem: format!("object {} has two grasp overrides", p.obj_id),
+                });
+            }
+            let t = transform("pick.part.obj_t_grasp", Some(&p.obj_t_grasp), MAX_GRASP_OFFSET_M)?;
+            by_obj.push((p.obj_id, t));
+        }
+        Ok(PickConfig {
+            base_t_cam: transform(
+                "pick.base_t_cam",
+                self.base_t_cam.as_ref(),
+                MAX_HAND_EYE_DISTANCE_M,
+            )?,
+            default_obj_t_grasp: transform(
+                "pick.obj_t_grasp",
+                self.obj_t_grasp.as_ref(),
+                MAX_GRASP_OFFSET_M,
+            )?,
+            obj_t_grasp_by_obj: by_obj,
+            approach_distance_m: metres(
+                "pick.approach_distance_m",
+                self.approach_distance_m,
+                d.approach_distance_m,
+            )?,
+            min_score: fraction("pick.min_score", self.min_score, d.min_score)?,
+            min_visible_fraction: fraction(
+                "pick.min_visible_fraction",
+                self.min_visible_fraction,
+                d.min_visible_fraction,
+            )?,
+            match_tolerance_m: metres(
+                "pick.match_tolerance_m",
+                self.match_tolerance_m,
+                d.match_tolerance_m,
+            )?,
+            frame_timeout: millis(
+                "pick.frame_timeout_ms",
+                self.frame_timeout_ms,
+                DEFAULT_PICK_FRAME_TIMEOUT_MS,
+            )?,
+        })
+    }
+}
+
 impl RawConfig {
     /// Phase 2: fills defaults and checks every value.
     ///
@@ -243,14 +512,7 @@ impl RawConfig {
             key: "server.auth_token",
             problem: "missing (mutating routes need a bearer token)".into(),
         })?;
-        if auth_token.len() < MIN_TOKEN_LEN || !auth_token.bytes().all(|b| b.is_ascii_graphic()) {
-            return Err(ConfigError::Invalid {
-                key: "server.auth_token",
-                problem: format!(
-                    "must be at least {MIN_TOKEN_LEN} printable ASCII characters without spaces"
-                ),
-            });
-        }
+        check_token(&auth_token)?;
         let body_limit_bytes = s.body_limit_bytes.unwrap_or(DEFAULT_BODY_LIMIT_BYTES);
         if body_limit_bytes == 0 || body_limit_bytes > MAX_BODY_LIMIT_BYTES {
             return Err(ConfigError::Invalid {
@@ -292,7 +554,8 @@ impl RawConfig {
         if path.as_os_str().is_empty() {
             return Err(ConfigError::Invalid { key: "store.path", problem: "empty".into() });
         }
-        Ok(Config { server, capture, store: StoreConfig { path } })
+        let pick = self.pick.validate()?;
+        Ok(Config { server, capture, store: StoreConfig { path }, pick })
     }
 }
 
@@ -300,7 +563,7 @@ impl RawConfig {
 mod tests {
     use super::*;
 
-    const TOKEN: &str = "0123456789abcdef0123456789abcdef";
+    const TOKEN: &str = "9f2c4e7a1b8d3f60c5a2e9b47d1f0c8e";
 
     #[test]
     fn defaults_fill_in() {
@@ -333,6 +596,56 @@ mod tests {
             match Config::from_toml_str(text) {
                 Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
                 other => panic!("{text}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn placeholder_and_weak_tokens_are_refused() {
+        for bad in [
+            EXAMPLE_TOKEN_PLACEHOLDER,
+            "please-replace-me-with-a-secret-value-0123",
+            "00000000000000000000000000000000",
+            "0123456789abcdef0123456789abcdef",
+            "abababababababababababababababab",
+            "short",
+        ] {
+            match check_token(bad) {
+                Err(ConfigError::Invalid { key: "server.auth_token", problem }) => {
+                    assert!(problem.contains("openssl rand -hex 32"), "{problem}");
+                }
+                other => panic!("{bad}: {other:?}"),
+            }
+        }
+        check_token(TOKEN).unwrap();
+    }
+
+    #[test]
+    fn pick_transforms_are_validated() {
+        let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
+        let c = Config::from_toml_str(&base).unwrap();
+        assert_eq!(c.pick.base_t_cam, Isometry3::identity());
+        assert_eq!(c.pick.obj_t_grasp(7), Isometry3::identity());
+        let ok = format!(
+            "{base}[pick]\nbase_t_cam = {{ r = [0, -1, 0, 1, 0, 0, 0, 0, 1], t_m = [0.5, 0, 0.8] }}\n\
+             [[pick.part]]\nobj_id = 3\nobj_t_grasp = {{ t_m = [0, 0, 0.01] }}\n"
+        );
+        let c = Config::from_toml_str(&ok).unwrap();
+        let p = c.pick.base_t_cam * nalgebra::Point3::new(1.0, 0.0, 0.0);
+        assert!((p - nalgebra::Point3::new(0.5, 1.0, 0.8)).norm() < 1e-12, "{p}");
+        assert_eq!(c.pick.obj_t_grasp(3).translation.vector.z, 0.01);
+        for (pick, key) in [
+            ("base_t_cam = { r = [1, 0, 0, 0, 2, 0, 0, 0, 1] }", "pick.base_t_cam"),
+            ("base_t_cam = { r = [-1, 0, 0, 0, 1, 0, 0, 0, 1] }", "pick.base_t_cam"),
+            ("base_t_cam = { t_m = [500.0, 0, 800.0] }", "pick.base_t_cam"),
+            ("base_t_cam = { t_m = [nan, 0, 0] }", "pick.base_t_cam"),
+            ("obj_t_grasp = { t_m = [0, 0, 2.0] }", "pick.obj_t_grasp"),
+            ("min_score = 1.5", "pick.min_score"),
+            ("approach_distance_m = 0.0", "pick.approach_distance_m"),
+        ] {
+            match Config::from_toml_str(&format!("{base}[pick]\n{pick}\n")) {
+                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{pick}"),
+                other => panic!("{pick}: {other:?}"),
             }
         }
     }

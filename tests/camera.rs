@@ -28,6 +28,8 @@ use nalgebra::Point3;
 
 use crate::support::test_data;
 
+mod sim_pick;
+
 type TestResult<T> = Result<T, Box<dyn std::error::Error>>;
 
 /// The Python-built calibration blobs (`tests/data/camera/make_fixtures.py`). Panics with

@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
 
 mod daemon;
+mod picks;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
@@ -11,48 +12,30 @@ use axum::body::{to_bytes, Body};
 use axum::http::{header, Method, Request, StatusCode};
 use axum::Router;
 use futures_util::StreamExt;
-use glint::camera::{Frame, StreamIntrinsics};
-use glint::geometry::pinhole::Intrinsics;
+use glint::camera::Frame;
 use glint::server::{
     app, AppState, FrameCapture, HttpSettings, LiveView, MemoryRepository, NewScene, ObjectPose,
-    PoseResults, RepoError, SceneId, ScenePage, SceneRepository, SceneSummary, OPENAPI_JSON,
-    ROUTES,
+    PickPage, PickRecord, PoseResults, PoseSource, RepoError, SceneId, ScenePage, SceneRepository,
+    SceneSummary, OPENAPI_JSON, ROUTES,
 };
 use serde_json::Value;
 use tower::ServiceExt;
 
-pub const TOKEN: &str = "test-token-0123456789abcdef0123456789";
+pub const TOKEN: &str = "b7e1c9a04f3d8e2b6a5c1f0d9e8b7a6c";
 const BODY_LIMIT: usize = 1024;
 
 pub fn frame(w: u32, h: u32) -> Frame {
-    let k = Intrinsics {
-        fx: 500.0,
-        fy: 500.0,
-        cx: f64::from(w) / 2.0,
-        cy: f64::from(h) / 2.0,
-        width: w,
-        height: h,
-    };
-    let n = (w * h) as usize;
-    Frame {
-        rgb: (0..n).flat_map(|i| [(i % 251) as u8, 7, 200]).collect(),
-        depth_m: (0..n).map(|i| 0.4 + 0.4 * i as f32 / n as f32).collect(),
-        depth_aligned_to_color: None,
-        color_intrinsics: StreamIntrinsics::undistorted(k),
-        depth_intrinsics: StreamIntrinsics::undistorted(k),
-        device_timestamp_us: 0,
-        frame_counter: 0,
-    }
+    Frame::test_pattern(w, h)
 }
 
-struct Fixture {
-    app: Router,
-    state: AppState,
-    repo: Arc<MemoryRepository>,
-    live: Arc<LiveView>,
+pub struct Fixture {
+    pub app: Router,
+    pub state: AppState,
+    pub repo: Arc<MemoryRepository>,
+    pub live: Arc<LiveView>,
 }
 
-fn settings() -> HttpSettings {
+pub fn settings() -> HttpSettings {
     HttpSettings {
         auth_token: TOKEN.into(),
         body_limit_bytes: BODY_LIMIT,
@@ -62,7 +45,7 @@ fn settings() -> HttpSettings {
 }
 
 /// An app over a memory repository whose capture path stores the live view's latest frame.
-fn fixture() -> Fixture {
+pub fn fixture() -> Fixture {
     let repo = Arc::new(MemoryRepository::new());
     let live = Arc::new(LiveView::new());
     let slot = live.clone();
@@ -78,20 +61,20 @@ fn with_frame() -> Fixture {
     f
 }
 
-struct Reply {
-    status: StatusCode,
-    content_type: String,
-    body: Vec<u8>,
+pub struct Reply {
+    pub status: StatusCode,
+    pub content_type: String,
+    pub body: Vec<u8>,
 }
 
 impl Reply {
-    fn json(&self) -> Value {
+    pub fn json(&self) -> Value {
         serde_json::from_slice(&self.body)
             .unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
     }
 
     /// Asserts a JSON error with `code` and returns its message.
-    fn error(&self, status: StatusCode, code: &str) -> String {
+    pub fn error(&self, status: StatusCode, code: &str) -> String {
         assert_eq!(self.status, status, "{}", String::from_utf8_lossy(&self.body));
         assert!(self.content_type.starts_with("application/json"), "{}", self.content_type);
         let v = self.json();
@@ -100,7 +83,7 @@ impl Reply {
     }
 }
 
-async fn send(app: &Router, req: Request<Body>) -> Reply {
+pub async fn send(app: &Router, req: Request<Body>) -> Reply {
     let resp = app.clone().oneshot(req).await.unwrap();
     let status = resp.status();
     let content_type = resp
@@ -112,11 +95,11 @@ async fn send(app: &Router, req: Request<Body>) -> Reply {
     Reply { status, content_type, body }
 }
 
-async fn get(app: &Router, uri: &str) -> Reply {
+pub async fn get(app: &Router, uri: &str) -> Reply {
     send(app, Request::get(uri).body(Body::empty()).unwrap()).await
 }
 
-fn authed(method: Method, uri: &str, token: Option<&str>, body: Body) -> Request<Body> {
+pub fn authed(method: Method, uri: &str, token: Option<&str>, body: Body) -> Request<Body> {
     let mut b = Request::builder().method(method).uri(uri);
     if let Some(t) = token {
         b = b.header(header::AUTHORIZATION, format!("Bearer {t}"));
@@ -124,7 +107,7 @@ fn authed(method: Method, uri: &str, token: Option<&str>, body: Body) -> Request
     b.body(body).unwrap()
 }
 
-async fn capture(f: &Fixture) -> SceneId {
+pub async fn capture(f: &Fixture) -> SceneId {
     let r = send(&f.app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), Body::empty())).await;
     assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
     r.json()["id"].as_u64().unwrap()
@@ -136,7 +119,20 @@ fn pose(obj_id: u32, score: f64) -> ObjectPose {
         cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         cam_t_obj_m: [0.0, 0.0, 0.6],
         score,
+        symmetric: false,
+        visib_fract: None,
+        source: PoseSource::External,
     }
+}
+
+/// Opens `GET /api/v1/events` and returns its body stream.
+pub async fn open_events(app: &Router) -> axum::body::BodyDataStream {
+    let resp =
+        app.clone().oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap()).await;
+    let resp = resp.unwrap();
+    assert_eq!(resp.status(), StatusCode::OK);
+    assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/event-stream");
+    resp.into_body().into_data_stream()
 }
 
 #[tokio::test]
@@ -323,16 +319,27 @@ async fn pose_seam_answers_409_until_results_exist() {
     assert!(msg.starts_with("no pose results for this scene yet"), "{msg}");
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
 
-    assert!(f.repo.set_pose_results(
-        id,
-        PoseResults { objects: vec![pose(1, 0.4), pose(2, 0.9), pose(3, f64::NAN)] }
-    ));
+    let results = PoseResults::new(vec![pose(1, 0.4), pose(2, 0.9), pose(3, f64::NAN)]);
+    assert!(f.repo.set_pose_results(id, results).unwrap());
+    assert!(!f.repo.set_pose_results(999, PoseResults::new(Vec::new())).unwrap());
     let p = get(&f.app, &format!("/api/v1/scenes/{id}/poses")).await;
     assert_eq!(p.status, StatusCode::OK);
     assert_eq!(p.json()["objects"].as_array().unwrap().len(), 3);
+    assert_eq!(p.json()["schema_version"], glint::server::POSE_RESULTS_SCHEMA);
+    let one = get(&f.app, &format!("/api/v1/scenes/{id}/poses/1")).await.json();
+    assert_eq!(
+        (one["pose"]["obj_id"].as_u64(), one["pose"]["source"].as_str()),
+        (Some(2), Some("external"))
+    );
+    let msg = get(&f.app, &format!("/api/v1/scenes/{id}/poses/3"))
+        .await
+        .error(StatusCode::NOT_FOUND, "not_found");
+    assert_eq!(msg, format!("pose 3 of scene {id} not found"));
     let pick = get(&f.app, "/api/v1/next-pick").await.json();
-    assert_eq!((pick["scene_id"].as_u64(), pick["pose"]["obj_id"].as_u64()), (Some(id), Some(2)));
-    assert_eq!(pick["frame"], "camera");
+    assert_eq!((pick["scene_id"].as_u64(), pick["obj_id"].as_u64()), (Some(id), Some(2)));
+    assert_eq!((pick["frame"].as_str(), pick["instance"].as_u64()), (Some("base"), Some(1)));
+    // Identity hand-eye by default: the base pose is the camera pose.
+    assert_eq!(pick["base_t_obj"]["t_m"], serde_json::json!([0.0, 0.0, 0.6]));
     // A newer scene without results blocks next-pick again: no stale picks.
     capture(&f).await;
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
@@ -341,15 +348,7 @@ async fn pose_seam_answers_409_until_results_exist() {
 #[tokio::test]
 async fn events_stream_new_scenes() {
     let f = with_frame();
-    let resp = f
-        .app
-        .clone()
-        .oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(resp.status(), StatusCode::OK);
-    assert_eq!(resp.headers()[header::CONTENT_TYPE], "text/event-stream");
-    let mut stream = resp.into_body().into_data_stream();
+    let mut stream = open_events(&f.app).await;
     let id = capture(&f).await;
     let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next())
         .await
@@ -475,6 +474,15 @@ impl SceneRepository for BrokenRepo {
     fn size_bytes(&self) -> Result<u64, RepoError> {
         Err(broken())
     }
+    fn set_pose_results(&self, _: SceneId, _: PoseResults) -> Result<bool, RepoError> {
+        Err(broken())
+    }
+    fn add_pick(&self, _: PickRecord) -> Result<bool, RepoError> {
+        Err(broken())
+    }
+    fn picks(&self, _: usize, _: usize) -> Result<PickPage, RepoError> {
+        Err(broken())
+    }
 }
 
 #[tokio::test]
@@ -492,6 +500,7 @@ async fn errors_do_not_leak_internals() {
         "/api/v1/scenes/1",
         "/api/v1/scenes/1/bop",
         "/api/v1/next-pick",
+        "/api/v1/picks",
     ] {
         replies.push(get(&app, uri).await);
     }
@@ -557,7 +566,7 @@ async fn every_table_route_is_served() {
         if r.path == "/api/v1/events" {
             continue; // An endless stream; covered by events_stream_new_scenes.
         }
-        let uri = r.path.replace("{id}", &id.to_string());
+        let uri = r.path.replace("{id}", &id.to_string()).replace("{index}", "0");
         let token = r.auth.then_some(TOKEN);
         let method = Method::from_bytes(r.method.as_bytes()).unwrap();
         let reply = send(&f.app, authed(method, &uri, token, Body::empty())).await;
@@ -566,21 +575,21 @@ async fn every_table_route_is_served() {
         } else {
             None
         };
+        // Reaching the handler is what counts: its own errors (no results yet, an empty
+        // pick body, no camera wired) are fine, the router's fallbacks are not.
         assert!(
-            reply.status.is_success() || code.as_deref() == Some("no_pose_results"),
+            reply.status.is_success()
+                || !matches!(
+                    code.as_deref(),
+                    None | Some("route_not_found" | "method_not_allowed")
+                ),
             "{} {uri}: {} {:?}",
             r.method,
             reply.status,
             code
         );
     }
-    let resp = f
-        .app
-        .clone()
-        .oneshot(Request::get("/api/v1/events").body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(resp.status(), StatusCode::OK);
+    let _stream = open_events(&f.app).await;
 }
 
 struct SlowCapture;

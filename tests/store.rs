@@ -78,15 +78,21 @@ fn roundtrip_scene_frames_results_picks() {
     let results = serde_json::json!({"poses": [{"obj": 1, "t": [0.1, 0.2, 0.3]}]});
     store.put_results(ids[0], &results).unwrap();
     assert_eq!(store.results(ids[0]).unwrap(), Some(results));
-    let picks = [
-        Pick { instance: 2, success: false, time_unix_ms: 10 },
-        Pick { instance: 2, success: true, time_unix_ms: 20 },
-    ];
-    for p in picks {
-        store.add_pick(ids[0], p).unwrap();
+    let picks = [Pick::feedback(2, false, 10), Pick::feedback(2, true, 20)];
+    for p in &picks {
+        store.add_pick(ids[0], p.clone()).unwrap();
     }
     assert_eq!(store.picks(ids[0]).unwrap(), picks);
     assert!(store.picks(ids[1]).unwrap().is_empty());
+    // All picks, newest first, paged.
+    store.add_pick(ids[1], Pick::feedback(0, true, 30)).unwrap();
+    let (page, total) = store.all_picks(0, 10).unwrap();
+    assert_eq!(total, 3);
+    let times: Vec<u64> = page.iter().map(|(_, p)| p.time_unix_ms).collect();
+    assert_eq!(times, [30, 20, 10]);
+    assert_eq!(page[0].0, ids[1]);
+    let (page, _) = store.all_picks(1, 1).unwrap();
+    assert_eq!(page, [(ids[0], picks[1].clone())]);
     // Errors name what is missing.
     let missing = SceneId(999);
     assert!(matches!(store.scene(missing), Err(StoreError::SceneNotFound(SceneId(999)))));
@@ -109,7 +115,7 @@ fn retention_by_count_removes_oldest_with_results_and_picks() {
     let store = Store::open(dir.path(), &cfg).unwrap();
     let first = store.commit_scene(synthetic_scene(0, &small())).unwrap();
     store.put_results(first, &serde_json::json!([1])).unwrap();
-    store.add_pick(first, Pick { instance: 0, success: true, time_unix_ms: 1 }).unwrap();
+    store.add_pick(first, Pick::feedback(0, true, 1)).unwrap();
     let mut ids = vec![first];
     for s in 1..5 {
         ids.push(store.commit_scene(synthetic_scene(s, &small())).unwrap());

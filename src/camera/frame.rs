@@ -3,6 +3,9 @@
 
 use super::intrinsics::StreamIntrinsics;
 
+/// Focal length of [`Frame::test_pattern`], pixels.
+const TEST_PATTERN_FOCAL_PX: f64 = 500.0;
+
 /// One RGB-D capture.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
@@ -32,6 +35,35 @@ impl Frame {
             return None;
         }
         self.depth_m.get(v as usize * k.width as usize + u as usize).copied()
+    }
+
+    /// A `w × h` test pattern (no camera needed: tests, demos, API fixtures): a colour ramp
+    /// and depth rising 0.5…1.0 m along the rows, the top-left pixel missing; pinhole
+    /// intrinsics with 500 px focal length and the principal point at the centre.
+    pub fn test_pattern(w: u32, h: u32) -> Self {
+        let k = crate::geometry::pinhole::Intrinsics {
+            fx: TEST_PATTERN_FOCAL_PX,
+            fy: TEST_PATTERN_FOCAL_PX,
+            cx: f64::from(w) / 2.0,
+            cy: f64::from(h) / 2.0,
+            width: w,
+            height: h,
+        };
+        let n = (w as usize) * (h as usize);
+        let rgb = (0..n).flat_map(|i| [(i % 256) as u8, 128, 255 - (i % 256) as u8]).collect();
+        let mut depth_m: Vec<f32> = (0..n).map(|i| 0.5 + 0.5 * i as f32 / n as f32).collect();
+        if let Some(d) = depth_m.first_mut() {
+            *d = 0.0;
+        }
+        Self {
+            rgb,
+            depth_m,
+            depth_aligned_to_color: None,
+            color_intrinsics: StreamIntrinsics::undistorted(k),
+            depth_intrinsics: StreamIntrinsics::undistorted(k),
+            device_timestamp_us: 0,
+            frame_counter: 0,
+        }
     }
 
     /// RGB at pixel `(u, v)` (`None` outside the image).

@@ -8,12 +8,14 @@
 //!   code tested on byte fixtures; the V4L2 I/O plugs in behind
 //!   [`realsense::UvcTransport`].
 //! - [`replay::ReplayCamera`]: serves a BOP folder's images in order.
+//! - [`sim::SimCamera`]: renders simulated totes and acts out picks ([`pick`]).
 //!
 //! A frame timeout is `Ok(None)`, never an error: the design has no timeout variant.
 
 pub mod align;
 pub mod frame;
 pub mod intrinsics;
+pub mod pick;
 pub mod realsense;
 pub mod reconnect;
 pub mod replay;
@@ -25,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use frame::Frame;
 pub use intrinsics::{CameraIntrinsics, DistortionModel, Extrinsics, StreamIntrinsics};
+pub use pick::{PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget};
 pub use reconnect::ReconnectPolicy;
 
 /// Lifecycle state of a camera, as a daemon reports it (`/api/v1/status`).
@@ -102,9 +105,22 @@ pub enum CameraError {
         /// The state at the time.
         state: CameraState,
     },
-    /// A requested configuration the device cannot deliver.
-    #[error("unsupported camera configuration: {0}")]
+    /// A requested configuration or operation the device cannot deliver (e.g. a pick on a
+    /// camera that only observes).
+    #[error("unsupported by this camera: {0}")]
     Unsupported(String),
+    /// A camera that simulates picks refused this one.
+    #[error("pick refused: {0}")]
+    PickRefused(#[from] PickRefusal),
+}
+
+/// The state after `stop` for a camera with nothing to release: `Streaming` becomes
+/// `Opened`, any other state stays.
+pub fn stopped_state(state: CameraState) -> CameraState {
+    match state {
+        CameraState::Streaming => CameraState::Opened,
+        other => other,
+    }
 }
 
 impl CameraError {
@@ -171,4 +187,19 @@ pub trait Camera: Send {
     /// # Errors
     /// [`CameraError::InvalidState`] before `open`.
     fn depth_scale(&self) -> Result<f32, CameraError>;
+
+    /// Acts out a pick: removes the picked object from what the camera sees, so the next
+    /// frames show the cell after the pick. Only simulated cameras can; the default (every
+    /// real camera: it observes, the robot acts) refuses with
+    /// [`CameraError::Unsupported`].
+    ///
+    /// # Errors
+    /// [`CameraError::Unsupported`] for cameras that cannot simulate,
+    /// [`CameraError::PickRefused`] when the request matches no object.
+    fn pick(&mut self, request: &PickRequest) -> Result<PickOutcome, CameraError> {
+        let _ = request;
+        Err(CameraError::Unsupported(
+            "picks (this camera observes; only `sim` acts them out)".into(),
+        ))
+    }
 }

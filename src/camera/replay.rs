@@ -238,9 +238,7 @@ impl Camera for ReplayCamera {
     }
 
     fn stop(&mut self) -> Result<(), CameraError> {
-        if self.state == CameraState::Streaming {
-            self.state = CameraState::Opened;
-        }
+        self.state = super::stopped_state(self.state);
         Ok(())
     }
 

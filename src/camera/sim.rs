@@ -1,20 +1,46 @@
-//! The simulated camera, glint's embedded default: streams freshly dropped totes of one part
+//! The simulated camera, glint's embedded default: streams simulated totes of one part
 //! (physics drop, metal shading, D415-like LC depth; [`crate::sim::scene`]) at a set interval,
-//! so the appliance runs end to end on any machine. Each frame is a new seeded drop.
+//! so the appliance runs end to end on any machine.
+//!
+//! With [`SimToteMode::Persistent`] (the default) the camera watches one tote: every frame
+//! shows it, and [`Camera::pick`] removes the picked instance and lets the rest re-settle
+//! ([`settle_after_pick`]), so the next frames show the tote after the pick — the incremental
+//! loop of the paper (re-estimate after every pick) without a robot. One rendering is made per
+//! tote state (seeded by the tote seed and the number of picks), so the stream is
+//! deterministic for a seed. [`SimToteMode::FreshEachFrame`] drops a new tote for every frame
+//! (frame `n` uses seed `seed + n`) and cannot pick.
 
 use std::time::{Duration, Instant};
 
+use nalgebra::Isometry3;
+
+use super::pick::{PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget};
 use super::{
     Camera, CameraError, CameraIntrinsics, CameraState, DeviceInfo, Extrinsics, Frame,
     StreamIntrinsics,
 };
 use crate::geometry::mesh::TriMesh;
-use crate::sim::scene::{SceneGenerator, SceneParams};
+use crate::sim::drop::{settle_after_pick, DropState};
+use crate::sim::scene::{SceneGenerator, SceneParams, SimFrame};
 
-/// Default interval between simulated frames (a new tote each time).
+/// Default interval between simulated frames.
 pub const DEFAULT_SIM_FRAME_INTERVAL: Duration = Duration::from_millis(1000);
 /// Depth scale reported by the simulated camera, metres per unit (D4xx default, 1 mm).
 const SIM_DEPTH_SCALE_M: f32 = 0.001;
+/// Offset between the seeds of consecutive totes of a persistent camera (a refill drops tote
+/// `k + 1` with seed `seed + k + 1`) and the noise seed of tote state `p` (after `p` picks):
+/// `tote_seed ^ (p × PICK_NOISE_SEED_STRIDE)`, distinct from every tote seed in practice.
+const PICK_NOISE_SEED_STRIDE: u64 = 0xD1B5_4A32_D192_ED03;
+
+/// What a frame of the simulated camera shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SimToteMode {
+    /// One tote that changes only through picks (and a refill once empty, if enabled).
+    #[default]
+    Persistent,
+    /// A freshly dropped tote every frame (no picks).
+    FreshEachFrame,
+}
 
 /// Parameters of the simulated camera.
 #[derive(Debug, Clone)]
@@ -23,14 +49,37 @@ pub struct SimCameraParams {
     pub scene: SceneParams,
     /// Interval between frames.
     pub frame_interval: Duration,
-    /// Seed of the first frame; frame `n` uses `seed + n`.
+    /// Seed of the first tote (persistent) or frame (fresh each frame).
     pub seed: u64,
+    /// What the frames show.
+    pub tote_mode: SimToteMode,
+    /// Persistent mode: drop a fresh tote (next seed) when a pick empties it; otherwise the
+    /// empty tote stays and later picks are refused with [`PickRefusal::EmptyTote`].
+    pub refill_when_empty: bool,
 }
 
 impl Default for SimCameraParams {
     fn default() -> Self {
-        Self { scene: SceneParams::default(), frame_interval: DEFAULT_SIM_FRAME_INTERVAL, seed: 0 }
+        Self {
+            scene: SceneParams::default(),
+            frame_interval: DEFAULT_SIM_FRAME_INTERVAL,
+            seed: 0,
+            tote_mode: SimToteMode::Persistent,
+            refill_when_empty: true,
+        }
     }
+}
+
+/// The tote a persistent camera watches.
+struct LiveTote {
+    /// The physics state.
+    drop: DropState,
+    /// Its drop seed (also the camera placement seed).
+    seed: u64,
+    /// Picks taken from it.
+    picks: u64,
+    /// The rendering of the current state (dropped after each pick).
+    frame: Option<SimFrame>,
 }
 
 /// A [`Camera`] that renders simulated totes.
@@ -44,12 +93,32 @@ pub struct SimCamera {
     intrinsics: Option<CameraIntrinsics>,
     counter: u64,
     last: Option<Instant>,
+    tote: Option<LiveTote>,
+    totes_dropped: u64,
 }
 
 impl std::fmt::Debug for SimCamera {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SimCamera").field("part", &self.name).field("state", &self.state).finish()
     }
+}
+
+fn to_frame(frame: &SimFrame, counter: u64, interval: Duration) -> Frame {
+    let s = StreamIntrinsics::undistorted(frame.intrinsics);
+    Frame {
+        rgb: frame.rgb.clone(),
+        depth_m: frame.depth_lc_m.clone(),
+        depth_aligned_to_color: None,
+        color_intrinsics: s,
+        depth_intrinsics: s,
+        device_timestamp_us: counter.saturating_mul(interval.as_micros() as u64),
+        frame_counter: counter,
+    }
+}
+
+fn translation(p: &Isometry3<f64>) -> [f64; 3] {
+    let t = p.translation.vector;
+    [t.x, t.y, t.z]
 }
 
 impl SimCamera {
@@ -72,11 +141,98 @@ impl SimCamera {
             intrinsics: None,
             counter: 0,
             last: None,
+            tote: None,
+            totes_dropped: 0,
         }
     }
 
     fn refuse(&self, operation: &'static str) -> CameraError {
         CameraError::InvalidState { operation, state: self.state }
+    }
+
+    /// The persistent tote, dropped on first use.
+    fn live_tote(&mut self) -> Result<&mut LiveTote, CameraError> {
+        if self.tote.is_none() {
+            let generator = self.generator.as_ref().ok_or_else(|| self.refuse("drop a tote"))?;
+            let seed = self.params.seed.wrapping_add(self.totes_dropped);
+            let drop = generator
+                .drop_tote(&self.params.scene, seed)
+                .map_err(|e| CameraError::protocol(format!("dropping simulated tote {seed}"), e))?;
+            self.totes_dropped += 1;
+            self.tote = Some(LiveTote { drop, seed, picks: 0, frame: None });
+        }
+        self.tote
+            .as_mut()
+            .ok_or(CameraError::InvalidState { operation: "drop a tote", state: CameraState::Idle })
+    }
+
+    /// Ground-truth poses (camera frame) of the instances in the watched tote, in the order
+    /// [`PickTarget::SimInstance`] indexes them. Drops the tote if none is live yet.
+    ///
+    /// # Errors
+    /// Not opened, [`SimToteMode::FreshEachFrame`], or the drop failed.
+    pub fn ground_truth(&mut self) -> Result<Vec<Isometry3<f64>>, CameraError> {
+        self.require_persistent()?;
+        let scene_params = self.params.scene.clone();
+        let tote = self.live_tote()?;
+        let cam = SceneGenerator::camera(&scene_params, tote.seed);
+        Ok(tote.drop.scene().world_t_obj.iter().map(|p| cam.cam_t_world * p).collect())
+    }
+
+    fn require_persistent(&self) -> Result<(), CameraError> {
+        match self.params.tote_mode {
+            SimToteMode::Persistent => Ok(()),
+            SimToteMode::FreshEachFrame => Err(CameraError::Unsupported(
+                "picks on a sim camera that drops a fresh tote every frame".into(),
+            )),
+        }
+    }
+
+    /// The next frame's simulation (no pacing).
+    fn simulate(&mut self) -> Result<Frame, CameraError> {
+        let (counter, interval) = (self.counter, self.params.frame_interval);
+        let frame = match self.params.tote_mode {
+            SimToteMode::FreshEachFrame => {
+                let seed = self.params.seed.wrapping_add(counter);
+                let params = &self.params.scene;
+                let generator = self.generator.as_mut().ok_or(CameraError::InvalidState {
+                    operation: "read a frame",
+                    state: CameraState::Idle,
+                })?;
+                let f = generator
+                    .generate(params, seed)
+                    .map_err(|e| CameraError::protocol(format!("simulating tote {seed}"), e))?;
+                to_frame(&f, counter, interval)
+            }
+            SimToteMode::Persistent => {
+                self.live_tote()?;
+                let (Some(tote), Some(generator)) = (self.tote.as_mut(), self.generator.as_mut())
+                else {
+                    return Err(CameraError::InvalidState {
+                        operation: "read a frame",
+                        state: CameraState::Idle,
+                    });
+                };
+                if tote.frame.is_none() {
+                    let noise = tote.seed ^ tote.picks.wrapping_mul(PICK_NOISE_SEED_STRIDE);
+                    let f = generator
+                        .render(&self.params.scene, tote.drop.scene(), tote.seed, noise)
+                        .map_err(|e| {
+                            CameraError::protocol(
+                                format!("rendering simulated tote {}", tote.seed),
+                                e,
+                            )
+                        })?;
+                    tote.frame = Some(f);
+                }
+                match &tote.frame {
+                    Some(f) => to_frame(f, counter, interval),
+                    None => return Err(self.refuse("read a frame")),
+                }
+            }
+        };
+        self.counter += 1;
+        Ok(frame)
     }
 }
 
@@ -117,34 +273,13 @@ impl Camera for SimCamera {
                 std::thread::sleep(wait);
             }
         }
-        let seed = self.params.seed.wrapping_add(self.counter);
-        let Some(generator) = self.generator.as_mut() else {
-            return Err(self.refuse("read a frame"));
-        };
-        let frame = generator
-            .generate(&self.params.scene, seed)
-            .map_err(|e| CameraError::protocol(format!("simulating tote {seed}"), e))?;
+        let frame = self.simulate()?;
         self.last = Some(Instant::now());
-        let s = StreamIntrinsics::undistorted(frame.intrinsics);
-        let out = Frame {
-            rgb: frame.rgb,
-            depth_m: frame.depth_lc_m,
-            depth_aligned_to_color: None,
-            color_intrinsics: s,
-            depth_intrinsics: s,
-            device_timestamp_us: self
-                .counter
-                .saturating_mul(self.params.frame_interval.as_micros() as u64),
-            frame_counter: self.counter,
-        };
-        self.counter += 1;
-        Ok(Some(out))
+        Ok(Some(frame))
     }
 
     fn stop(&mut self) -> Result<(), CameraError> {
-        if self.state == CameraState::Streaming {
-            self.state = CameraState::Opened;
-        }
+        self.state = super::stopped_state(self.state);
         Ok(())
     }
 
@@ -163,6 +298,81 @@ impl Camera for SimCamera {
     fn depth_scale(&self) -> Result<f32, CameraError> {
         Ok(SIM_DEPTH_SCALE_M)
     }
+
+    /// Removes the instance the request names (nearest ground-truth origin within the
+    /// tolerance, or the explicit index), re-settles the rest (deterministic for the seed)
+    /// and invalidates the rendering, so the next frame shows the tote after the pick.
+    fn pick(&mut self, request: &PickRequest) -> Result<PickOutcome, CameraError> {
+        self.require_persistent()?;
+        if self.generator.is_none() {
+            return Err(self.refuse("pick"));
+        }
+        let before = self.ground_truth()?;
+        if before.is_empty() {
+            return Err(PickRefusal::EmptyTote.into());
+        }
+        let (index, match_distance_m) = match request.target {
+            PickTarget::SimInstance { index } => {
+                if index >= before.len() {
+                    let count = before.len();
+                    return Err(PickRefusal::InstanceIndex { index, count }.into());
+                }
+                (index, 0.0)
+            }
+            PickTarget::CameraPosition { cam_t_obj_m, tolerance_m } => {
+                if !cam_t_obj_m.iter().all(|v| v.is_finite()) {
+                    return Err(PickRefusal::InvalidRequest("non-finite pick position").into());
+                }
+                if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
+                    return Err(PickRefusal::InvalidRequest("tolerance must be positive").into());
+                }
+                let at = nalgebra::Vector3::from(cam_t_obj_m);
+                let (i, d) = before
+                    .iter()
+                    .map(|p| (p.translation.vector - at).norm())
+                    .enumerate()
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .ok_or(PickRefusal::EmptyTote)?;
+                if d > tolerance_m {
+                    return Err(PickRefusal::NoInstanceNear { nearest_m: d, tolerance_m }.into());
+                }
+                (i, d)
+            }
+        };
+        let started = Instant::now();
+        let tote = self.live_tote()?;
+        let report = settle_after_pick(&mut tote.drop, index)
+            .map_err(|e| CameraError::protocol(format!("re-settling after picking {index}"), e))?;
+        tote.picks += 1;
+        tote.frame = None;
+        let elapsed_s = started.elapsed().as_secs_f64();
+        let after = self.ground_truth()?;
+        let kept = before.iter().enumerate().filter(|(i, _)| *i != index).map(|(_, p)| p);
+        let max_displacement_m = kept
+            .zip(&after)
+            .map(|(a, b)| (a.translation.vector - b.translation.vector).norm())
+            .fold(0.0, f64::max);
+        let instances_after = after.len();
+        let refilled = instances_after == 0 && self.params.refill_when_empty;
+        if refilled {
+            self.tote = None;
+        }
+        Ok(PickOutcome {
+            removed_index: index,
+            removed_cam_t_obj_m: before.get(index).map(translation).unwrap_or_default(),
+            match_distance_m,
+            instances_before: before.len(),
+            instances_after,
+            settle: PickSettle {
+                steps: report.steps,
+                at_rest: report.at_rest,
+                max_displacement_m,
+                max_mesh_penetration_m: report.max_mesh_penetration_m,
+                elapsed_s,
+            },
+            refilled,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -174,6 +384,7 @@ mod tests {
         let part = crate::parts::by_name("zigzag").unwrap();
         let params = SimCameraParams {
             frame_interval: Duration::from_millis(1),
+            tote_mode: SimToteMode::FreshEachFrame,
             ..SimCameraParams::default()
         };
         let mut cam = SimCamera::new(part.mesh, "zigzag", params);

@@ -10,7 +10,7 @@ use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::camera::Camera;
 use glint::config::Config;
 use glint::parts::by_name;
-use glint::server::daemon::{serve as run_daemon, shutdown_signal};
+use glint::server::daemon::{bind, serve as run_daemon, shutdown_signal};
 use glint::server::sled_repo::SledRepository;
 use glint::store::{Store, StoreConfig};
 
@@ -65,6 +65,9 @@ pub fn serve(
         "glint serving on http://{} (camera {camera_spec}; dashboard at /)",
         config.server.listen
     );
-    runtime.block_on(run_daemon(&config, camera, repo, shutdown_signal()))?;
+    runtime.block_on(async {
+        let listener = bind(config.server.listen).await?;
+        run_daemon(listener, &config, camera, repo, shutdown_signal()).await
+    })?;
     Ok(())
 }

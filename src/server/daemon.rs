@@ -4,6 +4,8 @@
 //! camera thread (blocking Camera calls) ──► FrameQueue (bounded, drops oldest, counts)
 //!     ──► pipeline thread ──► LiveView (latest frame, fps, state) ◄── HTTP handlers
 //! POST capture ──► FrameCapture (latest frame) ──► SceneRepository ──► SSE broadcast
+//! POST picks ──► CameraCommands ──► camera thread: Camera::pick, first frame after it
+//!     ──► new scene + pick record ──► SSE broadcast
 //! ```
 //!
 //! The pipeline thread is where the reasoning worker pool will attach. Start-up binds the
@@ -18,7 +20,10 @@
 //! let camera: Box<dyn Camera> = ...; // sim | replay:DIR | realsense[:SERIAL]
 //! let repo: Arc<dyn SceneRepository> = ...; // the sled store
 //! let rt = tokio::runtime::Runtime::new()?;
-//! rt.block_on(glint::server::daemon::serve(&config, camera, repo, shutdown_signal()))?;
+//! rt.block_on(async {
+//!     let listener = glint::server::daemon::bind(config.server.listen).await?;
+//!     glint::server::daemon::serve(listener, &config, camera, repo, shutdown_signal()).await
+//! })?;
 //! ```
 
 use std::collections::VecDeque;
@@ -27,6 +32,7 @@ use std::future::{Future, IntoFuture};
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -34,15 +40,94 @@ use std::time::{Duration, Instant};
 use tokio::net::TcpListener;
 
 use super::live::LiveView;
+use super::picks::{CameraControl, CameraControlError, CameraPick, PickCapture};
 use super::repo::{FrameCapture, SceneRepository};
-use super::{app, AppState, HttpSettings};
-use crate::camera::{Camera, CameraState, Frame};
+use super::{app, AppState, HttpSettings, PickWiring};
+use crate::camera::{Camera, CameraError, CameraState, Frame};
 use crate::config::{CaptureConfig, Config};
 
 /// How often sleeping loops re-check the stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);
 /// Pause after a camera error before the next frame request (no busy loop on a bad device).
 pub const ERROR_BACKOFF: Duration = Duration::from_millis(100);
+
+/// Pick commands that may wait for the camera thread; more are refused as busy.
+pub const CAMERA_COMMAND_QUEUE: usize = 4;
+
+/// A request to the camera thread, answered on `reply`.
+#[derive(Debug)]
+pub struct CameraCommand {
+    /// The pick to act out.
+    pub pick: CameraPick,
+    /// Where the result goes (the requester may have given up; then it is dropped).
+    pub reply: SyncSender<Result<PickCapture, CameraControlError>>,
+}
+
+/// [`CameraControl`] over the camera thread's command channel.
+#[derive(Debug)]
+pub struct CameraCommands {
+    tx: SyncSender<CameraCommand>,
+    wait: Duration,
+}
+
+impl CameraCommands {
+    /// A channel to the camera thread (its receiving end goes to [`capture_loop`]); a
+    /// requester waits `wait` for the pick and the first frame after it.
+    pub fn channel(wait: Duration) -> (Self, Receiver<CameraCommand>) {
+        let (tx, rx) = mpsc::sync_channel(CAMERA_COMMAND_QUEUE);
+        (Self { tx, wait }, rx)
+    }
+}
+
+impl CameraControl for CameraCommands {
+    fn pick_and_capture(&self, pick: CameraPick) -> Result<PickCapture, CameraControlError> {
+        let (reply, rx) = mpsc::sync_channel(1);
+        self.tx.try_send(CameraCommand { pick, reply }).map_err(|e| {
+            CameraControlError::Unavailable(match e {
+                TrySendError::Full(_) => "the camera is busy with earlier picks".into(),
+                TrySendError::Disconnected(_) => "the camera thread stopped".into(),
+            })
+        })?;
+        rx.recv_timeout(self.wait).map_err(|_| CameraControlError::NoFrame)?
+    }
+}
+
+/// Acts out one command on the camera thread: the pick, then the first frame after it
+/// (also queued for the live view), waiting at most `wait`.
+pub fn run_command(
+    camera: &mut dyn Camera,
+    cmd: CameraCommand,
+    queue: &FrameQueue,
+    live: &LiveView,
+    wait: Duration,
+) {
+    let mut act = || -> Result<PickCapture, CameraControlError> {
+        let outcome = match cmd.pick.request {
+            Some(request) => match camera.pick(&request) {
+                Ok(o) => Some(o),
+                Err(CameraError::Unsupported(_)) if cmd.pick.observe_if_unsupported => None,
+                Err(e) => return Err(e.into()),
+            },
+            None => None,
+        };
+        let deadline = Instant::now() + wait;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(CameraControlError::NoFrame);
+            }
+            if let Some(frame) = camera.next_frame(left)? {
+                if queue.push(frame.clone()) {
+                    live.add_dropped(1);
+                }
+                return Ok(PickCapture { outcome, frame });
+            }
+        }
+    };
+    let result = act();
+    // The requester may have timed out and left; nothing to do then.
+    let _ = cmd.reply.send(result);
+}
 
 /// Errors of the daemon.
 #[derive(Debug, thiserror::Error)]
@@ -152,13 +237,16 @@ fn sleep_unless_stopped(stop: &AtomicBool, total: Duration) {
 }
 
 /// The camera thread: open (retrying while the device is missing), start, then push
-/// frames into `queue` until `stop`, then stop the camera.
+/// frames into `queue` until `stop`, acting out `commands` between frames; then stop the
+/// camera.
 pub fn capture_loop(
     mut camera: Box<dyn Camera>,
+    commands: &Receiver<CameraCommand>,
     queue: &FrameQueue,
     live: &LiveView,
     stop: &AtomicBool,
     cfg: &CaptureConfig,
+    pick_wait: Duration,
 ) {
     while !stop.load(Ordering::Relaxed) && camera.state() != CameraState::Streaming {
         let step = match camera.state() {
@@ -177,6 +265,9 @@ pub fn capture_loop(
     }
     let mut last_state = camera.state();
     while !stop.load(Ordering::Relaxed) {
+        while let Ok(cmd) = commands.try_recv() {
+            run_command(camera.as_mut(), cmd, queue, live, pick_wait);
+        }
         match camera.next_frame(cfg.frame_timeout) {
             Ok(Some(frame)) => {
                 if queue.push(frame) {
@@ -284,23 +375,12 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Binds `config.server.listen` and runs [`serve_listener`].
+/// Binds the listen address (`config.server.listen`) for [`serve`].
 ///
 /// # Errors
-/// See [`serve_listener`]; plus [`DaemonError::Bind`].
-pub async fn serve<F>(
-    config: &Config,
-    camera: Box<dyn Camera>,
-    repo: Arc<dyn SceneRepository>,
-    shutdown: F,
-) -> Result<(), DaemonError>
-where
-    F: Future<Output = ()> + Send + 'static,
-{
-    let addr = config.server.listen;
-    let listener =
-        TcpListener::bind(addr).await.map_err(|source| DaemonError::Bind { addr, source })?;
-    serve_listener(listener, config, camera, repo, shutdown).await
+/// [`DaemonError::Bind`].
+pub async fn bind(addr: SocketAddr) -> Result<TcpListener, DaemonError> {
+    TcpListener::bind(addr).await.map_err(|source| DaemonError::Bind { addr, source })
 }
 
 fn spawn(
@@ -321,12 +401,12 @@ async fn join(name: &'static str, handle: JoinHandle<()>) -> Result<(), DaemonEr
     }
 }
 
-/// Runs the daemon on an already bound listener until `shutdown` resolves.
+/// Runs the daemon on a bound listener ([`bind`]) until `shutdown` resolves.
 ///
 /// # Errors
 /// [`DaemonError::Serve`] if the HTTP server fails, [`DaemonError::Thread`] if a worker
 /// thread cannot start or panicked.
-pub async fn serve_listener<F>(
+pub async fn serve<F>(
     listener: TcpListener,
     config: &Config,
     camera: Box<dyn Camera>,
@@ -340,10 +420,14 @@ where
     let stop = Arc::new(AtomicBool::new(false));
     let queue = Arc::new(FrameQueue::new(config.capture.frame_queue));
 
+    let (commands, command_rx) = CameraCommands::channel(config.pick.frame_timeout * 2);
     let camera_thread = {
         let (queue, live, stop, cfg) =
             (queue.clone(), live.clone(), stop.clone(), config.capture.clone());
-        spawn("camera", move || capture_loop(camera, &queue, &live, &stop, &cfg))?
+        let wait = config.pick.frame_timeout;
+        spawn("camera", move || {
+            capture_loop(camera, &command_rx, &queue, &live, &stop, &cfg, wait);
+        })?
     };
     let pipeline_thread = {
         let (queue, live, stop) = (queue.clone(), live.clone(), stop.clone());
@@ -354,6 +438,7 @@ where
     let trigger = FrameCapture::new(move || slot.latest().map(|f| (*f).clone()), repo.clone());
     let state =
         AppState::new(HttpSettings::from(&config.server), repo, Arc::new(trigger), live.clone());
+    state.set_picks(PickWiring { config: config.pick.clone(), camera: Arc::new(commands) });
 
     let (drain_tx, mut drain_rx) = tokio::sync::watch::channel(false);
     let server = axum::serve(listener, app(state.clone()))

@@ -32,6 +32,24 @@ pub enum ApiError {
         /// The scene.
         scene_id: u64,
     },
+    /// The request is well-formed but refers to something that does not fit (422), e.g. an
+    /// unknown scene in a pick body or no instance near the reported pick.
+    Unprocessable {
+        /// Stable code (`unknown_scene`, `no_instance_near`, ...).
+        code: &'static str,
+        /// What does not fit.
+        message: String,
+    },
+    /// The request conflicts with the current state (409), e.g. a pick on an empty tote or a
+    /// simulated pick on a camera that only observes.
+    Conflict {
+        /// Stable code (`tote_empty`, `pick_unsupported`, ...).
+        code: &'static str,
+        /// What conflicts.
+        message: String,
+    },
+    /// The route needs a camera the server was started without (503).
+    CameraUnavailable,
     /// No camera frame available yet (503).
     NoFrame,
     /// The request took longer than the configured timeout (408).
@@ -68,8 +86,9 @@ impl ApiError {
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             Self::BadRequest { .. } => StatusCode::BAD_REQUEST,
             Self::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
-            Self::NoPoseResults { .. } => StatusCode::CONFLICT,
-            Self::NoFrame => StatusCode::SERVICE_UNAVAILABLE,
+            Self::NoPoseResults { .. } | Self::Conflict { .. } => StatusCode::CONFLICT,
+            Self::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            Self::NoFrame | Self::CameraUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             Self::Timeout => StatusCode::REQUEST_TIMEOUT,
             Self::Internal { .. } => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -85,6 +104,8 @@ impl ApiError {
             Self::BadRequest { .. } => "bad_request",
             Self::PayloadTooLarge => "payload_too_large",
             Self::NoPoseResults { .. } => "no_pose_results",
+            Self::Unprocessable { code, .. } | Self::Conflict { code, .. } => code,
+            Self::CameraUnavailable => "camera_unavailable",
             Self::NoFrame => "no_frame",
             Self::Timeout => "timeout",
             Self::Internal { .. } => "internal",
@@ -102,6 +123,8 @@ impl ApiError {
             Self::NoPoseResults { scene_id } => {
                 format!("no pose results for this scene yet (scene {scene_id})")
             }
+            Self::Unprocessable { message, .. } | Self::Conflict { message, .. } => message.clone(),
+            Self::CameraUnavailable => "this server runs without a controllable camera".into(),
             Self::NoFrame => "no camera frame available yet".into(),
             Self::Timeout => "request timed out".into(),
             Self::Internal { .. } => "internal server error".into(),

@@ -1,4 +1,4 @@
-//! Route handlers. Blocking work (repository calls, PNG encoding, tar building) runs on
+//! Route handlers (the pick loop's are in [`super::picks`]). Blocking work (repository calls, PNG encoding, tar building) runs on
 //! tokio's blocking pool through [`blocking`].
 
 use std::convert::Infallible;
@@ -19,7 +19,7 @@ use super::export::bop_tar;
 use super::images::{depth_colormap_png, rgb_png};
 use super::live::LiveStatus;
 use super::metrics::StoreFigures;
-use super::repo::{CaptureError, CaptureRequest, ObjectPose, SceneId, SceneRepository};
+use super::repo::{CaptureError, CaptureRequest, SceneId, SceneRepository};
 use super::{ApiError, AppState, SceneEvent, OPENAPI_JSON};
 
 /// Default page size of `GET scenes`.
@@ -36,7 +36,7 @@ const STYLE_CSS: &str = include_str!("../../web/style.css");
 type ApiResult<T> = Result<T, ApiError>;
 
 /// Runs `f` with the repository on the blocking pool.
-async fn blocking<T, F>(state: &AppState, f: F) -> ApiResult<T>
+pub(crate) async fn blocking<T, F>(state: &AppState, f: F) -> ApiResult<T>
 where
     T: Send + 'static,
     F: FnOnce(&dyn SceneRepository) -> ApiResult<T> + Send + 'static,
@@ -45,7 +45,7 @@ where
     tokio::task::spawn_blocking(move || f(repo.as_ref())).await.map_err(ApiError::internal)?
 }
 
-fn path_id(p: Result<Path<SceneId>, PathRejection>) -> ApiResult<SceneId> {
+pub(crate) fn path_id(p: Result<Path<SceneId>, PathRejection>) -> ApiResult<SceneId> {
     p.map(|Path(id)| id).map_err(|_| ApiError::BadRequest {
         message: "scene id must be a non-negative integer".into(),
     })
@@ -55,7 +55,7 @@ fn bad_query(e: QueryRejection) -> ApiError {
     ApiError::BadRequest { message: format!("invalid query: {}", e.body_text()) }
 }
 
-fn scene_missing(id: SceneId) -> ApiError {
+pub(crate) fn scene_missing(id: SceneId) -> ApiError {
     ApiError::NotFound { what: format!("scene {id}") }
 }
 
@@ -137,17 +137,22 @@ pub(crate) async fn metrics(State(state): State<AppState>) -> Response {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
 }
 
-pub(crate) async fn capture(
-    State(state): State<AppState>,
-    body: Result<Bytes, BytesRejection>,
-) -> ApiResult<Response> {
-    let body = body.map_err(|e| {
+/// The body bytes, or 413 / 400.
+pub(crate) fn read_body(body: Result<Bytes, BytesRejection>) -> ApiResult<Bytes> {
+    body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::PayloadTooLarge
         } else {
             ApiError::BadRequest { message: "unreadable request body".into() }
         }
-    })?;
+    })
+}
+
+pub(crate) async fn capture(
+    State(state): State<AppState>,
+    body: Result<Bytes, BytesRejection>,
+) -> ApiResult<Response> {
+    let body = read_body(body)?;
     let request: CaptureRequest = if body.iter().all(u8::is_ascii_whitespace) {
         CaptureRequest::default()
     } else {
@@ -223,6 +228,21 @@ pub(crate) struct PageParams {
     limit: Option<usize>,
 }
 
+/// `offset` and `limit` of a paged list, checked.
+pub(crate) fn page_bounds(
+    params: Result<Query<PageParams>, QueryRejection>,
+) -> ApiResult<(usize, usize)> {
+    let Query(p) = params.map_err(bad_query)?;
+    let offset = p.offset.unwrap_or(0);
+    let limit = p.limit.unwrap_or(DEFAULT_PAGE_LIMIT);
+    if limit == 0 || limit > MAX_PAGE_LIMIT {
+        return Err(ApiError::BadRequest {
+            message: format!("limit must be in 1..={MAX_PAGE_LIMIT}"),
+        });
+    }
+    Ok((offset, limit))
+}
+
 #[derive(Debug, Serialize)]
 pub(crate) struct Page {
     scenes: Vec<super::SceneSummary>,
@@ -235,14 +255,7 @@ pub(crate) async fn list_scenes(
     State(state): State<AppState>,
     params: Result<Query<PageParams>, QueryRejection>,
 ) -> ApiResult<Json<Page>> {
-    let Query(p) = params.map_err(bad_query)?;
-    let offset = p.offset.unwrap_or(0);
-    let limit = p.limit.unwrap_or(DEFAULT_PAGE_LIMIT);
-    if limit == 0 || limit > MAX_PAGE_LIMIT {
-        return Err(ApiError::BadRequest {
-            message: format!("limit must be in 1..={MAX_PAGE_LIMIT}"),
-        });
-    }
+    let (offset, limit) = page_bounds(params)?;
     let page = blocking(&state, move |r| r.list(offset, limit).map_err(ApiError::internal)).await?;
     Ok(Json(Page { scenes: page.scenes, total: page.total, offset, limit }))
 }
@@ -328,59 +341,6 @@ pub(crate) async fn scene_bop(
         .into_response())
 }
 
-/// `GET scenes/{id}/poses`.
-#[derive(Debug, Serialize)]
-pub(crate) struct ScenePoses {
-    scene_id: SceneId,
-    objects: Vec<ObjectPose>,
-}
-
-pub(crate) async fn scene_poses(
-    State(state): State<AppState>,
-    id: Result<Path<SceneId>, PathRejection>,
-) -> ApiResult<Json<ScenePoses>> {
-    let id = path_id(id)?;
-    blocking(&state, move |r| {
-        r.get(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
-        let poses = r
-            .pose_results(id)
-            .map_err(ApiError::internal)?
-            .ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        Ok(Json(ScenePoses { scene_id: id, objects: poses.objects }))
-    })
-    .await
-}
-
-/// `GET next-pick`: the highest-scoring pose of the newest scene, in the camera frame
-/// (robot-base transform and grasp points come with the hand-eye calibration).
-#[derive(Debug, Serialize)]
-pub(crate) struct NextPick {
-    scene_id: SceneId,
-    frame: &'static str,
-    pose: ObjectPose,
-}
-
-pub(crate) async fn next_pick(State(state): State<AppState>) -> ApiResult<Json<NextPick>> {
-    blocking(&state, move |r| {
-        let id = r
-            .latest_id()
-            .map_err(ApiError::internal)?
-            .ok_or_else(|| ApiError::NotFound { what: "captured scene".into() })?;
-        let poses = r
-            .pose_results(id)
-            .map_err(ApiError::internal)?
-            .ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        let best = poses
-            .objects
-            .into_iter()
-            .filter(|o| o.score.is_finite())
-            .max_by(|a, b| a.score.total_cmp(&b.score))
-            .ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        Ok(Json(NextPick { scene_id: id, frame: "camera", pose: best }))
-    })
-    .await
-}
-
 pub(crate) async fn events(
     State(state): State<AppState>,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
@@ -400,6 +360,7 @@ pub(crate) async fn events(
                     let name = match e {
                         SceneEvent::Created { .. } => "scene_created",
                         SceneEvent::Deleted { .. } => "scene_deleted",
+                        SceneEvent::Picked { .. } => "pick",
                     };
                     match Event::default().event(name).json_data(&e) {
                         Ok(ev) => ev,

@@ -158,32 +158,10 @@ pub fn export_depth(frame: &Frame) -> (&[f32], u32, u32) {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::camera::StreamIntrinsics;
-    use crate::geometry::pinhole::Intrinsics;
 
     /// A `w × h` frame with a colour ramp and depth 0.5…1.0 m, the top-left pixel missing.
     pub(crate) fn frame(w: u32, h: u32) -> Frame {
-        let k = Intrinsics {
-            fx: 500.0,
-            fy: 500.0,
-            cx: f64::from(w) / 2.0,
-            cy: f64::from(h) / 2.0,
-            width: w,
-            height: h,
-        };
-        let n = (w * h) as usize;
-        let rgb = (0..n).flat_map(|i| [(i % 256) as u8, 128, 255 - (i % 256) as u8]).collect();
-        let mut depth_m: Vec<f32> = (0..n).map(|i| 0.5 + 0.5 * i as f32 / n as f32).collect();
-        depth_m[0] = 0.0;
-        Frame {
-            rgb,
-            depth_m,
-            depth_aligned_to_color: None,
-            color_intrinsics: StreamIntrinsics::undistorted(k),
-            depth_intrinsics: StreamIntrinsics::undistorted(k),
-            device_timestamp_us: 0,
-            frame_counter: 0,
-        }
+        Frame::test_pattern(w, h)
     }
 
     fn decode(png: &[u8]) -> image::DynamicImage {

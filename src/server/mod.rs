@@ -15,11 +15,12 @@ mod handlers;
 pub mod images;
 pub mod live;
 pub mod metrics;
+pub mod picks;
 pub mod repo;
 pub mod routes;
 pub mod sled_repo;
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -28,19 +29,23 @@ use tokio::sync::{broadcast, watch};
 pub use daemon::{serve, shutdown_signal, DaemonError};
 pub use error::ApiError;
 pub use live::{LiveStatus, LiveView};
+pub use picks::{
+    choose_next_pick, CameraControl, CameraControlError, CameraPick, NextPick, PickCapture,
+};
 pub use repo::{
     CaptureError, CaptureRequest, CaptureTrigger, FrameCapture, MemoryRepository, NewScene,
-    ObjectPose, PoseResults, RepoError, SceneId, ScenePage, SceneRepository, SceneSummary,
+    ObjectPose, PickPage, PickRecord, PoseResults, PoseSource, RepoError, SceneId, ScenePage,
+    SceneRepository, SceneSummary, POSE_RESULTS_SCHEMA,
 };
 pub use routes::{app, RouteSpec, ROUTES};
 
-use crate::config::ServerConfig;
+use crate::config::{PickConfig, ServerConfig};
 
 /// The OpenAPI 3 description of every route, served at `/openapi.json`.
 pub const OPENAPI_JSON: &str = include_str!("../../web/openapi.json");
 
 /// A change in the scene store, broadcast to `GET /api/v1/events` subscribers.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum SceneEvent {
     /// A scene was captured and stored.
@@ -53,6 +58,21 @@ pub enum SceneEvent {
         /// Its id.
         id: SceneId,
     },
+    /// A pick was recorded (SSE event `pick`).
+    Picked {
+        /// The record.
+        pick: PickRecord,
+    },
+}
+
+/// What `POST picks` and `GET next-pick` need beyond the repository: the pick settings and
+/// the camera.
+#[derive(Clone)]
+pub struct PickWiring {
+    /// Hand-eye transform, grasp offsets, next-pick rule.
+    pub config: PickConfig,
+    /// The camera side of a pick.
+    pub camera: Arc<dyn CameraControl>,
 }
 
 /// Settings of the HTTP layer (from [`ServerConfig`]).
@@ -88,6 +108,7 @@ pub(crate) struct Shared {
     pub(crate) settings: HttpSettings,
     pub(crate) started: Instant,
     pub(crate) shutdown_tx: watch::Sender<bool>,
+    pub(crate) pick: OnceLock<PickWiring>,
 }
 
 /// Everything the handlers share; cheap to clone.
@@ -116,8 +137,16 @@ impl AppState {
                 settings,
                 started: Instant::now(),
                 shutdown_tx,
+                pick: OnceLock::new(),
             }),
         }
+    }
+
+    /// Wires the pick loop (once; later calls are refused and return `false`). Without it,
+    /// `POST picks` answers 503 and `next-pick` uses [`PickConfig::default`] (identity
+    /// hand-eye transform).
+    pub fn set_picks(&self, wiring: PickWiring) -> bool {
+        self.inner.pick.set(wiring).is_ok()
     }
 
     /// Publishes a scene event (no-op without subscribers).

@@ -65,6 +65,23 @@ pub struct ScenePage {
     pub total: usize,
 }
 
+/// Version of the [`PoseResults`] schema written into each results slot.
+pub const POSE_RESULTS_SCHEMA: u32 = 1;
+
+/// Who produced a pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    /// MoPR (the paper's multi-view pose reasoning).
+    Mopr,
+    /// LINE-2D + ICP, no reasoning (baseline).
+    Line2dIcp,
+    /// Ground truth of a simulated scene (evaluation only).
+    GroundTruth,
+    /// Written by another system through the repository.
+    External,
+}
+
 /// One estimated object pose (filled by MoPR later; the server never invents one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObjectPose {
@@ -76,13 +93,60 @@ pub struct ObjectPose {
     pub cam_t_obj_m: [f64; 3],
     /// Confidence in `[0, 1]` (higher is better).
     pub score: f64,
+    /// The part has symmetries: `cam_r_obj` is one representative of its equivalence class
+    /// (compare with ADD-S; a grasp must be valid for every representative).
+    #[serde(default)]
+    pub symmetric: bool,
+    /// Estimated visible fraction of the object in `[0, 1]`, when the estimator gives one
+    /// (occluded parts are poor picks).
+    #[serde(default)]
+    pub visib_fract: Option<f64>,
+    /// Who produced the pose.
+    pub source: PoseSource,
 }
 
 /// The pose-results slot of a scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PoseResults {
-    /// Estimated poses, any order.
+    /// [`POSE_RESULTS_SCHEMA`] at write time.
+    pub schema_version: u32,
+    /// Estimated poses; the index is the instance number picks refer to.
     pub objects: Vec<ObjectPose>,
+}
+
+impl PoseResults {
+    /// Results of the current schema.
+    pub fn new(objects: Vec<ObjectPose>) -> Self {
+        Self { schema_version: POSE_RESULTS_SCHEMA, objects }
+    }
+}
+
+/// A recorded pick (`POST /api/v1/picks`, `GET /api/v1/picks`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PickRecord {
+    /// The scene the pick was planned on.
+    pub scene_id: SceneId,
+    /// When it was reported, ms since the Unix epoch.
+    pub time_unix_ms: u64,
+    /// Whether the grasp succeeded.
+    pub success: bool,
+    /// Instance of the scene's pose results (robot pick) or of the sim ground truth.
+    pub instance: Option<u32>,
+    /// Picked object origin in the camera frame, metres (when reported as a position).
+    pub cam_t_obj_m: Option<[f64; 3]>,
+    /// The scene captured after the pick.
+    pub next_scene_id: Option<SceneId>,
+    /// What a simulating camera did; `None` when the camera only observes.
+    pub outcome: Option<crate::camera::PickOutcome>,
+}
+
+/// One page of picks, newest first.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PickPage {
+    /// The picks of this page.
+    pub picks: Vec<PickRecord>,
+    /// All recorded picks.
+    pub total: usize,
 }
 
 /// Scene storage as the server uses it. Calls are blocking; the server runs them on
@@ -128,6 +192,21 @@ pub trait SceneRepository: Send + Sync {
     /// # Errors
     /// Backend failure.
     fn size_bytes(&self) -> Result<u64, RepoError>;
+    /// Fills (replaces) a scene's pose-results slot; `false` if the scene is unknown.
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn set_pose_results(&self, id: SceneId, results: PoseResults) -> Result<bool, RepoError>;
+    /// Records a pick on scene `pick.scene_id`; `false` if that scene is unknown.
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError>;
+    /// Picks newest first, skipping `offset`, at most `limit`.
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError>;
 }
 
 /// Errors of a capture trigger.
@@ -165,6 +244,7 @@ struct StoredScene {
     summary: SceneSummary,
     frame: Frame,
     poses: Option<PoseResults>,
+    picks: Vec<PickRecord>,
 }
 
 #[derive(Debug, Default)]
@@ -195,19 +275,6 @@ impl MemoryRepository {
         // A poisoned lock only means another thread panicked mid-call; the map stays valid.
         self.inner.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
-
-    /// Fills a scene's pose-results slot (what MoPR will do); `false` if the scene is unknown.
-    pub fn set_pose_results(&self, id: SceneId, results: PoseResults) -> bool {
-        let mut inner = self.lock();
-        match inner.scenes.get_mut(&id) {
-            Some(s) => {
-                s.summary.has_poses = true;
-                s.poses = Some(results);
-                true
-            }
-            None => false,
-        }
-    }
 }
 
 impl SceneRepository for MemoryRepository {
@@ -225,9 +292,15 @@ impl SceneRepository for MemoryRepository {
             stored_bytes: frame_bytes(&scene.frame),
             note: scene.note,
         };
-        inner
-            .scenes
-            .insert(id, StoredScene { summary: summary.clone(), frame: scene.frame, poses: None });
+        inner.scenes.insert(
+            id,
+            StoredScene {
+                summary: summary.clone(),
+                frame: scene.frame,
+                poses: None,
+                picks: Vec::new(),
+            },
+        );
         Ok(summary)
     }
 
@@ -260,6 +333,36 @@ impl SceneRepository for MemoryRepository {
 
     fn size_bytes(&self) -> Result<u64, RepoError> {
         Ok(self.lock().scenes.values().map(|s| s.summary.stored_bytes).sum())
+    }
+
+    fn set_pose_results(&self, id: SceneId, results: PoseResults) -> Result<bool, RepoError> {
+        let mut inner = self.lock();
+        Ok(match inner.scenes.get_mut(&id) {
+            Some(s) => {
+                s.summary.has_poses = true;
+                s.poses = Some(results);
+                true
+            }
+            None => false,
+        })
+    }
+
+    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError> {
+        let mut inner = self.lock();
+        Ok(match inner.scenes.get_mut(&pick.scene_id) {
+            Some(s) => {
+                s.picks.push(pick);
+                true
+            }
+            None => false,
+        })
+    }
+
+    fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError> {
+        let inner = self.lock();
+        let all = inner.scenes.values().rev().flat_map(|s| s.picks.iter().rev());
+        let total = inner.scenes.values().map(|s| s.picks.len()).sum();
+        Ok(PickPage { picks: all.skip(offset).take(limit).cloned().collect(), total })
     }
 }
 

@@ -12,6 +12,7 @@ use axum::Router;
 
 use super::handlers as h;
 use super::metrics::UNMATCHED_ROUTE;
+use super::picks as p;
 use super::{ApiError, AppState};
 
 /// One route: method, axum path, whether it needs the bearer token, and its handler.
@@ -146,20 +147,41 @@ pub const ROUTES: &[RouteSpec] = &[
         path: "/api/v1/scenes/{id}/poses",
         auth: false,
         summary: "Pose results of a scene",
-        make: || get(h::scene_poses),
+        make: || get(p::scene_poses),
+    },
+    RouteSpec {
+        method: "GET",
+        path: "/api/v1/scenes/{id}/poses/{index}",
+        auth: false,
+        summary: "One pose of a scene, also in the robot base frame",
+        make: || get(p::scene_pose),
     },
     RouteSpec {
         method: "GET",
         path: "/api/v1/next-pick",
         auth: false,
-        summary: "Best pick of the newest scene",
-        make: || get(h::next_pick),
+        summary: "Next pick of the newest scene in the robot base frame",
+        make: || get(p::next_pick),
+    },
+    RouteSpec {
+        method: "POST",
+        path: "/api/v1/picks",
+        auth: true,
+        summary: "Report a pick; the camera acts it out and a new scene is captured",
+        make: || post(p::post_pick),
+    },
+    RouteSpec {
+        method: "GET",
+        path: "/api/v1/picks",
+        auth: false,
+        summary: "List picks, newest first",
+        make: || get(p::list_picks),
     },
     RouteSpec {
         method: "GET",
         path: "/api/v1/events",
         auth: false,
-        summary: "Scene events (server-sent events)",
+        summary: "Scene and pick events (server-sent events)",
         make: || get(h::events),
     },
 ];

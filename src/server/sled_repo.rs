@@ -6,7 +6,8 @@ use crate::camera::Frame;
 use crate::store::{self, SceneRecord, Store, StoreError};
 
 use super::repo::{
-    NewScene, PoseResults, RepoError, SceneId, ScenePage, SceneRepository, SceneSummary,
+    NewScene, PickPage, PickRecord, PoseResults, RepoError, SceneId, ScenePage, SceneRepository,
+    SceneSummary,
 };
 
 /// Camera name recorded for scenes captured through the server.
@@ -150,5 +151,51 @@ impl SceneRepository for SledRepository {
 
     fn size_bytes(&self) -> Result<u64, RepoError> {
         Ok(self.store.stats().map_err(|e| backend("reading store stats", e))?.bytes)
+    }
+
+    fn set_pose_results(&self, id: SceneId, results: PoseResults) -> Result<bool, RepoError> {
+        let value = serde_json::to_value(&results).map_err(|e| RepoError::Backend {
+            context: "encoding pose results".into(),
+            message: e.to_string(),
+        })?;
+        match self.store.put_results(store::SceneId(id), &value) {
+            Ok(()) => Ok(true),
+            Err(StoreError::SceneNotFound(_)) => Ok(false),
+            Err(e) => Err(backend("writing results", e)),
+        }
+    }
+
+    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError> {
+        let record = store::Pick {
+            instance: pick.instance,
+            cam_t_obj_m: pick.cam_t_obj_m,
+            success: pick.success,
+            time_unix_ms: pick.time_unix_ms,
+            next_scene: pick.next_scene_id,
+            outcome: pick.outcome,
+        };
+        match self.store.add_pick(store::SceneId(pick.scene_id), record) {
+            Ok(()) => Ok(true),
+            Err(StoreError::SceneNotFound(_)) => Ok(false),
+            Err(e) => Err(backend("recording a pick", e)),
+        }
+    }
+
+    fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError> {
+        let (page, total) =
+            self.store.all_picks(offset, limit).map_err(|e| backend("listing picks", e))?;
+        let picks = page
+            .into_iter()
+            .map(|(id, p)| PickRecord {
+                scene_id: id.0,
+                time_unix_ms: p.time_unix_ms,
+                success: p.success,
+                instance: p.instance,
+                cam_t_obj_m: p.cam_t_obj_m,
+                next_scene_id: p.next_scene,
+                outcome: p.outcome,
+            })
+            .collect();
+        Ok(PickPage { picks, total })
     }
 }

@@ -4,11 +4,13 @@
 
 use nalgebra::Isometry3;
 
-use super::camera::{place_camera, CameraParams};
+use super::camera::{place_camera, CameraParams, SimCamera as PlacedCamera};
 use super::depth_model::{
     hc_depth, lc_depth, DepthInputs, DepthModelError, HcDepthParams, LcDepthParams, SurfaceClass,
 };
-use super::drop::{drop_instances, DecompositionParams, DropError, DropParams, PartModel};
+use super::drop::{
+    drop_instances, DecompositionParams, DropError, DropParams, DropScene, DropState, PartModel,
+};
 use super::segmentation::{degrade_segmentation, SegmentationError, SegmentationParams};
 use super::shading::{
     random_materials, shade, MetalKind, ShadingError, ShadingInputs, ShadingParams,
@@ -27,6 +29,11 @@ const SEED_SHADING: u64 = 0x4;
 const SEED_LC: u64 = 0x5;
 const SEED_HC: u64 = 0x6;
 const SEED_SEGMENTATION: u64 = 0x7;
+
+/// The seed of stage `k` of the scene of `seed` (distinct streams per stage).
+fn stage_seed(seed: u64, k: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k)
+}
 
 /// Errors of scene generation, naming the stage.
 #[derive(Debug, thiserror::Error)]
@@ -167,9 +174,39 @@ impl SceneGenerator {
     /// # Errors
     /// Any stage's error.
     pub fn generate(&mut self, params: &SceneParams, seed: u64) -> Result<SimFrame, SceneError> {
-        let s = |k: u64| seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k);
-        let scene = drop_instances(&self.part, &params.drop, s(SEED_DROP))?.into_scene();
-        let cam = place_camera(&params.camera, s(SEED_CAMERA));
+        let scene = self.drop_tote(params, seed)?.into_scene();
+        self.render(params, &scene, seed, seed)
+    }
+
+    /// The physics stage of [`Self::generate`] alone: the settled tote of `seed`, kept live so
+    /// picks can re-settle it ([`super::drop::settle_after_pick`]).
+    ///
+    /// # Errors
+    /// Invalid drop parameters, or no valid drop.
+    pub fn drop_tote(&self, params: &SceneParams, seed: u64) -> Result<DropState, SceneError> {
+        Ok(drop_instances(&self.part, &params.drop, stage_seed(seed, SEED_DROP))?)
+    }
+
+    /// The camera placement [`Self::render`] uses for `camera_seed`.
+    pub fn camera(params: &SceneParams, camera_seed: u64) -> PlacedCamera {
+        place_camera(&params.camera, stage_seed(camera_seed, SEED_CAMERA))
+    }
+
+    /// The imaging stages of [`Self::generate`] for a given settled `scene`: the camera is
+    /// placed from `camera_seed`, sensor noise, materials and segmentation come from
+    /// `noise_seed`. `generate(seed)` = `render(drop_tote(seed), seed, seed)`.
+    ///
+    /// # Errors
+    /// Any imaging stage's error.
+    pub fn render(
+        &mut self,
+        params: &SceneParams,
+        scene: &DropScene,
+        camera_seed: u64,
+        noise_seed: u64,
+    ) -> Result<SimFrame, SceneError> {
+        let s = |k: u64| stage_seed(noise_seed, k);
+        let cam = Self::camera(params, camera_seed);
         let k = cam.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let cam_t_obj: Vec<Isometry3<f64>> =

@@ -182,7 +182,7 @@ impl Store {
                     .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?,
                 None => Vec::new(),
             };
-            list.push(pick);
+            list.push(pick.clone());
             serde_json::to_vec(&list).map_err(|source| StoreError::Json { what: "picks", source })
         })
     }
@@ -200,6 +200,29 @@ impl Store {
                 Ok(Vec::new())
             }
         }
+    }
+
+    /// Picks of every scene, newest first (scenes newest first, a scene's picks newest first), after
+    /// skipping `offset`, at most `limit`; also the total count.
+    ///
+    /// # Errors
+    /// Corruption, sled failures.
+    pub fn all_picks(
+        &self,
+        offset: usize,
+        limit: usize,
+    ) -> Result<(Vec<(SceneId, Pick)>, usize), StoreError> {
+        let mut all = Vec::new();
+        for kv in self.picks.iter().rev() {
+            let (k, v) = kv.map_err(self.sled_err("read picks"))?;
+            let id = SceneId::from_key(&k)
+                .ok_or_else(|| self.corrupt(format!("picks key of {} bytes", k.len())))?;
+            let list: Vec<Pick> = serde_json::from_slice(&v)
+                .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?;
+            all.extend(list.into_iter().rev().map(|p| (id, p)));
+        }
+        let total = all.len();
+        Ok((all.into_iter().skip(offset).take(limit).collect(), total))
     }
 
     /// Scans the whole store: every committed scene's blobs present with matching checksums,

@@ -113,15 +113,43 @@ pub struct NewScene {
     pub frames: Vec<Frame>,
 }
 
-/// Outcome of one pick attempt on a scene (robot feedback).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// One pick reported on a scene (robot feedback, DESIGN.md §7 "pick feedback"). Fields added
+/// after schema 1 shipped default when absent, so older pick lists still decode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pick {
-    /// Index of the picked instance in the scene's results.
-    pub instance: u32,
+    /// Index of the picked instance: into the scene's pose results for a robot pick, into the
+    /// simulation's ground truth for an explicit sim pick; `None` when only a position was
+    /// reported.
+    #[serde(default)]
+    pub instance: Option<u32>,
+    /// Reported position of the picked object's origin in the camera frame, metres.
+    #[serde(default)]
+    pub cam_t_obj_m: Option<[f64; 3]>,
     /// Whether the grasp succeeded.
     pub success: bool,
     /// When, ms since the Unix epoch.
     pub time_unix_ms: u64,
+    /// The scene captured after the pick (the next step of the incremental loop).
+    #[serde(default)]
+    pub next_scene: Option<u64>,
+    /// What a simulating camera did (removed instance, re-settle); `None` for a camera that
+    /// only observes.
+    #[serde(default)]
+    pub outcome: Option<crate::camera::PickOutcome>,
+}
+
+impl Pick {
+    /// Plain robot feedback: instance `instance` of the scene's results, picked or not.
+    pub fn feedback(instance: u32, success: bool, time_unix_ms: u64) -> Self {
+        Self {
+            instance: Some(instance),
+            cam_t_obj_m: None,
+            success,
+            time_unix_ms,
+            next_scene: None,
+            outcome: None,
+        }
+    }
 }
 
 /// Store size as retention sees it.

@@ -92,7 +92,7 @@ fn stats_bytes_track_results_and_picks() {
     // Replacing results adjusts, not accumulates.
     s.put_results(id, &results).unwrap();
     assert_eq!(s.stats().unwrap().bytes, b1);
-    s.add_pick(id, Pick { instance: 0, success: true, time_unix_ms: 5 }).unwrap();
+    s.add_pick(id, Pick::feedback(0, true, 5)).unwrap();
     assert!(s.stats().unwrap().bytes > b1);
     s.delete_scene(id).unwrap();
     assert_eq!(s.stats().unwrap().bytes, 0);

@@ -12,14 +12,14 @@ use glint::camera::{
     Camera, CameraError, CameraIntrinsics, CameraState, DeviceInfo, Extrinsics, Frame,
 };
 use glint::config::{self, Config};
-use glint::server::daemon::serve_listener;
+use glint::server::daemon::serve;
 use glint::server::{MemoryRepository, SceneRepository};
 use serde_json::Value;
 
 use super::{frame, TOKEN};
 
 /// Streams a small frame every `period`; fails `open` the first `open_failures` times.
-struct FakeCamera {
+pub struct FakeCamera {
     state: CameraState,
     info: DeviceInfo,
     intrinsics: CameraIntrinsics,
@@ -29,7 +29,7 @@ struct FakeCamera {
 }
 
 impl FakeCamera {
-    fn new(period: Duration, open_failures: u32) -> Self {
+    pub fn new(period: Duration, open_failures: u32) -> Self {
         let f = frame(16, 12);
         Self {
             state: CameraState::Idle,
@@ -122,7 +122,7 @@ fn daemon_streams_captures_and_shuts_down() {
     let camera = Box::new(FakeCamera::new(Duration::from_millis(10), 2));
     let repo_dyn: Arc<dyn SceneRepository> = repo.clone();
     let daemon = rt.spawn(async move {
-        serve_listener(listener, &config, camera, repo_dyn, async {
+        serve(listener, &config, camera, repo_dyn, async {
             let _ = stop_rx.await;
         })
         .await
@@ -171,7 +171,17 @@ fn daemon_streams_captures_and_shuts_down() {
 #[test]
 fn example_config_is_valid_and_matches_defaults() {
     let path = crate::support::repo_root().join("systemd/glint.example.toml");
-    let c = Config::load(&path).unwrap();
+    // As shipped, the placeholder token is refused with a hint how to make one.
+    match Config::load(&path) {
+        Err(config::ConfigError::Invalid { key: "server.auth_token", problem }) => {
+            assert!(problem.contains("openssl rand -hex 32"), "{problem}");
+        }
+        other => panic!("the example's placeholder token was accepted: {other:?}"),
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains(config::EXAMPLE_TOKEN_PLACEHOLDER));
+    let c = Config::from_toml_str(&text.replace(config::EXAMPLE_TOKEN_PLACEHOLDER, TOKEN)).unwrap();
+    assert_eq!(c.pick, config::PickConfig::default());
     assert_eq!(c.server.listen, config::DEFAULT_LISTEN.parse().unwrap());
     assert_eq!(c.server.body_limit_bytes, config::DEFAULT_BODY_LIMIT_BYTES);
     assert_eq!(
