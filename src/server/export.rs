@@ -174,14 +174,15 @@ mod tests {
     #[test]
     fn estimates_are_added_in_mm() {
         let f = super::super::images::tests::frame(4, 4);
-        let poses = PoseResults {
-            objects: vec![super::super::repo::ObjectPose {
-                obj_id: 3,
-                cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                cam_t_obj_m: [0.0, 0.1, 0.5],
-                score: 0.9,
-            }],
-        };
+        let poses = PoseResults::new(vec![super::super::repo::ObjectPose {
+            obj_id: 3,
+            cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            cam_t_obj_m: [0.0, 0.1, 0.5],
+            score: 0.9,
+            symmetric: false,
+            visib_fract: None,
+            source: super::super::repo::PoseSource::External,
+        }]);
         let files = untar(&bop_tar(&f, Some(&poses), 0).unwrap());
         assert_eq!(files[3].0, "scene_pose_est.json");
         let v: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
