@@ -125,6 +125,12 @@ fn pose(obj_id: u32, score: f64) -> ObjectPose {
     }
 }
 
+/// The next chunk of an event stream as text (at most 5 s away).
+pub async fn next_chunk(stream: &mut axum::body::BodyDataStream) -> String {
+    let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next()).await;
+    String::from_utf8(chunk.unwrap().unwrap().unwrap().to_vec()).unwrap()
+}
+
 /// Opens `GET /api/v1/events` and returns its body stream.
 pub async fn open_events(app: &Router) -> axum::body::BodyDataStream {
     let resp =
@@ -350,12 +356,7 @@ async fn events_stream_new_scenes() {
     let f = with_frame();
     let mut stream = open_events(&f.app).await;
     let id = capture(&f).await;
-    let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next())
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
-    let text = String::from_utf8(chunk.to_vec()).unwrap();
+    let text = next_chunk(&mut stream).await;
     assert!(text.contains("event: scene_created"), "{text}");
     let data = text.lines().find_map(|l| l.strip_prefix("data: ")).unwrap();
     let v: Value = serde_json::from_str(data).unwrap();
@@ -363,12 +364,7 @@ async fn events_stream_new_scenes() {
     let del = format!("/api/v1/scenes/{id}");
     let r = send(&f.app, authed(Method::DELETE, &del, Some(TOKEN), Body::empty())).await;
     assert_eq!(r.status, StatusCode::NO_CONTENT);
-    let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), stream.next())
-        .await
-        .unwrap()
-        .unwrap()
-        .unwrap();
-    let text = String::from_utf8(chunk.to_vec()).unwrap();
+    let text = next_chunk(&mut stream).await;
     assert!(text.contains("event: scene_deleted"), "{text}");
     assert!(text.contains(&format!(r#""id":{id}"#)), "{text}");
     // Shutdown ends the stream so graceful shutdown can finish.

@@ -114,6 +114,23 @@ pub enum CameraError {
     PickRefused(#[from] PickRefusal),
 }
 
+/// The `stop` and `state` methods of a [`Camera`] whose lifecycle is a `state:
+/// CameraState` field and that has nothing to release on stop (`Streaming` → `Opened`).
+/// Use inside `impl Camera for …`.
+#[macro_export]
+macro_rules! camera_state_methods {
+    () => {
+        fn stop(&mut self) -> Result<(), $crate::camera::CameraError> {
+            self.state = $crate::camera::stopped_state(self.state);
+            Ok(())
+        }
+
+        fn state(&self) -> $crate::camera::CameraState {
+            self.state
+        }
+    };
+}
+
 /// The state after `stop` for a camera with nothing to release: `Streaming` becomes
 /// `Opened`, any other state stays.
 pub fn stopped_state(state: CameraState) -> CameraState {

@@ -237,14 +237,7 @@ impl Camera for ReplayCamera {
         Ok(Some(frame))
     }
 
-    fn stop(&mut self) -> Result<(), CameraError> {
-        self.state = super::stopped_state(self.state);
-        Ok(())
-    }
-
-    fn state(&self) -> CameraState {
-        self.state
-    }
+    crate::camera_state_methods!();
 
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         self.info

@@ -278,14 +278,7 @@ impl Camera for SimCamera {
         Ok(Some(frame))
     }
 
-    fn stop(&mut self) -> Result<(), CameraError> {
-        self.state = super::stopped_state(self.state);
-        Ok(())
-    }
-
-    fn state(&self) -> CameraState {
-        self.state
-    }
+    crate::camera_state_methods!();
 
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         Ok(&self.info)

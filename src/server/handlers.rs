@@ -243,21 +243,29 @@ pub(crate) fn page_bounds(
     Ok((offset, limit))
 }
 
+/// A page of a list: the items under their own name, the total and the bounds.
 #[derive(Debug, Serialize)]
-pub(crate) struct Page {
+pub(crate) struct Paged<T> {
+    #[serde(flatten)]
+    pub(crate) items: T,
+    pub(crate) total: usize,
+    pub(crate) offset: usize,
+    pub(crate) limit: usize,
+}
+
+#[derive(Debug, Serialize)]
+pub(crate) struct Scenes {
     scenes: Vec<super::SceneSummary>,
-    total: usize,
-    offset: usize,
-    limit: usize,
 }
 
 pub(crate) async fn list_scenes(
     State(state): State<AppState>,
     params: Result<Query<PageParams>, QueryRejection>,
-) -> ApiResult<Json<Page>> {
+) -> ApiResult<Json<Paged<Scenes>>> {
     let (offset, limit) = page_bounds(params)?;
     let page = blocking(&state, move |r| r.list(offset, limit).map_err(ApiError::internal)).await?;
-    Ok(Json(Page { scenes: page.scenes, total: page.total, offset, limit }))
+    let items = Scenes { scenes: page.scenes };
+    Ok(Json(Paged { items, total: page.total, offset, limit }))
 }
 
 pub(crate) async fn get_scene(

@@ -19,7 +19,9 @@ use axum::Json;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::handlers::{blocking, page_bounds, path_id, read_body, scene_missing, PageParams};
+use super::handlers::{
+    blocking, page_bounds, path_id, read_body, scene_missing, PageParams, Paged,
+};
 use super::repo::{
     unix_ms_now, NewScene, ObjectPose, PickRecord, PoseResults, PoseSource, SceneId, SceneSummary,
 };
@@ -425,23 +427,21 @@ pub(crate) async fn post_pick(
     Ok((StatusCode::CREATED, Json(PickReply { pick: record, scene })).into_response())
 }
 
-/// `GET picks`.
+/// `GET picks` items.
 #[derive(Debug, Serialize)]
-pub(crate) struct PicksPage {
+pub(crate) struct Picks {
     picks: Vec<PickRecord>,
-    total: usize,
-    offset: usize,
-    limit: usize,
 }
 
 pub(crate) async fn list_picks(
     State(state): State<AppState>,
     params: Result<Query<PageParams>, QueryRejection>,
-) -> Result<Json<PicksPage>, ApiError> {
+) -> Result<Json<Paged<Picks>>, ApiError> {
     let (offset, limit) = page_bounds(params)?;
     let page =
         blocking(&state, move |r| r.picks(offset, limit).map_err(ApiError::internal)).await?;
-    Ok(Json(PicksPage { picks: page.picks, total: page.total, offset, limit }))
+    let items = Picks { picks: page.picks };
+    Ok(Json(Paged { items, total: page.total, offset, limit }))
 }
 
 #[cfg(test)]

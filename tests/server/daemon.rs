@@ -72,13 +72,7 @@ impl Camera for FakeCamera {
         f.frame_counter = self.counter;
         Ok(Some(f))
     }
-    fn stop(&mut self) -> Result<(), CameraError> {
-        self.state = CameraState::Opened;
-        Ok(())
-    }
-    fn state(&self) -> CameraState {
-        self.state
-    }
+    glint::camera_state_methods!();
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         Ok(&self.info)
     }

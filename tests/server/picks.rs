@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 
 use axum::body::Body;
 use axum::http::{Method, StatusCode};
-use futures_util::StreamExt;
 use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::camera::{Camera, PickRequest, PickTarget};
 use glint::config::{CaptureConfig, PickConfig};
@@ -20,7 +19,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde_json::{json, Value};
 
 use super::daemon::FakeCamera;
-use super::{authed, capture, fixture, get, open_events, send, Fixture, Reply, TOKEN};
+use super::{authed, capture, fixture, get, next_chunk, open_events, send, Fixture, Reply, TOKEN};
 
 /// Instances in the simulated test tote (small: fast drops and re-settles).
 const SIM_INSTANCES: usize = 4;
@@ -238,8 +237,7 @@ async fn observing_camera_records_robot_picks() {
     assert_eq!(v["pick"]["next_scene_id"], b);
     let mut seen = String::new();
     while !seen.contains("event: pick") {
-        let chunk = tokio::time::timeout(Duration::from_secs(5), stream.next()).await.unwrap();
-        seen.push_str(&String::from_utf8_lossy(&chunk.unwrap().unwrap()));
+        seen.push_str(&next_chunk(&mut stream).await);
     }
     assert!(seen.contains("event: scene_created"), "{seen}");
 
