@@ -27,9 +27,10 @@ use crate::sim::scene::{SceneGenerator, SceneParams, SimFrame};
 pub const DEFAULT_SIM_FRAME_INTERVAL: Duration = Duration::from_millis(1000);
 /// Depth scale reported by the simulated camera, metres per unit (D4xx default, 1 mm).
 const SIM_DEPTH_SCALE_M: f32 = 0.001;
-/// Offset between the seeds of consecutive totes of a persistent camera (a refill drops tote
-/// `k + 1` with seed `seed + k + 1`) and the noise seed of tote state `p` (after `p` picks):
-/// `tote_seed ^ (p × PICK_NOISE_SEED_STRIDE)`, distinct from every tote seed in practice.
+/// Noise seed of a tote state: after `p` picks from the tote of seed `t` the rendering uses
+/// `t ^ (p × PICK_NOISE_SEED_STRIDE)` (an odd 64-bit constant, so every state of a tote gets
+/// its own sensor noise and state 0 is the plain [`SceneGenerator::generate`] of `t`).
+/// Consecutive totes (refills) use seeds `seed`, `seed + 1`, ….
 const PICK_NOISE_SEED_STRIDE: u64 = 0xD1B5_4A32_D192_ED03;
 
 /// What a frame of the simulated camera shows.
