@@ -67,7 +67,9 @@ pub const DEFAULT_MIN_PICK_SCORE: f64 = 0.0;
 /// Default lowest visible fraction of a next pick (when the results give one).
 pub const DEFAULT_MIN_VISIBLE_FRACTION: f64 = 0.5;
 /// Default wait for the first frame after a pick, ms (a sim re-settle and render included).
-pub const DEFAULT_PICK_FRAME_TIMEOUT_MS: u64 = 20_000;
+/// `POST picks` waits twice this for the camera thread, which must stay below
+/// `server.request_timeout_s` (checked), or a pick could be acted out but not recorded.
+pub const DEFAULT_PICK_FRAME_TIMEOUT_MS: u64 = 10_000;
 
 /// Configuration errors, each naming the offending key.
 #[derive(Debug, thiserror::Error)]
@@ -555,6 +557,17 @@ impl RawConfig {
             return Err(ConfigError::Invalid { key: "store.path", problem: "empty".into() });
         }
         let pick = self.pick.validate()?;
+        if pick.frame_timeout * 2 >= server.request_timeout {
+            return Err(ConfigError::Invalid {
+                key: "pick.frame_timeout_ms",
+                problem: format!(
+                    "twice it ({:?}) must stay below server.request_timeout_s ({:?}): a pick \
+                     answered after the request timed out would go unrecorded",
+                    pick.frame_timeout * 2,
+                    server.request_timeout
+                ),
+            });
+        }
         Ok(Config { server, capture, store: StoreConfig { path }, pick })
     }
 }
@@ -642,6 +655,7 @@ mod tests {
             ("obj_t_grasp = { t_m = [0, 0, 2.0] }", "pick.obj_t_grasp"),
             ("min_score = 1.5", "pick.min_score"),
             ("approach_distance_m = 0.0", "pick.approach_distance_m"),
+            ("frame_timeout_ms = 15000", "pick.frame_timeout_ms"),
         ] {
             match Config::from_toml_str(&format!("{base}[pick]\n{pick}\n")) {
                 Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{pick}"),

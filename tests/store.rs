@@ -246,6 +246,17 @@ fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
         // SIGKILL while the writer is inside its next commit.
         child.kill().unwrap();
         child.wait().unwrap();
+        // Acks the writer printed before the kill but not read yet are acknowledged too (a
+        // loaded machine lets the writer run ahead of this reader).
+        for line in lines.map_while(Result::ok) {
+            let mut f = line.split_whitespace();
+            let (Some("ack"), Some(id), Some(seed)) = (f.next(), f.next(), f.next()) else {
+                continue;
+            };
+            if let (Ok(id), Ok(seed)) = (id.parse(), seed.parse()) {
+                acked.push((SceneId(id), seed));
+            }
+        }
 
         let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
         for &(id, seed) in &acked {
