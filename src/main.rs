@@ -32,9 +32,10 @@ enum Command {
     },
     /// The appliance daemon: camera capture, scene store, HTTP API and dashboard.
     Serve {
-        /// TOML config (see systemd/glint.example.toml).
-        #[arg(long, default_value = "/etc/glint/glint.toml")]
-        config: PathBuf,
+        /// TOML config (see systemd/glint.example.toml). Without it: a local run on
+        /// 127.0.0.1:8080, store in ./glint-store, a one-off token printed at start.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Camera: `sim[:PART]`, `replay:DIR` (a BOP folder) or `realsense[:SERIAL]`.
         #[arg(long, default_value = "sim")]
         camera: String,
@@ -164,7 +165,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             PartsCommand::Export { out } => cli::parts_export(&out).map(|_| ()),
             PartsCommand::Render { out } => cli::parts_render(&out),
         },
-        Command::Serve { config, camera, store } => cli::serve(&config, &camera, store.as_deref()),
+        Command::Serve { config, camera, store } => cli::serve(config.as_deref(), &camera, store.as_deref()),
         Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
             let source = match (parts, models, obj_id) {
                 (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },

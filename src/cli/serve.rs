@@ -18,6 +18,27 @@ use glint::store::{Store, StoreConfig};
 const DEFAULT_SIM_PART: &str = "zigzag";
 /// Split a replay camera reads by default.
 const DEFAULT_REPLAY_SPLIT: &str = "test";
+/// Listen address without `--config` (local try-out: loopback only).
+const LOCAL_LISTEN: &str = "127.0.0.1:8080";
+/// Scene store folder without `--config` (relative to the working directory).
+const LOCAL_STORE_DIR: &str = "glint-store";
+/// Random bytes in the one-off token of a local run (hex-encoded: 64 characters).
+const LOCAL_TOKEN_BYTES: usize = 32;
+
+/// The configuration of a run without `--config`: documented defaults, loopback only, and a
+/// one-off bearer token drawn from the OS entropy source (a secret, so deliberately not from
+/// a seeded RNG), printed so the operator can capture and pick from the dashboard.
+fn local_config() -> anyhow::Result<Config> {
+    use rand::Rng;
+    let mut rng = rand::rng();
+    let token: String =
+        (0..LOCAL_TOKEN_BYTES).map(|_| format!("{:02x}", rng.random::<u8>())).collect();
+    let text = format!(
+        "[server]\nlisten = \"{LOCAL_LISTEN}\"\nauth_token = \"{token}\"\n\
+         [store]\npath = \"{LOCAL_STORE_DIR}\"\n"
+    );
+    Ok(Config::from_toml_str(&text).context("building the local configuration")?)
+}
 
 /// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`.
 fn camera_from_spec(spec: &str) -> anyhow::Result<Box<dyn Camera>> {
@@ -70,11 +91,21 @@ fn realsense_camera(_serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
 
 /// `glint serve`.
 pub fn serve(
-    config_path: &Path,
+    config_path: Option<&Path>,
     camera_spec: &str,
     store_override: Option<&Path>,
 ) -> anyhow::Result<()> {
-    let mut config = Config::load(config_path)?;
+    let mut config = match config_path {
+        Some(path) => Config::load(path)?,
+        None => {
+            let config = local_config()?;
+            println!(
+                "no --config: local run on {LOCAL_LISTEN}, bearer token for capture and pick: {}",
+                config.server.auth_token
+            );
+            config
+        }
+    };
     if let Some(dir) = store_override {
         config.store.path = dir.to_path_buf();
     }
