@@ -1,11 +1,13 @@
 """LINE-2D speed: glint (benches/linemod.rs, criterion) vs OpenCV cv2.linemod, same data.
 
-Usage: python bench/linemod_vs_opencv.py [--counts 100,1000] [--repeats 5]
+Usage: python bench/linemod_vs_opencv.py [--counts 100,1000,5000] [--repeats 5] [--data-dir D]
 Generates (seeded) one 1280x720 scene and N template views (shapes with per-channel colours
-and noise), times OpenCV getDefaultLINE().match([scene], 80) (preprocessing included), then
-runs `cargo bench --bench linemod` on the same files (GLINT_LINEMOD_BENCH_DIR) with rayon's
-default threads and with RAYON_NUM_THREADS=1, reads criterion's estimates and prints the
-ratios. It also checks both found the same matches (count, and top match per template).
+and noise; kept in --data-dir for reuse), runs `cargo bench --bench linemod` on the files
+(GLINT_LINEMOD_BENCH_DIR) with rayon's default threads and with RAYON_NUM_THREADS=1, times
+OpenCV getDefaultLINE().match([scene], 80) (preprocessing included) with its default threads
+and with 1, and prints the 1-thread and all-thread ratios. It checks both libraries found the
+same matches: the same multiset size and the same set of (template, x, y, similarity); the
+exit status is 1 if they differ.
 """
 import argparse
 import json
@@ -63,24 +65,36 @@ def generate(d, n_templates, seed=7):
     cv2.imwrite(os.path.join(d, "scene.png"), cv2.cvtColor(scene, cv2.COLOR_RGB2BGR))
 
 
-def time_opencv(d, n, repeats):
+def time_opencv(d, counts, repeats):
+    """One OpenCV detector; templates are added in file order and at each count the median
+    time of match([scene], THRESHOLD) is taken with OpenCV's default threads and with 1.
+    Returns {n: ({threads: seconds}, accepted, matches)} (matches as [file index, x, y, s])."""
     rgb = lambda p: cv2.cvtColor(cv2.imread(os.path.join(d, p)), cv2.COLOR_BGR2RGB)
     det = cv2.linemod.getDefaultLINE()
-    ok = []
-    for k in range(n):
-        tid, _ = det.addTemplate([rgb(f"templ_{k}.png")], "obj",
-                                 cv2.imread(os.path.join(d, f"mask_{k}.png"), cv2.IMREAD_GRAYSCALE))
-        ok.append(tid >= 0)
     scene = rgb("scene.png")
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        matches, _ = det.match([scene], THRESHOLD)
-        times.append(time.perf_counter() - t0)
-    # OpenCV template ids count only accepted templates; map back to file indices.
-    index = [k for k in range(n) if ok[k]]
-    ms = [[index[m.template_id], m.x, m.y, float(m.similarity)] for m in matches]
-    return float(np.median(times)), sum(ok), ms
+    default_threads = cv2.getNumThreads()
+    ok, out = [], {}
+    for n in sorted(counts):
+        while len(ok) < n:
+            k = len(ok)
+            mask = cv2.imread(os.path.join(d, f"mask_{k}.png"), cv2.IMREAD_GRAYSCALE)
+            tid, _ = det.addTemplate([rgb(f"templ_{k}.png")], "obj", mask)
+            ok.append(tid >= 0)
+        times = {}
+        for threads in [default_threads, 1]:
+            cv2.setNumThreads(threads)
+            runs = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                matches, _ = det.match([scene], THRESHOLD)
+                runs.append(time.perf_counter() - t0)
+            times[threads] = float(np.median(runs))
+        cv2.setNumThreads(default_threads)
+        # OpenCV template ids count only accepted templates; map back to file indices.
+        index = [k for k in range(n) if ok[k]]
+        ms = [[index[m.template_id], m.x, m.y, float(m.similarity)] for m in matches]
+        out[n] = (times, sum(ok), ms)
+    return out
 
 
 def criterion_mean_s(name):
@@ -89,49 +103,66 @@ def criterion_mean_s(name):
         return json.load(f)["mean"]["point_estimate"] * 1e-9
 
 
+def ensure_data(d, n):
+    """Generates the scene and n templates into d unless a previous run left at least n."""
+    marker = os.path.join(d, "count.txt")
+    if os.path.exists(marker):
+        with open(marker) as f:
+            if int(f.read().strip() or 0) >= n:
+                return
+    os.makedirs(d, exist_ok=True)
+    generate(d, n)
+    with open(marker, "w") as f:
+        f.write(str(n))
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--counts", default="100,1000")
+    ap.add_argument("--counts", default="100,1000,5000")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--data-dir", default=None,
+                    help="where the generated images go (reused if already generated)")
     args = ap.parse_args()
     counts = [int(c) for c in args.counts.split(",")]
-    d = tempfile.mkdtemp(prefix="glint_linemod_bench_")
-    generate(d, max(counts))
+    d = args.data_dir or tempfile.mkdtemp(prefix="glint_linemod_bench_")
+    ensure_data(d, max(counts))
     env = dict(os.environ, GLINT_LINEMOD_BENCH_DIR=d, GLINT_LINEMOD_BENCH_COUNTS=args.counts)
+    threads_all = os.cpu_count()
     for threads in ["default", "1"]:
         e = dict(env, GLINT_LINEMOD_BENCH_TAG=f"t{threads}")
         if threads != "default":
             e["RAYON_NUM_THREADS"] = threads
         subprocess.run(["cargo", "bench", "--bench", "linemod", "--", "--noplot", "detect"],
                        cwd=ROOT, env=e, check=True)
-    print(f"\nLINE-2D, 1280x720 scene, threshold {THRESHOLD}, data in {d}")
-    print(f"{'templates':>9} {'cv threads':>10} {'OpenCV s':>10} {'glint s':>9} {'glint 1t s':>10}"
-          f" {'ratio':>6} {'ratio 1t':>8}  matches (cv/glint)")
-    cv_default_threads = cv2.getNumThreads()
+    cv = time_opencv(d, counts, args.repeats)
+    cv_default = cv2.getNumThreads()
+    print(f"\nLINE-2D detect (prepare + match), 1280x720 scene, threshold {THRESHOLD}, data in {d}")
+    print(f"ratio = OpenCV time / glint time (> 1: glint faster). 1 thread: OpenCV"
+          f" setNumThreads(1) vs glint RAYON_NUM_THREADS=1; all: OpenCV {cv_default} threads vs"
+          f" glint rayon default ({threads_all} CPUs)")
+    print(f"{'templates':>9} {'cv 1t s':>9} {'glint 1t s':>10} {'ratio 1t':>8} {'cv all s':>9}"
+          f" {'glint all s':>11} {'ratio all':>9}  matches")
+    all_equal = True
     for n in counts:
-        for cv_threads in [cv_default_threads, 1]:
-            cv2.setNumThreads(cv_threads)
-            t_cv, n_ok, cv_matches = time_opencv(d, n, args.repeats)
-            t_rs = criterion_mean_s(f"detect_{n}_tdefault")
-            t_rs1 = criterion_mean_s(f"detect_{n}_t1")
-            with open(os.path.join(d, f"glint_matches_{n}.json")) as f:
-                rs_matches = json.load(f)
-            same = 0
-            tids = sorted({m[0] for m in cv_matches})
-            for k in tids:
-                a = next(m for m in cv_matches if m[0] == k)
-                b = next((m for m in rs_matches if m[0] == k), None)
-                if b and abs(a[1] - b[1]) <= 1 and abs(a[2] - b[2]) <= 1 and abs(a[3] - b[3]) <= 2:
-                    same += 1
-            # Distinct (template, x, y) placements found by both.
-            cv_set = {tuple(m[:3]) for m in cv_matches}
-            rs_set = {tuple(m[:3]) for m in rs_matches}
-            print(f"{n:>9} {cv_threads:>10} {t_cv:>10.4f} {t_rs:>9.4f} {t_rs1:>10.4f} "
-                  f"{t_cv / t_rs:>6.2f} {t_cv / t_rs1:>8.2f}  {len(cv_matches)}/{len(rs_matches)},"
-                  f" distinct {len(cv_set)}/{len(rs_set)} common {len(cv_set & rs_set)},"
-                  f" top match same for {same}/{len(tids)} templates ({n_ok} accepted)")
+        times, n_ok, cv_matches = cv[n]
+        t_cv1, t_cv = times[1], times[cv_default]
+        t_rs = criterion_mean_s(f"detect_{n}_tdefault")
+        t_rs1 = criterion_mean_s(f"detect_{n}_t1")
+        with open(os.path.join(d, f"glint_matches_{n}.json")) as f:
+            rs_matches = json.load(f)
+        key = lambda m: (int(m[0]), int(m[1]), int(m[2]), round(float(m[3]), 3))
+        cv_set = {key(m) for m in cv_matches}
+        rs_set = {key(m) for m in rs_matches}
+        equal = cv_set == rs_set and len(cv_matches) == len(rs_matches)
+        all_equal &= equal
+        verdict = "EQUAL" if equal else (f"DIFFER: {len(cv_set - rs_set)} only OpenCV,"
+                                         f" {len(rs_set - cv_set)} only glint")
+        print(f"{n:>9} {t_cv1:>9.4f} {t_rs1:>10.4f} {t_cv1 / t_rs1:>8.2f} {t_cv:>9.4f}"
+              f" {t_rs:>11.4f} {t_cv / t_rs:>9.2f}  {len(cv_matches)}/{len(rs_matches)}"
+              f" (template, x, y, similarity) {verdict}; {n_ok} templates accepted")
     sys.stdout.flush()
+    return 0 if all_equal else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -6,12 +6,17 @@
 //! "100,1000"; `GLINT_LINEMOD_BENCH_TAG` suffixes the ids), else a seeded synthetic scene.
 //! The matches of each detect run are written to `glint_matches_N.json` in that directory
 //! so the script can check both libraries found the same ones.
+//!
+//! `GLINT_LINEMOD_PROFILE=R` skips criterion: it checks the SIMD kernels give the scalar
+//! reference's matches, then runs prepare + match R times per count and prints wall and CPU
+//! seconds (for callgrind / quick comparisons on a loaded machine).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a benchmark aborts on bad data
 
 use std::path::{Path, PathBuf};
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use glint::linemod::simd::Kernel;
 use glint::linemod::{Detector, Line2dParams, Template};
 use glint::vision::Image;
 use rand::{Rng, SeedableRng};
@@ -87,6 +92,17 @@ fn synthetic(n: usize) -> (Image<u8>, Views) {
     (scene, templates)
 }
 
+/// CPU seconds run so far by all threads of this process (Linux `schedstat`; 0 elsewhere):
+/// less sensitive than wall time to other processes on a loaded machine.
+fn cpu_s() -> f64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else { return 0.0 };
+    dir.filter_map(|e| e.ok())
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
+        .sum::<f64>()
+        * 1e-9
+}
+
 fn bench(c: &mut Criterion) {
     let dir = std::env::var("GLINT_LINEMOD_BENCH_DIR").ok().map(PathBuf::from);
     let counts: Vec<usize> = std::env::var("GLINT_LINEMOD_BENCH_COUNTS")
@@ -117,6 +133,41 @@ fn bench(c: &mut Criterion) {
         .enumerate()
         .filter_map(|(k, (im, m))| det.extract_template(im, m).ok().map(|t| (k, t)))
         .collect();
+    if let Ok(reps) = std::env::var("GLINT_LINEMOD_PROFILE") {
+        // Profiling mode (callgrind / quick timings): no criterion, one pass per count.
+        let reps: usize = reps.parse().unwrap_or(1);
+        let mut prepared = det.prepare(&scene).unwrap();
+        for &n in &counts {
+            let templates: Vec<Template> =
+                extracted.iter().filter(|(k, _)| *k < n).map(|(_, t)| t.clone()).collect();
+            println!("n {n}: {} templates extracted", templates.len());
+            // The SIMD kernels must give exactly the scalar reference's matches.
+            let scalar =
+                Detector::new(Line2dParams::default()).unwrap().with_kernel(Kernel::Scalar);
+            let ps = scalar.prepare(&scene).unwrap();
+            let ms = scalar.match_templates(&ps, &templates, THRESHOLD, None).unwrap();
+            let pa = det.prepare(&scene).unwrap();
+            let ma = det.match_templates(&pa, &templates, THRESHOLD, None).unwrap();
+            assert_eq!(ms, ma, "SIMD and scalar kernels disagree");
+            println!("n {n}: SIMD == scalar ({} matches)", ma.len());
+            for _ in 0..reps {
+                let (t0, c0) = (std::time::Instant::now(), cpu_s());
+                det.prepare_into(&scene, &mut prepared).unwrap();
+                let (t1, c1) = (std::time::Instant::now(), cpu_s());
+                let m = det.match_templates(&prepared, &templates, THRESHOLD, None).unwrap();
+                let (t2, c2) = (std::time::Instant::now(), cpu_s());
+                println!(
+                    "n {n}: prepare {:.4} s (cpu {:.4}), match {:.4} s (cpu {:.4}), {} matches",
+                    (t1 - t0).as_secs_f64(),
+                    c1 - c0,
+                    (t2 - t1).as_secs_f64(),
+                    c2 - c1,
+                    m.len()
+                );
+            }
+        }
+        std::process::exit(0);
+    }
     let mut group = c.benchmark_group("linemod");
     group.sample_size(10);
     let mut prepared = det.prepare(&scene).unwrap();

@@ -4,15 +4,21 @@
 
 use rayon::prelude::*;
 
-use super::quantize::{image_pyramid, quantize_color_gradients};
+use super::quantize::quantize_color_gradients;
 use super::response::{spread, LevelMemory, LOCAL_SEARCH_CELLS};
-use super::simd::{add_assign_u8, add_rows_16, Kernel};
+use super::simd::Kernel;
+use super::simd_match::{
+    argmax_first, extract_window, for_each_above, local_sum, sum_rows, window_sum, LOCAL_BYTES,
+};
 use super::template::{extract_template, Template, TemplateLevel};
 use super::{Line2dParams, LinemodError, MAX_FEATURES_PER_LEVEL, MAX_RESPONSE};
-use crate::vision::{Image, Roi};
+use crate::vision::{pyr_down, Image, Roi};
 
 /// Half the local search window, in cells (OpenCV's `-8` offsets).
 const LOCAL_HALF: i32 = (LOCAL_SEARCH_CELLS / 2) as i32;
+/// Largest side, in cells, of the union of overlapping local-search windows that are
+/// summed together (neighbouring coarse candidates of one template overlap by ~13/16).
+const UNION_MAX_CELLS: i32 = 48;
 /// Similarity is reported in percent.
 const PERCENT: f32 = 100.0;
 /// OpenCV rounds coarse-level scores by adding this before truncation.
@@ -80,10 +86,30 @@ pub struct Detector {
     kernel: Kernel,
 }
 
-/// Per-thread scratch of the matcher.
+/// Per-thread scratch of the matcher (no allocation per template once warm).
 struct Scratch {
+    /// Coarse-level similarity map.
     acc: Vec<u8>,
-    local: [u8; LOCAL_SEARCH_CELLS * LOCAL_SEARCH_CELLS],
+    /// Local-search similarity.
+    local: [u8; LOCAL_BYTES],
+    /// Memory offsets of the features being summed.
+    starts: Vec<usize>,
+    /// Per feature of the level being refined: its position and its memory offset.
+    bases: Vec<FeatureBase>,
+    /// Candidates of the template being matched.
+    candidates: Vec<Match>,
+    /// Their clamped refinement centres at the level being refined.
+    windows: Vec<(i32, i32)>,
+    /// Union of overlapping local-search windows.
+    union: Vec<u8>,
+}
+
+/// A feature's position at its level and [`LevelMemory::index`] of it.
+#[derive(Debug, Clone, Copy)]
+struct FeatureBase {
+    x: i32,
+    y: i32,
+    offset: usize,
 }
 
 impl Detector {
@@ -138,11 +164,18 @@ impl Detector {
                 detail: format!("{}x{} too small for {n} levels", image.width(), image.height()),
             });
         }
-        let images = image_pyramid(image, n)?;
-        images
-            .iter()
-            .map(|im| Ok(quantize_color_gradients(im, self.params.weak_threshold)?.quantized))
-            .collect()
+        // As `image_pyramid`, without copying level 0.
+        let weak = self.params.weak_threshold;
+        let mut out = Vec::with_capacity(n);
+        out.push(quantize_color_gradients(image, weak)?.quantized);
+        let mut prev: Option<Image<u8>> = None;
+        for _ in 1..n {
+            let src = prev.as_ref().unwrap_or(image);
+            let next = pyr_down(src, src.width() / 2, src.height() / 2)?;
+            out.push(quantize_color_gradients(&next, weak)?.quantized);
+            prev = Some(next);
+        }
+        Ok(out)
     }
 
     /// Prepares `image` for matching.
@@ -226,8 +259,16 @@ impl Detector {
             .par_iter()
             .enumerate()
             .map_init(
-                || Scratch { acc: vec![0; cells], local: [0; 256] },
-                |s, (id, t)| match_one(prepared, t, id, threshold, roi, s),
+                || Scratch {
+                    acc: vec![0; cells],
+                    local: [0; LOCAL_BYTES],
+                    starts: Vec::with_capacity(MAX_FEATURES_PER_LEVEL),
+                    bases: Vec::with_capacity(MAX_FEATURES_PER_LEVEL),
+                    candidates: Vec::new(),
+                    windows: Vec::new(),
+                    union: Vec::new(),
+                },
+                |s, (id, t)| match_one(prepared, t, id, threshold, roi, self.kernel, s),
             )
             .flatten()
             .collect();
@@ -265,7 +306,13 @@ fn cell_offset(t: i32) -> i32 {
 
 /// Whole-level similarity into `acc` (OpenCV `similarity`); returns the span (W − wf,
 /// H − hf) or `None` if the template is larger than the level.
-fn similarity_map(mem: &LevelMemory, lv: &TemplateLevel, acc: &mut [u8]) -> Option<(i32, i32)> {
+fn similarity_map(
+    mem: &LevelMemory,
+    lv: &TemplateLevel,
+    acc: &mut [u8],
+    starts: &mut Vec<usize>,
+    kernel: Kernel,
+) -> Option<(i32, i32)> {
     let t = mem.t as i32;
     let (w, h) = (mem.mem_w as i32, mem.mem_h as i32);
     let wf = (lv.width - 1) / t + 1;
@@ -275,35 +322,145 @@ fn similarity_map(mem: &LevelMemory, lv: &TemplateLevel, acc: &mut [u8]) -> Opti
         return None;
     }
     let positions = (span_y * w + span_x + 1) as usize;
-    acc.fill(0);
-    for f in &lv.features {
-        if f.x as usize >= mem.width || f.y as usize >= mem.height {
-            continue;
-        }
-        let start = mem.index(f.label, f.x as usize, f.y as usize);
-        // In range for features inside the template box; a hand-made template with
-        // features beyond its width/height is skipped where it would read past the end.
-        if let Some(src) = mem.data.get(start..start + positions) {
-            add_assign_u8(&mut acc[..positions], src);
-        }
-    }
+    starts.clear();
+    // Features inside the template box always read inside the memory; a hand-made template
+    // with features beyond its width/height is skipped where it would read past the end
+    // (`sum_rows` drops such rows).
+    starts.extend(
+        lv.features
+            .iter()
+            .filter(|f| (f.x as usize) < mem.width && (f.y as usize) < mem.height)
+            .map(|f| mem.index(f.label, f.x as usize, f.y as usize)),
+    );
+    sum_rows(&mem.data, starts, &mut acc[..positions], kernel);
     Some((span_x, span_y))
 }
 
-/// 16 × 16 local similarity around `(cx, cy)` (OpenCV `similarityLocal`).
-fn similarity_local(mem: &LevelMemory, lv: &TemplateLevel, cx: i32, cy: i32, dst: &mut [u8; 256]) {
+/// [`FeatureBase`]s of a level's features.
+fn feature_bases(mem: &LevelMemory, lv: &TemplateLevel, bases: &mut Vec<FeatureBase>) {
+    bases.clear();
+    bases.extend(lv.features.iter().map(|f| FeatureBase {
+        x: f.x,
+        y: f.y,
+        offset: mem.index(f.label, f.x as usize, f.y as usize),
+    }));
+}
+
+/// 16 × 16 local similarity around `(cx, cy)` (OpenCV `similarityLocal`). The window's
+/// corner is a whole number of cells (kx, ky) from each feature's own position, so a
+/// feature's memory offset moves by ky·W + kx: no per-candidate divisions.
+fn similarity_local(
+    mem: &LevelMemory,
+    bases: &[FeatureBase],
+    (cx, cy): (i32, i32),
+    starts: &mut Vec<usize>,
+    dst: &mut [u8; LOCAL_BYTES],
+    kernel: Kernel,
+) {
     let t = mem.t as i32;
-    dst.fill(0);
-    let ox = (cx / t - LOCAL_HALF) * t;
-    let oy = (cy / t - LOCAL_HALF) * t;
-    for f in &lv.features {
+    let (kx, ky) = (cx / t - LOCAL_HALF, cy / t - LOCAL_HALF);
+    let (ox, oy) = (kx * t, ky * t);
+    let shift = ky as isize * mem.mem_w as isize + kx as isize;
+    starts.clear();
+    for f in bases {
         let (x, y) = (f.x + ox, f.y + oy);
         if x < 0 || y < 0 || x as usize >= mem.width || y as usize >= mem.height {
             continue;
         }
-        let start = mem.index(f.label, x as usize, y as usize);
-        add_rows_16(dst, &mem.data, start, mem.mem_w);
+        // x, y ≥ 0 inside the level: the offset of (x, y) is ≥ 0 and equals this sum.
+        starts.push((f.offset as isize + shift) as usize);
     }
+    local_sum(&mem.data, starts, mem.mem_w, dst, kernel);
+}
+
+/// How a refined candidate is written back from its 16 × 16 local similarity.
+struct Finish {
+    t: i32,
+    offset: i32,
+    nf: f32,
+    kernel: Kernel,
+}
+
+impl Finish {
+    /// Best cell of the window (first maximum, OpenCV's strict `>` scan) → position and score.
+    fn apply(&self, m: &mut Match, (x, y): (i32, i32), local: &[u8; LOCAL_BYTES]) {
+        let (best, best_r, best_c) = match argmax_first(local, self.kernel) {
+            Some((i, v)) => (v, (i / LOCAL_SEARCH_CELLS) as i32, (i % LOCAL_SEARCH_CELLS) as i32),
+            None => (0, -1, -1),
+        };
+        let t = self.t;
+        m.x = (x / t - LOCAL_HALF + best_c) * t + self.offset;
+        m.y = (y / t - LOCAL_HALF + best_r) * t + self.offset;
+        m.similarity = f32::from(best) * PERCENT / (MAX_RESPONSE as f32 * self.nf);
+    }
+}
+
+/// Top-left cell of the local-search window around `(x, y)`.
+fn window_cell((x, y): (i32, i32), t: i32) -> (i32, i32) {
+    (x / t - LOCAL_HALF, y / t - LOCAL_HALF)
+}
+
+/// How many leading windows fit together in a [`UNION_MAX_CELLS`]-sided box.
+fn union_run(windows: &[(i32, i32)], t: i32) -> usize {
+    let Some(&first) = windows.first() else { return 0 };
+    let (kx, ky) = window_cell(first, t);
+    let (mut x0, mut x1, mut y0, mut y1) = (kx, kx, ky, ky);
+    let side = LOCAL_SEARCH_CELLS as i32;
+    for (n, &w) in windows.iter().enumerate().skip(1) {
+        let (kx, ky) = window_cell(w, t);
+        let (a0, a1, b0, b1) = (x0.min(kx), x1.max(kx), y0.min(ky), y1.max(ky));
+        if a1 - a0 + side > UNION_MAX_CELLS || b1 - b0 + side > UNION_MAX_CELLS {
+            return n;
+        }
+        (x0, x1, y0, y1) = (a0, a1, b0, b1);
+    }
+    windows.len()
+}
+
+/// Refines candidates whose windows share one union box: every feature is summed over the
+/// box once and each candidate takes its own 16 × 16 part. Returns `false` (nothing
+/// changed) when some feature leaves the level for some window or the box leaves the
+/// memory; the caller then refines them one by one.
+fn refine_union(
+    mem: &LevelMemory,
+    bases: &[FeatureBase],
+    windows: &[(i32, i32)],
+    cands: &mut [Match],
+    (starts, union, local): (&mut Vec<usize>, &mut Vec<u8>, &mut [u8; LOCAL_BYTES]),
+    finish: &Finish,
+) -> bool {
+    let t = finish.t;
+    let (mut x0, mut x1, mut y0, mut y1) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+    for &w in windows {
+        let (kx, ky) = window_cell(w, t);
+        (x0, x1, y0, y1) = (x0.min(kx), x1.max(kx), y0.min(ky), y1.max(ky));
+    }
+    let (w, h) = (mem.width as i32, mem.height as i32);
+    // A feature inside the level at the box's extreme corners is inside for every window.
+    if bases
+        .iter()
+        .any(|f| f.x + x0 * t < 0 || f.y + y0 * t < 0 || f.x + x1 * t >= w || f.y + y1 * t >= h)
+    {
+        return false;
+    }
+    let side = LOCAL_SEARCH_CELLS;
+    let rows = (y1 - y0) as usize + side;
+    let chunks = ((x1 - x0) as usize + side).div_ceil(side);
+    let shift = y0 as isize * mem.mem_w as isize + x0 as isize;
+    starts.clear();
+    starts.extend(bases.iter().map(|f| (f.offset as isize + shift) as usize));
+    union.resize(rows * chunks * side, 0);
+    if !window_sum(&mem.data, starts, (mem.mem_w, rows, chunks), union, finish.kernel) {
+        return false;
+    }
+    for (m, &win) in cands.iter_mut().zip(windows) {
+        let (kx, ky) = window_cell(win, t);
+        // Inside the box by construction of (x0, y0, rows, chunks).
+        if extract_window(union, chunks * side, ((kx - x0) as usize, (ky - y0) as usize), local) {
+            finish.apply(m, win, local);
+        }
+    }
+    true
 }
 
 /// Level-0 margin around a ROI within which a coarse candidate may still refine into it.
@@ -328,73 +485,95 @@ fn match_one(
     template_id: usize,
     threshold: f32,
     roi: Option<Roi>,
+    kernel: Kernel,
     s: &mut Scratch,
 ) -> Vec<Match> {
     let nlev = prepared.levels.len();
     let lowest = &prepared.levels[nlev - 1];
     let lv = &templ.levels[nlev - 1];
-    let Some((span_x, span_y)) = similarity_map(lowest, lv, &mut s.acc) else {
+    let Some((span_x, span_y)) = similarity_map(lowest, lv, &mut s.acc, &mut s.starts, kernel)
+    else {
         return Vec::new();
     };
     let nf = lv.features.len() as f32;
     let raw_threshold = (2.0 * nf + (threshold / PERCENT) * (2.0 * nf) + COARSE_ROUNDING) as i32;
     let t = lowest.t as i32;
     let offset = cell_offset(t);
-    let w = lowest.mem_w as i32;
+    let w = lowest.mem_w.max(1);
     let margin = refine_margin(&prepared.levels);
     let scale = 1i32 << (nlev - 1);
-    let mut candidates = Vec::new();
+    let candidates = &mut s.candidates;
+    candidates.clear();
     // As OpenCV, every accumulated position is a candidate, including the ones where the
     // template wraps around the right edge (c > span_x); the refinement clamps them back
     // into the image. Skipping them would be cleaner but changes the match set.
-    let positions = (span_y * w + span_x + 1) as usize;
-    for (r, row) in s.acc[..positions].chunks(w.max(1) as usize).enumerate() {
-        let r = r as i32;
-        for (c, &raw) in row.iter().enumerate() {
-            if i32::from(raw) <= raw_threshold {
-                continue;
+    let positions = (span_y * w as i32 + span_x + 1) as usize;
+    let mut push = |i: usize, raw: u8| {
+        let (r, c) = ((i / w) as i32, (i % w) as i32);
+        let (x, y) = (c * t + offset, r * t + offset);
+        if let Some(roi) = &roi {
+            if !in_roi(roi, x * scale, y * scale, margin) {
+                return;
             }
-            let (x, y) = (c as i32 * t + offset, r * t + offset);
-            if let Some(roi) = &roi {
-                if !in_roi(roi, x * scale, y * scale, margin) {
-                    continue;
-                }
-            }
-            let score = f32::from(raw) * PERCENT / (MAX_RESPONSE as f32 * nf) + COARSE_ROUNDING;
-            candidates.push(Match { template_id, x, y, similarity: score });
         }
+        let score = f32::from(raw) * PERCENT / (MAX_RESPONSE as f32 * nf) + COARSE_ROUNDING;
+        candidates.push(Match { template_id, x, y, similarity: score });
+    };
+    let acc = &s.acc[..positions];
+    if raw_threshold < 0 {
+        acc.iter().enumerate().for_each(|(i, &raw)| push(i, raw));
+    } else if raw_threshold < i32::from(u8::MAX) {
+        for_each_above(acc, raw_threshold as u8, kernel, push);
     }
     for l in (0..nlev - 1).rev() {
+        if candidates.is_empty() {
+            break;
+        }
         let mem = &prepared.levels[l];
         let lv = &templ.levels[l];
+        feature_bases(mem, lv, &mut s.bases);
         let t = mem.t as i32;
         let border = LOCAL_HALF * t;
         let offset = cell_offset(t);
         let max_x = mem.width as i32 - lv.width - border;
         let max_y = mem.height as i32 - lv.height - border;
         let nf = lv.features.len() as f32;
-        for m in candidates.iter_mut() {
-            let x = (m.x * 2 + 1).max(border).min(max_x);
-            let y = (m.y * 2 + 1).max(border).min(max_y);
-            similarity_local(mem, lv, x, y, &mut s.local);
-            let (mut best, mut best_r, mut best_c) = (0u8, -1i32, -1i32);
-            for (i, &v) in s.local.iter().enumerate() {
-                if v > best {
-                    best = v;
-                    best_r = (i / LOCAL_SEARCH_CELLS) as i32;
-                    best_c = (i % LOCAL_SEARCH_CELLS) as i32;
+        s.windows.clear();
+        s.windows.extend(
+            candidates.iter().map(|m| {
+                ((m.x * 2 + 1).max(border).min(max_x), (m.y * 2 + 1).max(border).min(max_y))
+            }),
+        );
+        let finish = Finish { t, offset, nf, kernel };
+        let mut i = 0;
+        while i < candidates.len() {
+            // The scalar reference refines one candidate at a time; the fast path sums runs
+            // of overlapping windows once (same bytes per window, so the same matches).
+            let j =
+                if kernel == Kernel::Scalar { i + 1 } else { i + union_run(&s.windows[i..], t) };
+            let united = j - i > 1
+                && refine_union(
+                    mem,
+                    &s.bases,
+                    &s.windows[i..j],
+                    &mut candidates[i..j],
+                    (&mut s.starts, &mut s.union, &mut s.local),
+                    &finish,
+                );
+            if !united {
+                for (m, &w) in candidates[i..j].iter_mut().zip(&s.windows[i..j]) {
+                    similarity_local(mem, &s.bases, w, &mut s.starts, &mut s.local, kernel);
+                    finish.apply(m, w, &s.local);
                 }
             }
-            m.x = (x / t - LOCAL_HALF + best_c) * t + offset;
-            m.y = (y / t - LOCAL_HALF + best_r) * t + offset;
-            m.similarity = f32::from(best) * PERCENT / (MAX_RESPONSE as f32 * nf);
+            i = j;
         }
         candidates.retain(|m| m.similarity >= threshold);
     }
     if let Some(roi) = &roi {
         candidates.retain(|m| in_roi(roi, m.x, m.y, 0));
     }
-    candidates
+    std::mem::take(candidates)
 }
 
 #[cfg(test)]

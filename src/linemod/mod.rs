@@ -13,6 +13,7 @@ pub mod occlusion;
 pub mod quantize;
 pub mod response;
 pub mod simd;
+pub mod simd_match;
 pub mod template;
 pub mod templates;
 

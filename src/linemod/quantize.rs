@@ -50,6 +50,76 @@ fn strongest(up: &[u8], mid: &[u8], down: &[u8], x: usize, w: usize, c: usize) -
     best
 }
 
+/// Per-thread row buffers of [`gradient_row`].
+#[derive(Default)]
+struct RowScratch {
+    dx: Vec<i16>,
+    dy: Vec<i16>,
+    mag: Vec<i32>,
+}
+
+/// The left, centre and right neighbours of the `n` interior bytes of a `C`-channel row.
+fn taps<const C: usize>(row: &[u8], n: usize) -> (&[u8], &[u8], &[u8]) {
+    (&row[..n], &row[C..C + n], &row[2 * C..2 * C + n])
+}
+
+/// [`strongest`] for every pixel of row triple (up, mid, down) with `C` channels (same
+/// values). The interior is computed per interleaved byte in three plain loops that LLVM
+/// vectorizes (Sobel in i16, |∇|² in i32), then the strongest channel is picked per pixel.
+fn gradient_row<const C: usize>(
+    (up, mid, down): (&[u8], &[u8], &[u8]),
+    mag_row: &mut [f32],
+    g_row: &mut [[i32; 2]],
+    ws: &mut RowScratch,
+) {
+    let w = mag_row.len();
+    for x in [0, w - 1] {
+        let (dx, dy, m) = strongest(up, mid, down, x, w, C);
+        mag_row[x] = m as f32;
+        g_row[x] = [dx, dy];
+    }
+    // Interior byte k + C (pixel k / C + 1): left neighbour at k, right at k + 2C.
+    let n = (w - 2) * C;
+    ws.dx.resize(n, 0);
+    ws.dy.resize(n, 0);
+    ws.mag.resize(n, 0);
+    let ((ul, uc, ur), (ml, _, mr), (dl, dc, dr)) =
+        (taps::<C>(up, n), taps::<C>(mid, n), taps::<C>(down, n));
+    let (dxs, dys, mags) = (&mut ws.dx[..n], &mut ws.dy[..n], &mut ws.mag[..n]);
+    let v = |a: &[u8], k: usize| i16::from(a[k]);
+    for (k, o) in dxs.iter_mut().enumerate() {
+        *o = (v(ur, k) - v(ul, k)) + 2 * (v(mr, k) - v(ml, k)) + (v(dr, k) - v(dl, k));
+    }
+    for (k, o) in dys.iter_mut().enumerate() {
+        *o = (v(dl, k) - v(ul, k)) + 2 * (v(dc, k) - v(uc, k)) + (v(dr, k) - v(ur, k));
+    }
+    for (o, (&gx, &gy)) in mags.iter_mut().zip(dxs.iter().zip(dys.iter())) {
+        let (gx, gy) = (i32::from(gx), i32::from(gy));
+        *o = gx * gx + gy * gy;
+    }
+    let interior = mag_row[1..w - 1].iter_mut().zip(&mut g_row[1..w - 1]);
+    for (p, (mag, g)) in interior.enumerate() {
+        // OpenCV keeps the first channel whose magnitude is ≥ all others.
+        let mut best = p * C;
+        for (k, &mv) in mags.iter().enumerate().take((p + 1) * C).skip(p * C + 1) {
+            if mv > mags[best] {
+                best = k;
+            }
+        }
+        *mag = mags[best] as f32;
+        *g = [i32::from(dxs[best]), i32::from(dys[best])];
+    }
+}
+
+/// Per-bin vote counts of a 3×3 window, 4 bits per bin (bin b in bits 4b..4b+4): the
+/// packed form of a pixel with bin b is `1 << 4b`, and 9 votes never overflow a nibble.
+const NIBBLE_BITS: u32 = 4;
+/// Adding 3 to a nibble n ≤ 9 sets its top bit iff n ≥ [`NEIGHBOR_THRESHOLD`] (= 5).
+const NIBBLE_GE5_BIAS: u32 = 0x3333_3333;
+/// The top bit of every nibble.
+const NIBBLE_TOP_BITS: u32 = 0x8888_8888;
+const _: () = assert!(NEIGHBOR_THRESHOLD == 5, "the nibble test hard-codes 5 votes");
+
 /// Quantized orientations of an 8-bit image with 1–4 interleaved channels: 7×7 Gaussian
 /// blur, 3×3 Sobel per channel, strongest channel by dx² + dy², `fastAtan2` angle in
 /// degrees, 16 bins folded to 8, border rows/columns zeroed, and a pixel accepted iff
@@ -73,31 +143,37 @@ pub fn quantize_color_gradients(
     let smoothed = gaussian_blur_7x7(image);
     let mut magnitude_sq: Image<f32> = Image::zeros(w, h, 1)?;
     let mut grad: Vec<[i32; 2]> = vec![[0, 0]; w * h];
-    magnitude_sq.data_mut().par_chunks_mut(w).zip(grad.par_chunks_mut(w)).enumerate().for_each(
-        |(y, (mag_row, g_row))| {
-            let up = smoothed.row(y.saturating_sub(1));
-            let mid = smoothed.row(y);
-            let down = smoothed.row((y + 1).min(h - 1));
-            for x in 0..w {
-                let (dx, dy, m) = strongest(up, mid, down, x, w, c);
-                mag_row[x] = m as f32;
-                g_row[x] = [dx, dy];
+    magnitude_sq
+        .data_mut()
+        .par_chunks_mut(w)
+        .zip(grad.par_chunks_mut(w))
+        .enumerate()
+        .for_each_init(RowScratch::default, |ws, (y, (mag_row, g_row))| {
+            let rows = (
+                smoothed.row(y.saturating_sub(1)),
+                smoothed.row(y),
+                smoothed.row((y + 1).min(h - 1)),
+            );
+            match c {
+                1 => gradient_row::<1>(rows, mag_row, g_row, ws),
+                2 => gradient_row::<2>(rows, mag_row, g_row, ws),
+                3 => gradient_row::<3>(rows, mag_row, g_row, ws),
+                _ => gradient_row::<4>(rows, mag_row, g_row, ws),
             }
-        },
-    );
+        });
     let threshold_sq = weak_threshold * weak_threshold;
     // The bin of a pixel is only ever read by the 3×3 vote of a strong interior neighbour
     // (or itself), so the angle is computed only there; the output is unchanged.
     let mut raw: Image<u8> = Image::zeros(w, h, 1)?;
     let magd = magnitude_sq.data();
     // 1 on strong interior pixels, 0 elsewhere (the border never votes).
-    let strong: Vec<u8> = (0..w * h)
-        .map(|i| {
-            let (x, y) = (i % w, i / w);
-            let interior = x > 0 && y > 0 && x < w - 1 && y < h - 1;
-            u8::from(interior && magd[i] > threshold_sq)
-        })
-        .collect();
+    let mut strong = vec![0u8; w * h];
+    for y in 1..h - 1 {
+        let (s_row, m_row) = (&mut strong[y * w..(y + 1) * w], &magd[y * w..(y + 1) * w]);
+        for (s, &m) in s_row[1..w - 1].iter_mut().zip(&m_row[1..w - 1]) {
+            *s = u8::from(m > threshold_sq);
+        }
+    }
     raw.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, q_row)| {
         if y == 0 || y == h - 1 {
             return;
@@ -125,31 +201,31 @@ pub fn quantize_color_gradients(
             q_row[x] = round_half_even_small(angle * scale) & 7;
         }
     });
-    let mut quantized: Image<u8> = Image::zeros(w, h, 1)?;
+    // 3×3 majority vote (OpenCV `hysteresisGradient`) on packed nibble counts: horizontal
+    // 3-sums per row, then vertical. At most one bin can reach 5 of 9 votes, so "the first
+    // bin with the most votes, if ≥ 5" is "the bin whose count is ≥ 5".
     let rawd = raw.data();
+    let mut hsum = vec![0u32; w * h];
+    hsum.par_chunks_mut(w).enumerate().for_each(|(y, out)| {
+        let r = &rawd[y * w..(y + 1) * w];
+        let packed = |v: u8| 1u32 << (NIBBLE_BITS * u32::from(v & 7));
+        for (x, o) in out.iter_mut().enumerate().take(w - 1).skip(1) {
+            *o = packed(r[x - 1]) + packed(r[x]) + packed(r[x + 1]);
+        }
+    });
+    let mut quantized: Image<u8> = Image::zeros(w, h, 1)?;
     quantized.data_mut().par_chunks_mut(w).enumerate().for_each(|(y, out)| {
         if y == 0 || y == h - 1 {
             return;
         }
+        let (hu, hm, hd) =
+            (&hsum[(y - 1) * w..y * w], &hsum[y * w..(y + 1) * w], &hsum[(y + 1) * w..(y + 2) * w]);
+        let mrow = &magd[y * w..(y + 1) * w];
         for x in 1..w - 1 {
-            if magd[y * w + x] <= threshold_sq {
-                continue;
-            }
-            let mut hist = [0u8; 8];
-            for yy in y - 1..=y + 1 {
-                for xx in x - 1..=x + 1 {
-                    hist[usize::from(rawd[yy * w + xx] & 7)] += 1;
-                }
-            }
-            // First bin with the most votes (OpenCV scans with a strict `<`).
-            let mut best = 0usize;
-            for (b, &votes) in hist.iter().enumerate().skip(1) {
-                if votes > hist[best] {
-                    best = b;
-                }
-            }
-            if hist[best] >= NEIGHBOR_THRESHOLD {
-                out[x] = 1u8 << best;
+            let votes = hu[x] + hm[x] + hd[x];
+            let ge5 = (votes + NIBBLE_GE5_BIAS) & NIBBLE_TOP_BITS;
+            if mrow[x] > threshold_sq && ge5 != 0 {
+                out[x] = 1u8 << (ge5.trailing_zeros() / NIBBLE_BITS);
             }
         }
     });
@@ -222,6 +298,62 @@ mod tests {
                 assert_eq!(gx, i32::from(dx.get(x, y, best).unwrap()));
                 assert_eq!(gy, i32::from(dy.get(x, y, best).unwrap()));
             }
+        }
+    }
+
+    #[test]
+    fn gradient_rows_match_strongest() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for c in 1..=4usize {
+            for w in [3usize, 4, 17, 40] {
+                // Small values make equal channel magnitudes (ties) common.
+                let hi = if w == 17 { 2 } else { 255 };
+                let rows: Vec<Vec<u8>> = (0..3)
+                    .map(|_| (0..w * c).map(|_| rng.random_range(0..=hi)).collect())
+                    .collect();
+                let mut mag = vec![0f32; w];
+                let mut g = vec![[0i32; 2]; w];
+                let mut ws = RowScratch::default();
+                let r = (&rows[0][..], &rows[1][..], &rows[2][..]);
+                match c {
+                    1 => gradient_row::<1>(r, &mut mag, &mut g, &mut ws),
+                    2 => gradient_row::<2>(r, &mut mag, &mut g, &mut ws),
+                    3 => gradient_row::<3>(r, &mut mag, &mut g, &mut ws),
+                    _ => gradient_row::<4>(r, &mut mag, &mut g, &mut ws),
+                }
+                for x in 0..w {
+                    let (dx, dy, m) = strongest(r.0, r.1, r.2, x, w, c);
+                    assert_eq!((g[x], mag[x]), ([dx, dy], m as f32), "c {c} w {w} x {x}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn nibble_vote_is_the_histogram_majority() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        for _ in 0..5000 {
+            // Few distinct labels so that majorities of 5+ occur often.
+            let k = rng.random_range(1..=8u8);
+            let labels: [u8; 9] = std::array::from_fn(|_| rng.random_range(0..k));
+            let mut hist = [0u8; 8];
+            let mut votes = 0u32;
+            for &l in &labels {
+                hist[usize::from(l)] += 1;
+                votes += 1 << (NIBBLE_BITS * u32::from(l));
+            }
+            let mut best = 0usize;
+            for (b, &votes) in hist.iter().enumerate().skip(1) {
+                if votes > hist[best] {
+                    best = b;
+                }
+            }
+            let expect = (hist[best] >= NEIGHBOR_THRESHOLD).then_some(best as u32);
+            let ge5 = (votes + NIBBLE_GE5_BIAS) & NIBBLE_TOP_BITS;
+            let got = (ge5 != 0).then(|| ge5.trailing_zeros() / NIBBLE_BITS);
+            assert_eq!(got, expect, "{labels:?}");
         }
     }
 

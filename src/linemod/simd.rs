@@ -27,6 +27,12 @@ pub fn apply_response_lut(
     let (src, dst) = (&src[..n], &mut dst[..n]);
     #[cfg(target_arch = "x86_64")]
     {
+        if kernel == Kernel::Auto && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the `avx2` target feature was detected at runtime just above, which is
+            // the only requirement of `lut_avx2`.
+            unsafe { lut_avx2(src, lo, hi, dst) };
+            return;
+        }
         if kernel == Kernel::Auto && std::arch::is_x86_feature_detected!("ssse3") {
             // SAFETY: the `ssse3` target feature was detected at runtime just above, which is
             // the only requirement of `lut_ssse3`.
@@ -75,6 +81,42 @@ unsafe fn lut_ssse3(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8]) {
         }
     }
     lut_scalar(&src[chunks * 16..n], lo, hi, &mut dst[chunks * 16..n]);
+}
+
+/// [`lut_ssse3`] 32 bytes at a time (`vpshufb` shuffles within each 128-bit lane, so both
+/// lanes hold the same 16-entry table).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lut_avx2(src: &[u8], lo: &[u8; 16], hi: &[u8; 16], dst: &mut [u8]) {
+    use std::arch::x86_64::{
+        __m128i, __m256i, _mm256_and_si256, _mm256_broadcastsi128_si256, _mm256_loadu_si256,
+        _mm256_max_epu8, _mm256_set1_epi8, _mm256_shuffle_epi8, _mm256_srli_epi16,
+        _mm256_storeu_si256, _mm_loadu_si128,
+    };
+    let n = src.len().min(dst.len());
+    let chunks = n / 32;
+    // SAFETY: `lo`/`hi` are 16-byte arrays, so the 16-byte loads stay in bounds; AVX2 is
+    // enabled for this function and guaranteed by the caller.
+    let (tlo, thi, nib) = unsafe {
+        (
+            _mm256_broadcastsi128_si256(_mm_loadu_si128(lo.as_ptr().cast::<__m128i>())),
+            _mm256_broadcastsi128_si256(_mm_loadu_si128(hi.as_ptr().cast::<__m128i>())),
+            _mm256_set1_epi8(0x0f),
+        )
+    };
+    for k in 0..chunks {
+        let off = k * 32;
+        // SAFETY: off + 32 <= chunks·32 <= n <= src.len(), dst.len(), so both 32-byte
+        // unaligned accesses are inside their slices.
+        unsafe {
+            let v = _mm256_loadu_si256(src.as_ptr().add(off).cast::<__m256i>());
+            let l = _mm256_and_si256(v, nib);
+            let h = _mm256_and_si256(_mm256_srli_epi16(v, 4), nib);
+            let r = _mm256_max_epu8(_mm256_shuffle_epi8(tlo, l), _mm256_shuffle_epi8(thi, h));
+            _mm256_storeu_si256(dst.as_mut_ptr().add(off).cast::<__m256i>(), r);
+        }
+    }
+    lut_scalar(&src[chunks * 32..n], lo, hi, &mut dst[chunks * 32..n]);
 }
 
 /// `dst[i] = dst[i].wrapping_add(src[i])` over the common length: SSE2 (x86_64 baseline,
@@ -186,15 +228,26 @@ mod tests {
     #[test]
     fn simd_and_scalar_lut_agree() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let src: Vec<u8> = (0..1037).map(|_| rng.random::<u8>()).collect();
         let lo: [u8; 16] = std::array::from_fn(|_| rng.random_range(0..5));
         let hi: [u8; 16] = std::array::from_fn(|_| rng.random_range(0..5));
-        let mut a = vec![0u8; src.len()];
-        let mut b = vec![0u8; src.len()];
-        apply_response_lut(&src, &lo, &hi, &mut a, Kernel::Scalar);
-        apply_response_lut(&src, &lo, &hi, &mut b, Kernel::Auto);
-        assert_eq!(a, b);
-        assert_eq!(a[5], lo[usize::from(src[5] & 15)].max(hi[usize::from(src[5] >> 4)]));
+        for n in (0..100).chain([1037, 4096]) {
+            let src: Vec<u8> = (0..n).map(|_| rng.random::<u8>()).collect();
+            let mut a = vec![0u8; src.len()];
+            let mut b = vec![0u8; src.len()];
+            apply_response_lut(&src, &lo, &hi, &mut a, Kernel::Scalar);
+            apply_response_lut(&src, &lo, &hi, &mut b, Kernel::Auto);
+            assert_eq!(a, b, "n {n}");
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("ssse3") {
+                // The SSSE3 path too (Auto takes AVX2 where available).
+                // SAFETY: SSSE3 detected just above.
+                unsafe { lut_ssse3(&src, &lo, &hi, &mut b) };
+                assert_eq!(a, b, "ssse3 n {n}");
+            }
+            if n > 5 {
+                assert_eq!(a[5], lo[usize::from(src[5] & 15)].max(hi[usize::from(src[5] >> 4)]));
+            }
+        }
     }
 
     #[test]
