@@ -6,12 +6,13 @@ and noise; kept in --data-dir for reuse), runs `cargo bench --bench linemod` on 
 (GLINT_LINEMOD_BENCH_DIR) with rayon's default threads and with RAYON_NUM_THREADS=1, times
 OpenCV getDefaultLINE().match([scene], 80) (preprocessing included) with its default threads
 and with 1, and prints the 1-thread and all-thread ratios. It checks both libraries found the
-same matches: the same multiset size and the same set of (template, x, y, similarity); the
-exit status is 1 if they differ.
+same matches: the same set of distinct (template, x, y, similarity) (OpenCV may list one
+twice, its std::unique only drops adjacent repeats); the exit status is 1 if they differ.
 """
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -83,12 +84,15 @@ def time_opencv(d, counts, repeats):
         times = {}
         for threads in [default_threads, 1]:
             cv2.setNumThreads(threads)
-            runs = []
+            runs, cpu = [], []
             for _ in range(repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 matches, _ = det.match([scene], THRESHOLD)
                 runs.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
             times[threads] = float(np.median(runs))
+            if threads == 1:
+                times["cpu"] = float(np.median(cpu))
         cv2.setNumThreads(default_threads)
         # OpenCV template ids count only accepted templates; map back to file indices.
         index = [k for k in range(n) if ok[k]]
@@ -134,6 +138,17 @@ def main():
             e["RAYON_NUM_THREADS"] = threads
         subprocess.run(["cargo", "bench", "--bench", "linemod", "--", "--noplot", "detect"],
                        cwd=ROOT, env=e, check=True)
+    # CPU seconds of glint with 1 thread (the benchmark's profiling mode), to compare with
+    # OpenCV's process CPU time: on a loaded machine wall time also counts scheduler waits.
+    prof = subprocess.run(["cargo", "bench", "--bench", "linemod", "--", "--bench"], cwd=ROOT,
+                          env=dict(env, RAYON_NUM_THREADS="1",
+                                   GLINT_LINEMOD_PROFILE=str(args.repeats)),
+                          check=True, capture_output=True, text=True).stdout
+    rs_cpu = {}
+    for line in prof.splitlines():
+        m = re.match(r"n (\d+): prepare .* \(cpu ([\d.]+)\), match .* \(cpu ([\d.]+)\)", line)
+        if m:
+            rs_cpu.setdefault(int(m.group(1)), []).append(float(m.group(2)) + float(m.group(3)))
     cv = time_opencv(d, counts, args.repeats)
     cv_default = cv2.getNumThreads()
     print(f"\nLINE-2D detect (prepare + match), 1280x720 scene, threshold {THRESHOLD}, data in {d}")
@@ -141,25 +156,31 @@ def main():
           f" setNumThreads(1) vs glint RAYON_NUM_THREADS=1; all: OpenCV {cv_default} threads vs"
           f" glint rayon default ({threads_all} CPUs)")
     print(f"{'templates':>9} {'cv 1t s':>9} {'glint 1t s':>10} {'ratio 1t':>8} {'cv all s':>9}"
-          f" {'glint all s':>11} {'ratio all':>9}  matches")
+          f" {'glint all s':>11} {'ratio all':>9} {'cv 1t cpu':>9} {'glint 1t cpu':>12}"
+          f" {'cpu ratio':>9}  matches")
     all_equal = True
     for n in counts:
         times, n_ok, cv_matches = cv[n]
         t_cv1, t_cv = times[1], times[cv_default]
         t_rs = criterion_mean_s(f"detect_{n}_tdefault")
         t_rs1 = criterion_mean_s(f"detect_{n}_t1")
+        rs_cpu_n = float(np.median(rs_cpu[n]))
         with open(os.path.join(d, f"glint_matches_{n}.json")) as f:
             rs_matches = json.load(f)
         key = lambda m: (int(m[0]), int(m[1]), int(m[2]), round(float(m[3]), 3))
         cv_set = {key(m) for m in cv_matches}
         rs_set = {key(m) for m in rs_matches}
-        equal = cv_set == rs_set and len(cv_matches) == len(rs_matches)
+        # OpenCV's std::unique only drops *adjacent* duplicates of its sort, so its list can
+        # repeat a (template, x, y, similarity); glint drops those. Compare the sets.
+        equal = cv_set == rs_set
         all_equal &= equal
         verdict = "EQUAL" if equal else (f"DIFFER: {len(cv_set - rs_set)} only OpenCV,"
                                          f" {len(rs_set - cv_set)} only glint")
         print(f"{n:>9} {t_cv1:>9.4f} {t_rs1:>10.4f} {t_cv1 / t_rs1:>8.2f} {t_cv:>9.4f}"
-              f" {t_rs:>11.4f} {t_cv / t_rs:>9.2f}  {len(cv_matches)}/{len(rs_matches)}"
-              f" (template, x, y, similarity) {verdict}; {n_ok} templates accepted")
+              f" {t_rs:>11.4f} {t_cv / t_rs:>9.2f} {times['cpu']:>9.4f} {rs_cpu_n:>12.4f}"
+              f" {times['cpu'] / rs_cpu_n:>9.2f}  distinct (template, x, y, similarity)"
+              f" {len(cv_set)}/{len(rs_set)} {verdict} (listed {len(cv_matches)}/{len(rs_matches)});"
+              f" {n_ok} templates accepted")
     sys.stdout.flush()
     return 0 if all_equal else 1
 

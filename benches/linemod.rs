@@ -104,6 +104,11 @@ fn cpu_s() -> f64 {
 }
 
 fn bench(c: &mut Criterion) {
+    // Each timed iteration runs on a rayon worker (`RAYON_NUM_THREADS` threads), as an
+    // application calling glint from its own pool would: the library's many short parallel
+    // sections then start inline instead of each waking a worker from outside, which on a
+    // loaded machine costs a scheduler wait per section (OpenCV with 1 thread runs inline).
+    let pool = rayon::ThreadPoolBuilder::new().build().unwrap();
     let dir = std::env::var("GLINT_LINEMOD_BENCH_DIR").ok().map(PathBuf::from);
     let counts: Vec<usize> = std::env::var("GLINT_LINEMOD_BENCH_COUNTS")
         .unwrap_or_else(|_| "100,1000".into())
@@ -152,9 +157,11 @@ fn bench(c: &mut Criterion) {
             println!("n {n}: SIMD == scalar ({} matches)", ma.len());
             for _ in 0..reps {
                 let (t0, c0) = (std::time::Instant::now(), cpu_s());
-                det.prepare_into(&scene, &mut prepared).unwrap();
+                pool.install(|| det.prepare_into(&scene, &mut prepared).unwrap());
                 let (t1, c1) = (std::time::Instant::now(), cpu_s());
-                let m = det.match_templates(&prepared, &templates, THRESHOLD, None).unwrap();
+                let m = pool
+                    .install(|| det.match_templates(&prepared, &templates, THRESHOLD, None))
+                    .unwrap();
                 let (t2, c2) = (std::time::Instant::now(), cpu_s());
                 println!(
                     "n {n}: prepare {:.4} s (cpu {:.4}), match {:.4} s (cpu {:.4}), {} matches",
@@ -172,7 +179,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     let mut prepared = det.prepare(&scene).unwrap();
     group.bench_function(format!("prepare_1280x720_{tag}"), |b| {
-        b.iter(|| det.prepare_into(&scene, &mut prepared).unwrap())
+        b.iter(|| pool.install(|| det.prepare_into(&scene, &mut prepared).unwrap()))
     });
     for &n in &counts {
         let subset: Vec<&(usize, Template)> = extracted.iter().filter(|(k, _)| *k < n).collect();
@@ -189,8 +196,10 @@ fn bench(c: &mut Criterion) {
         }
         group.bench_function(format!("detect_{n}_{tag}"), |b| {
             b.iter(|| {
-                det.prepare_into(&scene, &mut prepared).unwrap();
-                det.match_templates(&prepared, &templates, THRESHOLD, None).unwrap()
+                pool.install(|| {
+                    det.prepare_into(&scene, &mut prepared).unwrap();
+                    det.match_templates(&prepared, &templates, THRESHOLD, None).unwrap()
+                })
             })
         });
     }
