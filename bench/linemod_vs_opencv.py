@@ -140,7 +140,7 @@ def main():
                        cwd=ROOT, env=e, check=True)
     # CPU seconds of glint with 1 thread (the benchmark's profiling mode), to compare with
     # OpenCV's process CPU time: on a loaded machine wall time also counts scheduler waits.
-    prof = subprocess.run(["cargo", "bench", "--bench", "linemod", "--", "--bench"], cwd=ROOT,
+    prof = subprocess.run(["cargo", "bench", "--bench", "linemod"], cwd=ROOT,
                           env=dict(env, RAYON_NUM_THREADS="1",
                                    GLINT_LINEMOD_PROFILE=str(args.repeats)),
                           check=True, capture_output=True, text=True).stdout
