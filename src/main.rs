@@ -165,7 +165,9 @@ fn run(args: Args) -> anyhow::Result<()> {
             PartsCommand::Export { out } => cli::parts_export(&out).map(|_| ()),
             PartsCommand::Render { out } => cli::parts_render(&out),
         },
-        Command::Serve { config, camera, store } => cli::serve(config.as_deref(), &camera, store.as_deref()),
+        Command::Serve { config, camera, store } => {
+            cli::serve(config.as_deref(), &camera, store.as_deref())
+        }
         Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
             let source = match (parts, models, obj_id) {
                 (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::config::Config;
 use glint::parts::by_name;
-use glint::server::daemon::serve_listener;
+use glint::server::daemon::serve as serve_listener;
 use glint::server::sled_repo::SledRepository;
 use glint::store::{Store, StoreConfig};
 

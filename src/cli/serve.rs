@@ -37,7 +37,7 @@ fn local_config() -> anyhow::Result<Config> {
         "[server]\nlisten = \"{LOCAL_LISTEN}\"\nauth_token = \"{token}\"\n\
          [store]\npath = \"{LOCAL_STORE_DIR}\"\n"
     );
-    Ok(Config::from_toml_str(&text).context("building the local configuration")?)
+    Config::from_toml_str(&text).context("building the local configuration")
 }
 
 /// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`.
