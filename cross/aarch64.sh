@@ -31,7 +31,7 @@ for arg in "$@"; do
     --no-tests) tests=0 ;;
     --debug-tests) test_profile=test ;;
     -h | --help)
-      sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
+      awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"
       exit 0
       ;;
     *)
