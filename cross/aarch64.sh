@@ -29,7 +29,7 @@ for arg in "$@"; do
   case "$arg" in
     --no-install) install=0 ;;
     --no-tests) tests=0 ;;
-    --debug-tests) test_profile=test ;;
+    --debug-tests) test_profile="test" ;;
     -h | --help)
       awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"
       exit 0
@@ -51,7 +51,7 @@ echo "== host packages (Debian)"
 #   under $SYSROOT (bindgen reads linux/videodev2.h from there for v4l2-sys)
 # libclang-dev: libclang for bindgen; file: checks the binary's architecture
 # qemu-user (or qemu-user-static where only that exists): runs aarch64 binaries and tests
-pkgs=(gcc-$TRIPLE libc6-dev-arm64-cross linux-libc-dev-arm64-cross libclang-dev file)
+pkgs=("gcc-$TRIPLE" libc6-dev-arm64-cross linux-libc-dev-arm64-cross libclang-dev file)
 qemu_bin=""
 for q in qemu-aarch64 qemu-aarch64-static; do
   if command -v "$q" >/dev/null 2>&1; then
