@@ -134,6 +134,8 @@ export BINDGEN_EXTRA_CLANG_ARGS_aarch64_unknown_linux_gnu="--sysroot=$SYSROOT -i
 # hand out the host's x86_64 libraries. -sys crates that can vendor their C code (libusb1-sys)
 # fall back to building it with the cross CC above.
 unset PKG_CONFIG_ALLOW_CROSS
+# The uvc_xu layout test compiles its C probe with the target's compiler.
+export GLINT_TEST_CC="$TRIPLE-gcc"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$REPO/target}/cross"
 echo "target dir: $CARGO_TARGET_DIR"
 

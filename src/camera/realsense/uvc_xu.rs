@@ -209,30 +209,20 @@ mod tests {
     /// struct size, field offsets and request number with the Rust declaration.
     #[test]
     fn layout_matches_the_kernel_header() {
+        // Compile-only C probe with static assertions, so it checks the header of the target
+        // the tests are built for: `GLINT_TEST_CC` names that target's compiler (the cross
+        // script sets aarch64-linux-gnu-gcc), `cc` otherwise.
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("tempdir: {e}"));
         let src = dir.path().join("abi.c");
-        let exe = dir.path().join("abi");
-        std::fs::write(
-            &src,
-            "#include <stdio.h>\n#include <stddef.h>\n#include <linux/types.h>\n\
-             #include <linux/uvcvideo.h>\nint main(void){printf(\"%zu %zu %zu %zu %zu %lu\",\
-             sizeof(struct uvc_xu_control_query),\
-             offsetof(struct uvc_xu_control_query, selector),\
-             offsetof(struct uvc_xu_control_query, query),\
-             offsetof(struct uvc_xu_control_query, size),\
-             offsetof(struct uvc_xu_control_query, data),\
-             (unsigned long)UVCIOC_CTRL_QUERY);return 0;}\n",
-        )
-        .unwrap_or_else(|e| panic!("writing {}: {e}", src.display()));
-        let status =
-            Command::new("cc").arg(&src).arg("-o").arg(&exe).status().unwrap_or_else(|e| {
-                panic!("running cc (a C compiler is needed for this test): {e}")
-            });
-        assert!(status.success(), "cc failed on linux/uvcvideo.h (install linux-libc-dev)");
-        let out = Command::new(&exe).output().unwrap_or_else(|e| panic!("running abi: {e}"));
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        let expected = format!(
-            "{} {} {} {} {} {}",
+        let obj = dir.path().join("abi.o");
+        let probe = format!(
+            "#include <stddef.h>\n#include <linux/types.h>\n#include <linux/uvcvideo.h>\n\
+             _Static_assert(sizeof(struct uvc_xu_control_query) == {}, \"size\");\n\
+             _Static_assert(offsetof(struct uvc_xu_control_query, selector) == {}, \"selector\");\n\
+             _Static_assert(offsetof(struct uvc_xu_control_query, query) == {}, \"query\");\n\
+             _Static_assert(offsetof(struct uvc_xu_control_query, size) == {}, \"size field\");\n\
+             _Static_assert(offsetof(struct uvc_xu_control_query, data) == {}, \"data\");\n\
+             _Static_assert(UVCIOC_CTRL_QUERY == {}UL, \"UVCIOC_CTRL_QUERY\");\n",
             std::mem::size_of::<UvcXuControlQuery>(),
             std::mem::offset_of!(UvcXuControlQuery, selector),
             std::mem::offset_of!(UvcXuControlQuery, query),
@@ -240,6 +230,20 @@ mod tests {
             std::mem::offset_of!(UvcXuControlQuery, data),
             UVCIOC_CTRL_QUERY
         );
-        assert_eq!(text, expected);
+        std::fs::write(&src, probe).unwrap_or_else(|e| panic!("writing {}: {e}", src.display()));
+        let compiler = std::env::var("GLINT_TEST_CC").unwrap_or_else(|_| "cc".to_string());
+        let out = Command::new(&compiler)
+            .arg("-c")
+            .arg(&src)
+            .arg("-o")
+            .arg(&obj)
+            .output()
+            .unwrap_or_else(|e| panic!("running {compiler} (needed for this test): {e}"));
+        assert!(
+            out.status.success(),
+            "{compiler} rejected the layout of linux/uvcvideo.h (or the header is missing: \
+             install linux-libc-dev):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }
