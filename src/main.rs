@@ -129,6 +129,13 @@ enum Command {
         /// ROI margin around the mask's bounding box, px (default: the library's).
         #[arg(long)]
         roi_margin: Option<usize>,
+        /// Instances per drop, `N` or `MIN-MAX` (default: the simulator's 8-12).
+        #[arg(long, value_parser = cli::parse_instance_range)]
+        instances: Option<cli::InstanceRange>,
+        /// Fraction of the tote's free half-size over which instances are spawned
+        /// (default: the simulator's 0.4; smaller: denser, more occluded piles).
+        #[arg(long)]
+        spawn_fraction: Option<f64>,
         /// Template cache folder.
         #[arg(long, default_value = "target/glint-templates")]
         cache: PathBuf,
@@ -191,6 +198,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             min_visible_px,
             scale_tolerance,
             roi_margin,
+            instances,
+            spawn_fraction,
             cache,
             json,
         } => cli::eval_hypotheses(&cli::EvalHypothesesArgs {
@@ -205,6 +214,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             min_visible_px,
             scale_tolerance,
             roi_margin_px: roi_margin,
+            instances,
+            spawn_fraction,
             cache,
             json,
         }),

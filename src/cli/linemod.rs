@@ -14,7 +14,8 @@ use glint::eval::hypotheses::{
 use glint::linemod::templates::{TemplateSet, TemplateSetParams};
 use glint::parts::by_name;
 use glint::render::RenderMesh;
-use glint::sim::scene::{SceneGenerator, SceneParams};
+use glint::sim::drop::{DropError, MAX_INSTANCES};
+use glint::sim::scene::{SceneError, SceneGenerator, SceneParams};
 
 /// Step of the discretized continuous symmetries used by the hit test, degrees.
 const SYMMETRY_STEP_DEG: f64 = 2.0;
@@ -44,10 +45,43 @@ pub struct EvalHypothesesArgs {
     pub scale_tolerance: Option<f64>,
     /// ROI margin, px (None: library default).
     pub roi_margin_px: Option<usize>,
+    /// Instances per drop (None: the simulator's default range).
+    pub instances: Option<InstanceRange>,
+    /// Fraction of the tote's free half-size over which instances are spawned (None: the
+    /// simulator's default); smaller values pour them into a denser, more occluded pile.
+    pub spawn_fraction: Option<f64>,
     /// Template cache folder.
     pub cache: PathBuf,
     /// JSON output file.
     pub json: Option<PathBuf>,
+}
+
+/// Range of instances per simulated drop (`DropParams::instance_count_min`/`max`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InstanceRange {
+    /// Fewest instances (inclusive).
+    pub min: usize,
+    /// Most instances (inclusive).
+    pub max: usize,
+}
+
+/// Parses `N` or `MIN-MAX` (1 ≤ MIN ≤ MAX ≤ [`MAX_INSTANCES`]) for `--instances`.
+///
+/// # Errors
+/// A message naming what is wrong.
+pub fn parse_instance_range(s: &str) -> Result<InstanceRange, String> {
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|e| format!("instance count {t:?}: {e}"));
+    let (min, max) = match s.split_once('-') {
+        Some((a, b)) => (num(a)?, num(b)?),
+        None => {
+            let n = num(s)?;
+            (n, n)
+        }
+    };
+    if min == 0 || min > max || max > MAX_INSTANCES {
+        return Err(format!("instance range {s:?}: expected 1 <= MIN <= MAX <= {MAX_INSTANCES}"));
+    }
+    Ok(InstanceRange { min, max })
 }
 
 fn pct(c: &RecallCounts, rank: usize, depth: bool) -> String {
@@ -121,7 +155,18 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
         params.roi_margin_px = m;
     }
     params.validate()?;
-    let scene_params = SceneParams::default();
+    let mut scene_params = SceneParams::default();
+    if let Some(r) = args.instances {
+        scene_params.drop.instance_count_min = r.min;
+        scene_params.drop.instance_count_max = r.max;
+    }
+    if let Some(f) = args.spawn_fraction {
+        anyhow::ensure!(
+            f.is_finite() && f > 0.0 && f <= 1.0,
+            "--spawn-fraction {f}: expected a fraction in (0, 1]"
+        );
+        scene_params.drop.spawn_region_fraction = f;
+    }
     let bar = ProgressBar::new(u64::from(args.scenes) * args.parts.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -132,6 +177,7 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
     bar.set_prefix("eval-hypotheses");
     let mut per_part: Vec<(String, Vec<FrameOutcome>)> = Vec::new();
     let mut stats = Vec::new();
+    let mut failed_drops: Vec<String> = Vec::new();
     for name in &args.parts {
         let part = by_name(name)?;
         bar.set_message(format!("{name}: templates"));
@@ -155,9 +201,19 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
         for i in 0..args.scenes {
             let seed = args.seed.wrapping_add(u64::from(i));
             bar.set_message(format!("{name}: scene {i}"));
-            let frame = generator
-                .generate(&scene_params, seed)
-                .with_context(|| format!("{name} scene seed {seed}"))?;
+            let frame = match generator.generate(&scene_params, seed) {
+                Ok(f) => f,
+                // Dense piles (`--instances`, `--spawn-fraction`) sometimes find no resting
+                // pose without interpenetration: skip that seed, counted and reported.
+                Err(SceneError::Drop(DropError::NoValidScene { .. })) => {
+                    failed_drops.push(format!("{name}:{seed}"));
+                    bar.inc(1);
+                    continue;
+                }
+                Err(e) => {
+                    return Err(e).with_context(|| format!("{name} scene seed {seed}"));
+                }
+            };
             let out = evaluate_frame(&frame, seed, &under_test, &params, &mut scratch)
                 .with_context(|| format!("{name} scene seed {seed}"))?;
             frames.push(out);
@@ -219,6 +275,9 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
         params.min_visible_px,
         overall.missed_mask
     );
+    if !failed_drops.is_empty() {
+        println!("scenes skipped, no valid resting pile (part:seed): {}", failed_drops.join(", "));
+    }
     if let Some(path) = &args.json {
         let instances: Vec<_> = all.iter().flat_map(|f| &f.instances).collect();
         let per: serde_json::Map<String, serde_json::Value> = summaries
@@ -231,6 +290,12 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
             "eval_params": format!("{params:?}"),
             "scenes": args.scenes,
             "seed": args.seed,
+            "failed_drops": failed_drops,
+            "instances_per_drop": [
+                scene_params.drop.instance_count_min,
+                scene_params.drop.instance_count_max
+            ],
+            "spawn_region_fraction": scene_params.drop.spawn_region_fraction,
             "templates": stats,
             "overall": overall,
             "per_part": per,

@@ -29,6 +29,15 @@
 //! 7 / 28 / 56 % with the former template distances 0.45–0.65 m matched all at once
 //! (`--distances 0.45,0.55,0.65 --scale-tolerance 0`). The default drops occlude little
 //! (120 of the 123 instances are ≥ 90 % visible), so the mask's effect is within noise here.
+//!
+//! Denser piles: `glint eval-hypotheses --parts zigzag,hex_nut,dsub_connector --scenes 4
+//! --seed 0 --instances 16-20 --spawn-fraction 0.1` (163 instances, 27 below 90 % visible,
+//! 56 with a non-empty occluded-boundary mask; one dsub drop found no valid pile and was
+//! skipped): top-1 / 10 / 50 = 17 / 40 / 57 % unmasked, 17 / 42 / 57 % masked; on the 56
+//! occluded instances 5 / 9 / 18 % unmasked, 5 / 12 / 18 % masked (first hit earlier on 6,
+//! later on 3, unchanged on 47). The oracle mask is small (median 21 px against templates
+//! of 63 features), so it moves few matches; the low recall of occluded instances comes
+//! from the missing silhouette part itself, not from the occluder's gradients.
 
 use serde::Serialize;
 
