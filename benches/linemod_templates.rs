@@ -1,6 +1,7 @@
 //! Template-set build and cache-load time for one glint part with the DEFAULT
 //! `TemplateSetParams` (level-2 icosphere, full sphere, 15° in-plane, four distances
-//! 0.50 / 0.60 / 0.72 / 0.86 m, D415 1280×720). Prints the set's statistics (views, templates, skipped views, size).
+//! 0.50 / 0.60 / 0.72 / 0.86 m, D415 1280×720). Prints the set's statistics (views,
+//! templates, skipped views, size).
 //! Run: `cargo bench --bench linemod_templates`.
 //!
 //! There is no external anchor for this step (OpenCV's LINE-2D has no model renderer), so

@@ -307,3 +307,17 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn instance_ranges_parse_and_bad_ones_are_rejected() {
+        assert_eq!(parse_instance_range("25-30"), Ok(InstanceRange { min: 25, max: 30 }));
+        assert_eq!(parse_instance_range("7"), Ok(InstanceRange { min: 7, max: 7 }));
+        for bad in ["0-3", "5-4", "1-65", "x", "3-", ""] {
+            assert!(parse_instance_range(bad).is_err(), "{bad:?}");
+        }
+    }
+}
