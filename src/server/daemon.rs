@@ -15,7 +15,7 @@
 //! for `server.drain_timeout_s`, then stops the camera.
 //!
 //! Wiring in `main.rs`:
-//! ```ignore
+//! ```text
 //! let config = glint::config::Config::load(&path)?;
 //! let camera: Box<dyn Camera> = ...; // sim | replay:DIR | realsense[:SERIAL]
 //! let repo: Arc<dyn SceneRepository> = ...; // the sled store
