@@ -383,7 +383,7 @@ pub fn check_token(token: &str) -> Result<(), ConfigError> {
     let distinct = token.bytes().collect::<std::collections::BTreeSet<u8>>().len();
     let bytes = token.as_bytes();
     let repeated = (1..=bytes.len() / 2)
-        .any(|p| bytes.len() % p == 0 && bytes.chunks(p).all(|c| c == &bytes[..p]));
+        .any(|p| bytes.len().is_multiple_of(p) && bytes.chunks(p).all(|c| c == &bytes[..p]));
     if distinct < MIN_TOKEN_DISTINCT_CHARS || repeated {
         return Err(invalid(format!(
             "is too weak (a repeated pattern or fewer than {MIN_TOKEN_DISTINCT_CHARS} distinct \

@@ -5,22 +5,14 @@
 use rayon::prelude::*;
 
 use super::quantize::quantize_color_gradients;
-use super::response::{spread, LevelMemory, LOCAL_SEARCH_CELLS};
+use super::refine::{cell_offset, refine_level, LOCAL_HALF, PERCENT};
+use super::response::{spread, LevelMemory};
 use super::simd::Kernel;
-use super::simd_match::{
-    argmax_first, extract_window, for_each_above, local_sum, sum_rows, window_sum, LOCAL_BYTES,
-};
+use super::simd_match::{for_each_above, sum_rows};
 use super::template::{extract_template, Template, TemplateLevel};
 use super::{Line2dParams, LinemodError, MAX_FEATURES_PER_LEVEL, MAX_RESPONSE};
 use crate::vision::{pyr_down, Image, Roi};
 
-/// Half the local search window, in cells (OpenCV's `-8` offsets).
-const LOCAL_HALF: i32 = (LOCAL_SEARCH_CELLS / 2) as i32;
-/// Largest side, in cells, of the union of overlapping local-search windows that are
-/// summed together (neighbouring coarse candidates of one template overlap by ~13/16).
-const UNION_MAX_CELLS: i32 = 48;
-/// Similarity is reported in percent.
-const PERCENT: f32 = 100.0;
 /// OpenCV rounds coarse-level scores by adding this before truncation.
 const COARSE_ROUNDING: f32 = 0.5;
 
@@ -86,30 +78,12 @@ pub struct Detector {
     kernel: Kernel,
 }
 
-/// Per-thread scratch of the matcher (no allocation per template once warm).
+/// Per-thread scratch of the coarse pass (no allocation per template once warm).
 struct Scratch {
     /// Coarse-level similarity map.
     acc: Vec<u8>,
-    /// Local-search similarity.
-    local: [u8; LOCAL_BYTES],
     /// Memory offsets of the features being summed.
     starts: Vec<usize>,
-    /// Per feature of the level being refined: its position and its memory offset.
-    bases: Vec<FeatureBase>,
-    /// Candidates of the template being matched.
-    candidates: Vec<Match>,
-    /// Their clamped refinement centres at the level being refined.
-    windows: Vec<(i32, i32)>,
-    /// Union of overlapping local-search windows.
-    union: Vec<u8>,
-}
-
-/// A feature's position at its level and [`LevelMemory::index`] of it.
-#[derive(Debug, Clone, Copy)]
-struct FeatureBase {
-    x: i32,
-    y: i32,
-    offset: usize,
 }
 
 impl Detector {
@@ -261,17 +235,22 @@ impl Detector {
             .map_init(
                 || Scratch {
                     acc: vec![0; cells],
-                    local: [0; LOCAL_BYTES],
                     starts: Vec::with_capacity(MAX_FEATURES_PER_LEVEL),
-                    bases: Vec::with_capacity(MAX_FEATURES_PER_LEVEL),
-                    candidates: Vec::new(),
-                    windows: Vec::new(),
-                    union: Vec::new(),
                 },
-                |s, (id, t)| match_one(prepared, t, id, threshold, roi, self.kernel, s),
+                |s, (id, t)| coarse_candidates(prepared, t, id, threshold, roi, self.kernel, s),
             )
             .flatten()
             .collect();
+        // Coarse to fine (OpenCV `matchClass`): all templates' candidates level by level.
+        for l in (0..prepared.levels.len() - 1).rev() {
+            if matches.is_empty() {
+                break;
+            }
+            refine_level(&prepared.levels[l], templates, l, &mut matches, threshold, self.kernel);
+        }
+        if let Some(roi) = &roi {
+            matches.retain(|m| in_roi(roi, m.x, m.y, 0));
+        }
         dedupe_matches(&mut matches);
         Ok(matches)
     }
@@ -298,12 +277,6 @@ pub fn non_max_suppression(matches: &[Match], radius_px: i32) -> Vec<Match> {
     kept
 }
 
-/// Offset from a cell's corner to the pixel a coarse position reports (OpenCV
-/// `T / 2 + (T % 2 − 1)`).
-fn cell_offset(t: i32) -> i32 {
-    t / 2 + (t % 2 - 1)
-}
-
 /// Whole-level similarity into `acc` (OpenCV `similarity`); returns the span (W − wf,
 /// H − hf) or `None` if the template is larger than the level.
 fn similarity_map(
@@ -327,140 +300,10 @@ fn similarity_map(
     // with features beyond its width/height is skipped where it would read past the end
     // (`sum_rows` drops such rows).
     starts.extend(
-        lv.features
-            .iter()
-            .filter(|f| (f.x as usize) < mem.width && (f.y as usize) < mem.height)
-            .map(|f| mem.index(f.label, f.x as usize, f.y as usize)),
+        lv.features.iter().filter_map(|f| mem.index_fast(f.label, f.x as usize, f.y as usize)),
     );
     sum_rows(&mem.data, starts, &mut acc[..positions], kernel);
     Some((span_x, span_y))
-}
-
-/// [`FeatureBase`]s of a level's features.
-fn feature_bases(mem: &LevelMemory, lv: &TemplateLevel, bases: &mut Vec<FeatureBase>) {
-    bases.clear();
-    bases.extend(lv.features.iter().map(|f| FeatureBase {
-        x: f.x,
-        y: f.y,
-        offset: mem.index(f.label, f.x as usize, f.y as usize),
-    }));
-}
-
-/// 16 × 16 local similarity around `(cx, cy)` (OpenCV `similarityLocal`). The window's
-/// corner is a whole number of cells (kx, ky) from each feature's own position, so a
-/// feature's memory offset moves by ky·W + kx: no per-candidate divisions.
-fn similarity_local(
-    mem: &LevelMemory,
-    bases: &[FeatureBase],
-    (cx, cy): (i32, i32),
-    starts: &mut Vec<usize>,
-    dst: &mut [u8; LOCAL_BYTES],
-    kernel: Kernel,
-) {
-    let t = mem.t as i32;
-    let (kx, ky) = (cx / t - LOCAL_HALF, cy / t - LOCAL_HALF);
-    let (ox, oy) = (kx * t, ky * t);
-    let shift = ky as isize * mem.mem_w as isize + kx as isize;
-    starts.clear();
-    for f in bases {
-        let (x, y) = (f.x + ox, f.y + oy);
-        if x < 0 || y < 0 || x as usize >= mem.width || y as usize >= mem.height {
-            continue;
-        }
-        // x, y ≥ 0 inside the level: the offset of (x, y) is ≥ 0 and equals this sum.
-        starts.push((f.offset as isize + shift) as usize);
-    }
-    local_sum(&mem.data, starts, mem.mem_w, dst, kernel);
-}
-
-/// How a refined candidate is written back from its 16 × 16 local similarity.
-struct Finish {
-    t: i32,
-    offset: i32,
-    nf: f32,
-    kernel: Kernel,
-}
-
-impl Finish {
-    /// Best cell of the window (first maximum, OpenCV's strict `>` scan) → position and score.
-    fn apply(&self, m: &mut Match, (x, y): (i32, i32), local: &[u8; LOCAL_BYTES]) {
-        let (best, best_r, best_c) = match argmax_first(local, self.kernel) {
-            Some((i, v)) => (v, (i / LOCAL_SEARCH_CELLS) as i32, (i % LOCAL_SEARCH_CELLS) as i32),
-            None => (0, -1, -1),
-        };
-        let t = self.t;
-        m.x = (x / t - LOCAL_HALF + best_c) * t + self.offset;
-        m.y = (y / t - LOCAL_HALF + best_r) * t + self.offset;
-        m.similarity = f32::from(best) * PERCENT / (MAX_RESPONSE as f32 * self.nf);
-    }
-}
-
-/// Top-left cell of the local-search window around `(x, y)`.
-fn window_cell((x, y): (i32, i32), t: i32) -> (i32, i32) {
-    (x / t - LOCAL_HALF, y / t - LOCAL_HALF)
-}
-
-/// How many leading windows fit together in a [`UNION_MAX_CELLS`]-sided box.
-fn union_run(windows: &[(i32, i32)], t: i32) -> usize {
-    let Some(&first) = windows.first() else { return 0 };
-    let (kx, ky) = window_cell(first, t);
-    let (mut x0, mut x1, mut y0, mut y1) = (kx, kx, ky, ky);
-    let side = LOCAL_SEARCH_CELLS as i32;
-    for (n, &w) in windows.iter().enumerate().skip(1) {
-        let (kx, ky) = window_cell(w, t);
-        let (a0, a1, b0, b1) = (x0.min(kx), x1.max(kx), y0.min(ky), y1.max(ky));
-        if a1 - a0 + side > UNION_MAX_CELLS || b1 - b0 + side > UNION_MAX_CELLS {
-            return n;
-        }
-        (x0, x1, y0, y1) = (a0, a1, b0, b1);
-    }
-    windows.len()
-}
-
-/// Refines candidates whose windows share one union box: every feature is summed over the
-/// box once and each candidate takes its own 16 × 16 part. Returns `false` (nothing
-/// changed) when some feature leaves the level for some window or the box leaves the
-/// memory; the caller then refines them one by one.
-fn refine_union(
-    mem: &LevelMemory,
-    bases: &[FeatureBase],
-    windows: &[(i32, i32)],
-    cands: &mut [Match],
-    (starts, union, local): (&mut Vec<usize>, &mut Vec<u8>, &mut [u8; LOCAL_BYTES]),
-    finish: &Finish,
-) -> bool {
-    let t = finish.t;
-    let (mut x0, mut x1, mut y0, mut y1) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
-    for &w in windows {
-        let (kx, ky) = window_cell(w, t);
-        (x0, x1, y0, y1) = (x0.min(kx), x1.max(kx), y0.min(ky), y1.max(ky));
-    }
-    let (w, h) = (mem.width as i32, mem.height as i32);
-    // A feature inside the level at the box's extreme corners is inside for every window.
-    if bases
-        .iter()
-        .any(|f| f.x + x0 * t < 0 || f.y + y0 * t < 0 || f.x + x1 * t >= w || f.y + y1 * t >= h)
-    {
-        return false;
-    }
-    let side = LOCAL_SEARCH_CELLS;
-    let rows = (y1 - y0) as usize + side;
-    let chunks = ((x1 - x0) as usize + side).div_ceil(side);
-    let shift = y0 as isize * mem.mem_w as isize + x0 as isize;
-    starts.clear();
-    starts.extend(bases.iter().map(|f| (f.offset as isize + shift) as usize));
-    union.resize(rows * chunks * side, 0);
-    if !window_sum(&mem.data, starts, (mem.mem_w, rows, chunks), union, finish.kernel) {
-        return false;
-    }
-    for (m, &win) in cands.iter_mut().zip(windows) {
-        let (kx, ky) = window_cell(win, t);
-        // Inside the box by construction of (x0, y0, rows, chunks).
-        if extract_window(union, chunks * side, ((kx - x0) as usize, (ky - y0) as usize), local) {
-            finish.apply(m, win, local);
-        }
-    }
-    true
 }
 
 /// Level-0 margin around a ROI within which a coarse candidate may still refine into it.
@@ -479,7 +322,9 @@ fn in_roi(roi: &Roi, x: i32, y: i32, margin: i32) -> bool {
         && y < (roi.y + roi.height) as i32 + margin
 }
 
-fn match_one(
+/// Candidates of one template at the coarsest level (OpenCV `matchClass` up to the
+/// refinement loop): positions whose rounded similarity reaches `threshold`.
+fn coarse_candidates(
     prepared: &PreparedImage,
     templ: &Template,
     template_id: usize,
@@ -502,8 +347,7 @@ fn match_one(
     let w = lowest.mem_w.max(1);
     let margin = refine_margin(&prepared.levels);
     let scale = 1i32 << (nlev - 1);
-    let candidates = &mut s.candidates;
-    candidates.clear();
+    let mut candidates = Vec::new();
     // As OpenCV, every accumulated position is a candidate, including the ones where the
     // template wraps around the right edge (c > span_x); the refinement clamps them back
     // into the image. Skipping them would be cleaner but changes the match set.
@@ -525,55 +369,7 @@ fn match_one(
     } else if raw_threshold < i32::from(u8::MAX) {
         for_each_above(acc, raw_threshold as u8, kernel, push);
     }
-    for l in (0..nlev - 1).rev() {
-        if candidates.is_empty() {
-            break;
-        }
-        let mem = &prepared.levels[l];
-        let lv = &templ.levels[l];
-        feature_bases(mem, lv, &mut s.bases);
-        let t = mem.t as i32;
-        let border = LOCAL_HALF * t;
-        let offset = cell_offset(t);
-        let max_x = mem.width as i32 - lv.width - border;
-        let max_y = mem.height as i32 - lv.height - border;
-        let nf = lv.features.len() as f32;
-        s.windows.clear();
-        s.windows.extend(
-            candidates.iter().map(|m| {
-                ((m.x * 2 + 1).max(border).min(max_x), (m.y * 2 + 1).max(border).min(max_y))
-            }),
-        );
-        let finish = Finish { t, offset, nf, kernel };
-        let mut i = 0;
-        while i < candidates.len() {
-            // The scalar reference refines one candidate at a time; the fast path sums runs
-            // of overlapping windows once (same bytes per window, so the same matches).
-            let j =
-                if kernel == Kernel::Scalar { i + 1 } else { i + union_run(&s.windows[i..], t) };
-            let united = j - i > 1
-                && refine_union(
-                    mem,
-                    &s.bases,
-                    &s.windows[i..j],
-                    &mut candidates[i..j],
-                    (&mut s.starts, &mut s.union, &mut s.local),
-                    &finish,
-                );
-            if !united {
-                for (m, &w) in candidates[i..j].iter_mut().zip(&s.windows[i..j]) {
-                    similarity_local(mem, &s.bases, w, &mut s.starts, &mut s.local, kernel);
-                    finish.apply(m, w, &s.local);
-                }
-            }
-            i = j;
-        }
-        candidates.retain(|m| m.similarity >= threshold);
-    }
-    if let Some(roi) = &roi {
-        candidates.retain(|m| in_roi(roi, m.x, m.y, 0));
-    }
-    std::mem::take(candidates)
+    candidates
 }
 
 #[cfg(test)]

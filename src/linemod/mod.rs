@@ -11,6 +11,7 @@
 pub mod matcher;
 pub mod occlusion;
 pub mod quantize;
+mod refine;
 pub mod response;
 pub mod simd;
 pub mod simd_match;

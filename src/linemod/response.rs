@@ -100,6 +100,10 @@ pub struct LevelMemory {
     /// search may read past the last cell (as OpenCV reads into the next memory row).
     pub data: Vec<u8>,
     lin_spread: Vec<u8>,
+    /// Per level column x: the part of [`Self::index`] that depends on x.
+    col_part: Vec<usize>,
+    /// Per level row y: the part of [`Self::index`] that depends on y.
+    row_part: Vec<usize>,
 }
 
 impl LevelMemory {
@@ -117,6 +121,14 @@ impl LevelMemory {
         (usize::from(label) * t * t + grid) * self.cells() + (y / t) * self.mem_w + x / t
     }
 
+    /// [`Self::index`] from two table lookups (no divisions), for (x, y) inside the level;
+    /// `None` outside it.
+    #[inline]
+    pub fn index_fast(&self, label: u8, x: usize, y: usize) -> Option<usize> {
+        let per_label = self.t * self.t * self.cells();
+        Some(usize::from(label) * per_label + self.row_part.get(y)? + self.col_part.get(x)?)
+    }
+
     /// Rebuilds the memories from a spread image of `width × height` (reusing buffers).
     pub fn build(&mut self, spread: &[u8], width: usize, height: usize, t: usize, kernel: Kernel) {
         self.t = t;
@@ -125,10 +137,14 @@ impl LevelMemory {
         self.mem_w = width / t;
         self.mem_h = height / t;
         let cells = self.cells();
+        let mem_w = self.mem_w;
+        self.col_part.clear();
+        self.col_part.extend((0..width).map(|x| (x % t) * cells + x / t));
+        self.row_part.clear();
+        self.row_part.extend((0..height).map(|y| (y % t) * t * cells + (y / t) * mem_w));
         let per_label = t * t * cells;
         // Fully overwritten below: resize only (no clearing memset on reuse).
         self.lin_spread.resize(per_label, 0);
-        let mem_w = self.mem_w;
         // Linearize the spread image: memory (r0, c0) holds J[r0::T, c0::T] row-major.
         self.lin_spread.par_chunks_mut(cells.max(1)).enumerate().for_each(|(k, mem)| {
             let (r0, c0) = (k / t, k % t);
@@ -205,9 +221,12 @@ mod tests {
             for y in 0..h {
                 for x in 0..w {
                     let v = m.data[m.index(o, x, y)];
+                    assert_eq!(m.index_fast(o, x, y), Some(m.index(o, x, y)));
                     assert_eq!(v, spread_response(usize::from(o), sp[y * w + x]));
                 }
             }
         }
+        assert_eq!(m.index_fast(0, w, 0), None);
+        assert_eq!(m.index_fast(0, 0, h), None);
     }
 }

@@ -3,9 +3,9 @@
 //! feature's memory row is added into it, so the accumulator is written once instead of
 //! once per feature.
 //!
-//! Paths: x86_64 AVX2 (runtime detected) and SSE2 (x86_64 baseline); other targets
-//! (aarch64) use portable fixed-size block loops that LLVM lowers to NEON; and the plain
-//! scalar references (`*_scalar`), selected with [`Kernel::Scalar`]. `tests` check every
+//! Paths: x86_64 AVX-512BW (the coarse row sums), AVX2 (both runtime detected) and SSE2
+//! (x86_64 baseline); other targets (aarch64) use portable fixed-size block loops that LLVM
+//! lowers to NEON; and the plain scalar references (`*_scalar`), selected with [`Kernel::Scalar`]. `tests` check every
 //! path gives identical bytes on random inputs of all lengths (tails included).
 
 use super::simd::{add_assign_u8_scalar, Kernel};
@@ -29,7 +29,10 @@ pub fn sum_rows(data: &[u8], starts: &[usize], acc: &mut [u8], kernel: Kernel) {
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    let done = if std::arch::is_x86_feature_detected!("avx2") {
+    let done = if std::arch::is_x86_feature_detected!("avx512bw") {
+        // SAFETY: AVX-512BW was detected just above; `in_range` as below.
+        unsafe { sum_rows_avx512(data, starts, acc) }
+    } else if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 was detected just above; every start has start + n <= data.len()
         // (`in_range`), which is what `sum_rows_avx2` requires.
         unsafe { sum_rows_avx2(data, starts, acc) }
@@ -127,6 +130,54 @@ unsafe fn sum_rows_avx2(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize 
             }
             _mm256_storeu_si256(out.add(i).cast::<__m256i>(), a);
             i += 32;
+        }
+    }
+    i
+}
+
+/// AVX-512BW [`sum_rows`] prefix (multiple of 64); returns its length.
+///
+/// # Safety
+/// AVX-512BW available; `start + acc.len() <= data.len()` for every start.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512bw")]
+unsafe fn sum_rows_avx512(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
+    use std::arch::x86_64::{
+        __m512i, _mm512_add_epi8, _mm512_loadu_si512, _mm512_setzero_si512, _mm512_storeu_si512,
+    };
+    let n = acc.len();
+    let (base, out) = (data.as_ptr(), acc.as_mut_ptr());
+    let mut i = 0;
+    // SAFETY (whole body): as in `sum_rows_avx2`, with 256- and 64-byte blocks.
+    unsafe {
+        while i + 256 <= n {
+            let (mut a0, mut a1, mut a2, mut a3) = (
+                _mm512_setzero_si512(),
+                _mm512_setzero_si512(),
+                _mm512_setzero_si512(),
+                _mm512_setzero_si512(),
+            );
+            for &s in starts {
+                let p = base.add(s + i);
+                a0 = _mm512_add_epi8(a0, _mm512_loadu_si512(p.cast::<__m512i>()));
+                a1 = _mm512_add_epi8(a1, _mm512_loadu_si512(p.add(64).cast::<__m512i>()));
+                a2 = _mm512_add_epi8(a2, _mm512_loadu_si512(p.add(128).cast::<__m512i>()));
+                a3 = _mm512_add_epi8(a3, _mm512_loadu_si512(p.add(192).cast::<__m512i>()));
+            }
+            let o = out.add(i).cast::<__m512i>();
+            _mm512_storeu_si512(o, a0);
+            _mm512_storeu_si512(o.add(1), a1);
+            _mm512_storeu_si512(o.add(2), a2);
+            _mm512_storeu_si512(o.add(3), a3);
+            i += 256;
+        }
+        while i + 64 <= n {
+            let mut a = _mm512_setzero_si512();
+            for &s in starts {
+                a = _mm512_add_epi8(a, _mm512_loadu_si512(base.add(s + i).cast::<__m512i>()));
+            }
+            _mm512_storeu_si512(out.add(i).cast::<__m512i>(), a);
+            i += 64;
         }
     }
     i
@@ -383,8 +434,30 @@ pub fn window_sum(
         }
         return true;
     }
-    /// Rows accumulated together (eight 16-byte registers).
-    const GROUP: usize = 8;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 detected just above; every start satisfies start + (rows − 1)·stride
+        // + width <= src.len() (checked above) and dst holds rows·width bytes.
+        unsafe { window_sum_avx2(src, starts, (stride, rows, chunks), dst) };
+        return true;
+    }
+    window_sum_portable(src, starts, (stride, rows, chunks), dst);
+    true
+}
+
+/// Rows of a [`window_sum`] accumulated together (eight registers).
+const WINDOW_GROUP: usize = 8;
+
+/// Portable blocked [`window_sum`] (bounds-checked slices, auto-vectorized); `dst` holds
+/// `rows · 16 · chunks` bytes and every row is inside `src`.
+fn window_sum_portable(
+    src: &[u8],
+    starts: &[usize],
+    (stride, rows, chunks): (usize, usize, usize),
+    dst: &mut [u8],
+) {
+    const GROUP: usize = WINDOW_GROUP;
+    let width = chunks * LOCAL_COLS;
     for c in 0..chunks {
         let mut r0 = 0;
         while r0 < rows {
@@ -405,7 +478,69 @@ pub fn window_sum(
             r0 += nr;
         }
     }
-    true
+}
+
+/// AVX2 [`window_sum`]: 32-byte column blocks (two chunks) then a 16-byte one, each over
+/// groups of [`WINDOW_GROUP`] rows held in registers while every start is added.
+///
+/// # Safety
+/// AVX2 available; `start + (rows − 1)·stride + 16·chunks <= src.len()` for every start;
+/// `dst.len() >= rows · 16 · chunks`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn window_sum_avx2(
+    src: &[u8],
+    starts: &[usize],
+    (stride, rows, chunks): (usize, usize, usize),
+    dst: &mut [u8],
+) {
+    use std::arch::x86_64::{
+        __m128i, __m256i, _mm256_add_epi8, _mm256_loadu_si256, _mm256_setzero_si256,
+        _mm256_storeu_si256, _mm_add_epi8, _mm_loadu_si128, _mm_setzero_si128, _mm_storeu_si128,
+    };
+    let width = chunks * LOCAL_COLS;
+    let (base, out) = (src.as_ptr(), dst.as_mut_ptr());
+    let mut col = 0;
+    // SAFETY (whole body): a read at s + r·stride + col .. + 32 (resp. 16) has r < rows and
+    // col + 32 (16) <= width, so it ends by s + (rows − 1)·stride + width <= src.len(); a
+    // write at r·width + col .. + 32 (16) ends by rows·width <= dst.len().
+    unsafe {
+        while col + 2 * LOCAL_COLS <= width {
+            let mut r0 = 0;
+            while r0 < rows {
+                let nr = (rows - r0).min(WINDOW_GROUP);
+                let mut acc = [_mm256_setzero_si256(); WINDOW_GROUP];
+                for &s in starts {
+                    let p = base.add(s + r0 * stride + col);
+                    for (r, a) in acc.iter_mut().enumerate().take(nr) {
+                        *a = _mm256_add_epi8(*a, _mm256_loadu_si256(p.add(r * stride).cast()));
+                    }
+                }
+                for (r, a) in acc.iter().enumerate().take(nr) {
+                    _mm256_storeu_si256(out.add((r0 + r) * width + col).cast::<__m256i>(), *a);
+                }
+                r0 += nr;
+            }
+            col += 2 * LOCAL_COLS;
+        }
+        if col < width {
+            let mut r0 = 0;
+            while r0 < rows {
+                let nr = (rows - r0).min(WINDOW_GROUP);
+                let mut acc = [_mm_setzero_si128(); WINDOW_GROUP];
+                for &s in starts {
+                    let p = base.add(s + r0 * stride + col);
+                    for (r, a) in acc.iter_mut().enumerate().take(nr) {
+                        *a = _mm_add_epi8(*a, _mm_loadu_si128(p.add(r * stride).cast()));
+                    }
+                }
+                for (r, a) in acc.iter().enumerate().take(nr) {
+                    _mm_storeu_si128(out.add((r0 + r) * width + col).cast::<__m128i>(), *a);
+                }
+                r0 += nr;
+            }
+        }
+    }
 }
 
 /// Copies the 16 × 16 window at (`col`, `row`) of a `width`-wide [`window_sum`] result.
@@ -476,11 +611,18 @@ mod tests {
             assert_eq!(c, b, "portable n {n}");
             #[cfg(target_arch = "x86_64")]
             {
-                // The SSE2 path too (Auto takes AVX2 where available).
+                // The SSE2 and AVX2 paths too (Auto takes the widest available).
                 // SAFETY: every start has start + n <= data.len(); SSE2 is baseline.
                 let done = unsafe { sum_rows_sse2(&data, &starts, &mut c) };
                 sum_rows_tail(&data, &starts, &mut c, done);
                 assert_eq!(c, b, "sse2 n {n}");
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    c.fill(1);
+                    // SAFETY: AVX2 detected; starts in range as above.
+                    let done = unsafe { sum_rows_avx2(&data, &starts, &mut c) };
+                    sum_rows_tail(&data, &starts, &mut c, done);
+                    assert_eq!(c, b, "avx2 n {n}");
+                }
             }
         }
         // An out-of-range start contributes nothing.
@@ -541,7 +683,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(25);
         let src: Vec<u8> = (0..20000).map(|_| rng.random::<u8>()).collect();
         let stride = 200;
-        for (rows, chunks) in [(16usize, 1usize), (17, 2), (23, 3), (40, 3)] {
+        for (rows, chunks) in [(16usize, 1usize), (17, 2), (23, 3), (40, 3), (20, 4), (48, 1)] {
             let max_start = src.len() - (rows - 1) * stride - 16 * chunks;
             let starts: Vec<usize> = (0..30).map(|_| rng.random_range(0..=max_start)).collect();
             let mut a = vec![1u8; rows * chunks * 16];
@@ -549,6 +691,9 @@ mod tests {
             assert!(window_sum(&src, &starts, (stride, rows, chunks), &mut a, Kernel::Auto));
             assert!(window_sum(&src, &starts, (stride, rows, chunks), &mut b, Kernel::Scalar));
             assert_eq!(a, b, "rows {rows} chunks {chunks}");
+            let mut p = vec![3u8; rows * chunks * 16];
+            window_sum_portable(&src, &starts, (stride, rows, chunks), &mut p);
+            assert_eq!(p, b, "portable rows {rows} chunks {chunks}");
             // Each 16 × 16 sub-window is the local sum at the shifted starts.
             let (col, row) = (16 * chunks - 16, rows - 16);
             let mut w = [0u8; LOCAL_BYTES];

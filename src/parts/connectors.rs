@@ -89,7 +89,7 @@ pub fn tube_fitting(p: &TubeFittingParams) -> Result<Part, PartsError> {
         c.positive(f, v)?;
     }
     c.count("segments", p.segments, 12, 720)?;
-    if p.segments % 6 != 0 {
+    if !p.segments.is_multiple_of(6) {
         return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
     }
     let flat = 0.5 * p.hex_across_flats_m;

@@ -81,7 +81,7 @@ pub fn screw(p: &ScrewParams) -> Result<Part, PartsError> {
         c.positive(f, v)?;
     }
     c.count("segments", p.segments, 12, 720)?;
-    if p.segments % 6 != 0 {
+    if !p.segments.is_multiple_of(6) {
         return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
     }
     let socket_corner = p.socket_across_flats_m / 3f64.sqrt();
@@ -176,7 +176,7 @@ pub fn hex_nut(p: &HexNutParams) -> Result<Part, PartsError> {
         c.positive(f, v)?;
     }
     c.count("segments", p.segments, 12, 720)?;
-    if p.segments % 6 != 0 {
+    if !p.segments.is_multiple_of(6) {
         return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
     }
     let corner = p.across_flats_m / 3f64.sqrt();
@@ -343,7 +343,7 @@ pub fn eye_bolt(p: &EyeBoltParams) -> Result<Part, PartsError> {
     }
     c.count("ring_segments", p.ring_segments, 16, 1024)?;
     c.count("wire_segments", p.wire_segments, 8, 512)?;
-    if p.ring_segments % 4 != 0 || p.wire_segments % 4 != 0 {
+    if !p.ring_segments.is_multiple_of(4) || !p.wire_segments.is_multiple_of(4) {
         return Err(c.bad("ring_segments", "ring and wire segments must be multiples of 4".into()));
     }
     c.count("neck_cells", p.neck_cells, 1, p.wire_segments / 4 - 1)?;

@@ -97,7 +97,7 @@ pub fn zigzag(p: &ZigzagParams) -> Result<Part, PartsError> {
             c.positive("hole_radius_m", r)?;
             c.below("hole_radius_m", 2.0 * r, p.width_m.min(p.flange_length_m), "the flange")?;
             c.count("hole_segments", p.hole_segments, 6, 512)?;
-            if p.hole_segments % 2 != 0 {
+            if !p.hole_segments.is_multiple_of(2) {
                 return Err(c.bad("hole_segments", format!("{} must be even", p.hole_segments)));
             }
             true

@@ -66,7 +66,7 @@ pub fn synthetic_scene(seed: u64, params: &SyntheticSceneParams) -> NewScene {
                 (0..n as u64)
                     .map(|i| {
                         let r = mix(base ^ salt ^ (i << 20));
-                        if r % 16 == 0 {
+                        if r.is_multiple_of(16) {
                             0.0
                         } else {
                             SYNTHETIC_NEAR_M

@@ -192,7 +192,7 @@ fn rgb_from_422(
     out: &mut Vec<u8>,
     order: [usize; 4],
 ) -> Result<(), FormatError> {
-    if width % 2 != 0 {
+    if !width.is_multiple_of(2) {
         return Err(FormatError::OddWidth { format: format.to_string(), width });
     }
     validate_len(format, width, height, data)?;

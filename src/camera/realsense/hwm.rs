@@ -419,7 +419,7 @@ fn le_f32(b: &[u8], off: usize) -> f32 {
 /// # Errors
 /// [`HwmError::RaggedPayload`] when the length is not a multiple of 20.
 pub fn parse_rec_params(payload: &[u8]) -> Result<Vec<RecParam>, HwmError> {
-    if payload.len() % REC_PARAM_ITEM_SIZE != 0 {
+    if !payload.len().is_multiple_of(REC_PARAM_ITEM_SIZE) {
         return Err(HwmError::RaggedPayload {
             opcode: Opcode::RecParamsGet as u32,
             len: payload.len(),

@@ -21,7 +21,7 @@ pub struct LaserPowerRange {
 impl LaserPowerRange {
     /// Whether `mw` is a setting the device accepts.
     pub fn contains(&self, mw: u16) -> bool {
-        let on_step = self.step_mw <= 1 || (mw - self.min_mw.min(mw)) % self.step_mw == 0;
+        let on_step = self.step_mw <= 1 || (mw - self.min_mw.min(mw)).is_multiple_of(self.step_mw);
         (self.min_mw..=self.max_mw).contains(&mw) && on_step
     }
 }
