@@ -3,7 +3,11 @@
 
 use rayon::prelude::*;
 
-use super::image::Image;
+use super::filter_rows::{
+    blur_h_row, blur_v_row, clamp_index, pyr_h_row, pyr_v_row, reflect101, BLUR_RADIUS, BLUR_TAPS,
+    PYR_RADIUS, PYR_TAPS,
+};
+use super::image::{require_channels, require_same_size, Image};
 use super::VisionError;
 
 /// The 7-tap Gaussian OpenCV uses for `ksize = 7, sigma = 0` (its fixed small-kernel table
@@ -12,11 +16,8 @@ use super::VisionError;
 /// an explicit σ; for k = 7 with σ = 0 the table wins (checked against `cv2.GaussianBlur`).
 pub const GAUSSIAN7_Q8: [u32; 7] = [8, 28, 56, 72, 56, 28, 8];
 /// Fractional bits of each pass of [`GAUSSIAN7_Q8`].
+#[cfg(test)]
 const GAUSSIAN_Q_BITS: u32 = 8;
-/// `pyrDown`'s 5-tap binomial kernel (sum 16 per pass).
-const PYR_KERNEL: [u32; 5] = [1, 4, 6, 4, 1];
-/// Radius of the 7×7 blur.
-const BLUR_RADIUS: usize = 3;
 
 /// Which derivative [`sobel_3x3`] computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,68 +28,55 @@ pub enum SobelDirection {
     Y,
 }
 
-#[inline]
-fn clamp_index(i: isize, n: usize) -> usize {
-    i.clamp(0, n as isize - 1) as usize
-}
-
-/// OpenCV `BORDER_REFLECT_101` index (`gfedcb|abcdefgh|gfedcba`).
-#[inline]
-fn reflect101(mut i: isize, n: usize) -> usize {
-    let n = n as isize;
-    if n == 1 {
-        return 0;
-    }
-    loop {
-        if i < 0 {
-            i = -i;
-        } else if i >= n {
-            i = 2 * n - 2 - i;
-        } else {
-            return i as usize;
-        }
-    }
+/// Reusable intermediate buffers of [`gaussian_blur_7x7_into`] and [`pyr_down_into`]: once
+/// warm, filtering same-size images allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct FilterScratch {
+    /// Exact 16-bit sums of the first pass, one row per row it feeds.
+    wide: Vec<u16>,
+    /// Full-resolution bytes of `pyrDown`'s horizontal pass before decimation.
+    bytes: Vec<u8>,
 }
 
 /// `cv::GaussianBlur(src, dst, Size(7,7), 0, 0, BORDER_REPLICATE)` for 8-bit images with any
 /// number of interleaved channels, bit-exact: each pass multiplies by [`GAUSSIAN7_Q8`]
 /// exactly, and the result is rounded once, half up, `(v + 2¹⁵) >> 16`.
 pub fn gaussian_blur_7x7(src: &Image<u8>) -> Image<u8> {
-    let (w, h, c) = (src.width(), src.height(), src.channels());
-    let stride = w * c;
-    // Horizontal pass into exact Q8 sums (≤ 255·256, fits u16).
-    let mut tmp = vec![0u16; stride * h];
-    tmp.par_chunks_mut(stride).enumerate().for_each(|(y, out)| {
-        let row = src.row(y);
-        let mut padded = Vec::with_capacity((w + 2 * BLUR_RADIUS) * c);
-        for x in 0..w + 2 * BLUR_RADIUS {
-            let sx = clamp_index(x as isize - BLUR_RADIUS as isize, w);
-            padded.extend_from_slice(&row[sx * c..sx * c + c]);
-        }
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = 0u32;
-            for (k, kv) in GAUSSIAN7_Q8.iter().enumerate() {
-                acc += kv * u32::from(padded[i + k * c]);
-            }
-            *o = acc as u16;
-        }
-    });
     let mut dst = Image::zeros_like(src);
-    let round = 1u32 << (2 * GAUSSIAN_Q_BITS - 1);
+    blur_into_unchecked(src, &mut dst, &mut FilterScratch::default());
+    dst
+}
+
+/// [`gaussian_blur_7x7`] into `dst` (same size and channels as `src`), reusing `scratch`.
+///
+/// # Errors
+/// [`VisionError::SizeMismatch`] / [`VisionError::Channels`] if `dst` does not match `src`.
+pub fn gaussian_blur_7x7_into(
+    src: &Image<u8>,
+    dst: &mut Image<u8>,
+    scratch: &mut FilterScratch,
+) -> Result<(), VisionError> {
+    require_same_size(src, dst, "gaussian_blur_7x7_into")?;
+    require_channels(dst, "gaussian_blur_7x7_into", src.channels())?;
+    blur_into_unchecked(src, dst, scratch);
+    Ok(())
+}
+
+fn blur_into_unchecked(src: &Image<u8>, dst: &mut Image<u8>, scratch: &mut FilterScratch) {
+    let (h, c) = (src.height(), src.channels());
+    let stride = src.width() * c;
+    // Horizontal pass into exact Q8 sums (≤ 255·256, fits u16); every sample is written.
+    scratch.wide.resize(stride * h, 0);
+    let tmp = &mut scratch.wide[..stride * h];
+    tmp.par_chunks_mut(stride).enumerate().for_each(|(y, out)| blur_h_row(src.row(y), c, out));
+    let tmp: &[u16] = tmp;
     dst.data_mut().par_chunks_mut(stride).enumerate().for_each(|(y, out)| {
-        let rows: [&[u16]; 7] = std::array::from_fn(|k| {
+        let rows: [&[u16]; BLUR_TAPS] = std::array::from_fn(|k| {
             let sy = clamp_index(y as isize + k as isize - BLUR_RADIUS as isize, h);
             &tmp[sy * stride..(sy + 1) * stride]
         });
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = 0u32;
-            for (kv, row) in GAUSSIAN7_Q8.iter().zip(rows.iter()) {
-                acc += kv * u32::from(row[i]);
-            }
-            *o = ((acc + round) >> (2 * GAUSSIAN_Q_BITS)) as u8;
-        }
+        blur_v_row(rows, out);
     });
-    dst
 }
 
 /// `cv::Sobel(src, dst, CV_16S, dx, dy, 3, 1, 0, BORDER_REPLICATE)` with (dx, dy) = (1, 0)
@@ -135,7 +123,14 @@ pub fn pyr_down(
     dst_width: usize,
     dst_height: usize,
 ) -> Result<Image<u8>, VisionError> {
-    let (w, h, c) = (src.width(), src.height(), src.channels());
+    check_pyr_size(src, dst_width, dst_height)?;
+    let mut dst = Image::zeros(dst_width, dst_height, src.channels())?;
+    pyr_down_into(src, &mut dst, &mut FilterScratch::default())?;
+    Ok(dst)
+}
+
+fn check_pyr_size(src: &Image<u8>, dst_width: usize, dst_height: usize) -> Result<(), VisionError> {
+    let (w, h) = (src.width(), src.height());
     if (2 * dst_width).abs_diff(w) > 2 || (2 * dst_height).abs_diff(h) > 2 {
         return Err(VisionError::InvalidParameter {
             operation: "pyr_down",
@@ -143,39 +138,41 @@ pub fn pyr_down(
             value: format!("{dst_width}x{dst_height} for source {w}x{h}"),
         });
     }
-    let mut dst = Image::zeros(dst_width, dst_height, c)?;
-    let dstride = dst_width * c;
-    let cols: Vec<[usize; 5]> = (0..dst_width)
-        .map(|x| std::array::from_fn(|k| reflect101(2 * x as isize + k as isize - 2, w)))
-        .collect();
-    // Horizontal pass at the output columns for every source row (exact, ≤ 16·255).
-    let mut tmp = vec![0u16; h * dstride];
-    tmp.par_chunks_mut(dstride).enumerate().for_each(|(y, out)| {
-        let row = src.row(y);
-        for (x, xs) in cols.iter().enumerate() {
-            for ch in 0..c {
-                let mut acc = 0u32;
-                for (kv, &sx) in PYR_KERNEL.iter().zip(xs) {
-                    acc += kv * u32::from(row[sx * c + ch]);
-                }
-                out[x * c + ch] = acc as u16;
-            }
-        }
-    });
-    dst.data_mut().par_chunks_mut(dstride).enumerate().for_each(|(y, out)| {
-        let rows: [&[u16]; 5] = std::array::from_fn(|k| {
-            let sy = reflect101(2 * y as isize + k as isize - 2, h);
-            &tmp[sy * dstride..(sy + 1) * dstride]
+    Ok(())
+}
+
+/// [`pyr_down`] into `dst`, whose size is the target size, reusing `scratch`. The vertical
+/// pass runs first (exact sums, so the order does not change the result), then the
+/// horizontal one at full resolution, then every other column is kept.
+///
+/// # Errors
+/// As [`pyr_down`]; [`VisionError::Channels`] if `dst` has other channels than `src`.
+pub fn pyr_down_into(
+    src: &Image<u8>,
+    dst: &mut Image<u8>,
+    scratch: &mut FilterScratch,
+) -> Result<(), VisionError> {
+    let (dw, dh) = (dst.width(), dst.height());
+    check_pyr_size(src, dw, dh)?;
+    require_channels(dst, "pyr_down_into", src.channels())?;
+    let (h, c) = (src.height(), src.channels());
+    let stride = src.width() * c;
+    scratch.wide.resize(stride * dh, 0);
+    scratch.bytes.resize(stride * dh, 0);
+    let wide = &mut scratch.wide[..stride * dh];
+    let bytes = &mut scratch.bytes[..stride * dh];
+    dst.data_mut()
+        .par_chunks_mut(dw * c)
+        .zip(wide.par_chunks_mut(stride).zip(bytes.par_chunks_mut(stride)))
+        .enumerate()
+        .for_each(|(y, (out, (v, full)))| {
+            let rows: [&[u8]; PYR_TAPS] = std::array::from_fn(|k| {
+                src.row(reflect101((2 * y + k) as isize - PYR_RADIUS as isize, h))
+            });
+            pyr_v_row(rows, v);
+            pyr_h_row(v, c, full, out);
         });
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = 0u32;
-            for (kv, row) in PYR_KERNEL.iter().zip(rows.iter()) {
-                acc += kv * u32::from(row[i]);
-            }
-            *o = ((acc + 128) >> 8) as u8;
-        }
-    });
-    Ok(dst)
+    Ok(())
 }
 
 /// `cv::resize(src, dst, Size(w, h), 0, 0, INTER_NEAREST)`: dst(x, y) =
@@ -271,5 +268,83 @@ mod tests {
         assert_eq!(r.data(), &[0, 2]);
         let g = extract_channel(&Image::from_vec(2, 1, 2, vec![1u8, 2, 3, 4]).unwrap(), 1).unwrap();
         assert_eq!(g.data(), &[2, 4]);
+    }
+
+    /// Per-pixel references (the pre-vectorization implementations).
+    fn blur_ref(src: &Image<u8>) -> Image<u8> {
+        let (w, h, c) = (src.width(), src.height(), src.channels());
+        let mut dst = Image::zeros_like(src);
+        for y in 0..h {
+            for x in 0..w {
+                for ch in 0..c {
+                    let mut acc = 0u32;
+                    for (j, kj) in GAUSSIAN7_Q8.iter().enumerate() {
+                        let sy = clamp_index(y as isize + j as isize - 3, h);
+                        for (i, ki) in GAUSSIAN7_Q8.iter().enumerate() {
+                            let sx = clamp_index(x as isize + i as isize - 3, w);
+                            acc += kj * ki * u32::from(src.get(sx, sy, ch).unwrap());
+                        }
+                    }
+                    dst.set(x, y, ch, ((acc + (1 << 15)) >> 16) as u8);
+                }
+            }
+        }
+        dst
+    }
+
+    fn pyr_ref(src: &Image<u8>, dw: usize, dh: usize) -> Image<u8> {
+        let (w, h, c) = (src.width(), src.height(), src.channels());
+        let k = [1u32, 4, 6, 4, 1];
+        let mut dst = Image::zeros(dw, dh, c).unwrap();
+        for y in 0..dh {
+            for x in 0..dw {
+                for ch in 0..c {
+                    let mut acc = 0u32;
+                    for (j, kj) in k.iter().enumerate() {
+                        let sy = reflect101(2 * y as isize + j as isize - 2, h);
+                        for (i, ki) in k.iter().enumerate() {
+                            let sx = reflect101(2 * x as isize + i as isize - 2, w);
+                            acc += kj * ki * u32::from(src.get(sx, sy, ch).unwrap());
+                        }
+                    }
+                    dst.set(x, y, ch, ((acc + 128) >> 8) as u8);
+                }
+            }
+        }
+        dst
+    }
+
+    #[test]
+    fn blur_and_pyr_down_match_references_on_random_images() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut scratch = FilterScratch::default();
+        for c in 1..=5usize {
+            for (w, h) in [(1usize, 1usize), (2, 5), (3, 3), (6, 7), (7, 4), (9, 8), (31, 17)] {
+                let data = (0..w * h * c).map(|_| rng.random()).collect();
+                let im = Image::from_vec(w, h, c, data).unwrap();
+                let expect = blur_ref(&im);
+                assert_eq!(gaussian_blur_7x7(&im), expect, "blur {w}x{h}x{c}");
+                let mut dst = Image::zeros_like(&im);
+                gaussian_blur_7x7_into(&im, &mut dst, &mut scratch).unwrap();
+                assert_eq!(dst, expect, "blur_into {w}x{h}x{c}");
+                for (dw, dh) in [(w / 2, h / 2), (w.div_ceil(2), h.div_ceil(2))] {
+                    if dw == 0 || dh == 0 {
+                        continue;
+                    }
+                    let expect = pyr_ref(&im, dw, dh);
+                    assert_eq!(pyr_down(&im, dw, dh).unwrap(), expect, "pyr {w}x{h}x{c}");
+                    let mut dst = Image::zeros(dw, dh, c).unwrap();
+                    pyr_down_into(&im, &mut dst, &mut scratch).unwrap();
+                    assert_eq!(dst, expect, "pyr_into {w}x{h}x{c}");
+                }
+            }
+        }
+        let im = Image::<u8>::zeros(8, 8, 3).unwrap();
+        assert!(
+            gaussian_blur_7x7_into(&im, &mut Image::zeros(8, 8, 1).unwrap(), &mut scratch).is_err()
+        );
+        assert!(pyr_down_into(&im, &mut Image::zeros(4, 4, 1).unwrap(), &mut scratch).is_err());
+        assert!(pyr_down_into(&im, &mut Image::zeros(2, 4, 3).unwrap(), &mut scratch).is_err());
     }
 }

@@ -9,13 +9,17 @@
 pub mod boundary;
 pub mod components;
 pub mod filter;
+mod filter_rows;
 pub mod gradient;
 pub mod image;
 pub mod morphology;
 
 pub use boundary::{instance_boundaries, BoundaryParams, InstanceBoundaries, NO_INSTANCE};
 pub use components::{connected_components, Components, Connectivity};
-pub use filter::{gaussian_blur_7x7, pyr_down, resize_nearest, sobel_3x3, SobelDirection};
+pub use filter::{
+    gaussian_blur_7x7, gaussian_blur_7x7_into, pyr_down, pyr_down_into, resize_nearest, sobel_3x3,
+    FilterScratch, SobelDirection,
+};
 pub use gradient::{fast_atan2_deg, gradient_polar, GradientPolar};
 pub use image::{Image, Pixel, Roi};
 pub use morphology::{dilate, erode, StructuringElement};
