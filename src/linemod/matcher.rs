@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 
-use super::quantize::quantize_color_gradients;
+use super::quantize_fast::{quantize_pyramid_into, QuantizeWorkspace};
 use super::response::{spread, LevelMemory, LOCAL_SEARCH_CELLS};
 use super::simd::Kernel;
 use super::simd_match::{
@@ -12,7 +12,7 @@ use super::simd_match::{
 };
 use super::template::{extract_template, Template, TemplateLevel};
 use super::{Line2dParams, LinemodError, MAX_FEATURES_PER_LEVEL, MAX_RESPONSE};
-use crate::vision::{pyr_down, Image, Roi};
+use crate::vision::{Image, Roi};
 
 /// Half the local search window, in cells (OpenCV's `-8` offsets).
 const LOCAL_HALF: i32 = (LOCAL_SEARCH_CELLS / 2) as i32;
@@ -40,7 +40,7 @@ pub struct Match {
 
 /// An image prepared for matching: the quantized orientations and linearized response
 /// memories of every pyramid level. Reuse one across frames with [`Detector::prepare_into`]
-/// to keep its buffers.
+/// to keep its buffers (same-size frames then allocate nothing).
 #[derive(Debug, Clone, Default)]
 pub struct PreparedImage {
     /// Quantized orientations per level (one-hot bytes), finest first.
@@ -49,6 +49,8 @@ pub struct PreparedImage {
     pub levels: Vec<LevelMemory>,
     spread_tmp: Vec<u8>,
     spread: Vec<u8>,
+    /// Pyramid and quantizer buffers of [`Detector::prepare_into`].
+    workspace: QuantizeWorkspace,
 }
 
 impl PreparedImage {
@@ -70,12 +72,17 @@ impl PreparedImage {
         t_pyramid: &[usize],
         kernel: Kernel,
     ) {
-        self.levels.resize_with(quantized.len(), LevelMemory::default);
-        for (l, q) in quantized.iter().enumerate() {
+        self.quantized = quantized;
+        self.build_memories(t_pyramid, kernel);
+    }
+
+    /// Spreads and linearizes [`Self::quantized`] into [`Self::levels`] (reusing buffers).
+    fn build_memories(&mut self, t_pyramid: &[usize], kernel: Kernel) {
+        self.levels.resize_with(self.quantized.len(), LevelMemory::default);
+        for (l, q) in self.quantized.iter().enumerate() {
             spread(q, t_pyramid[l], &mut self.spread_tmp, &mut self.spread);
             self.levels[l].build(&self.spread, q.width(), q.height(), t_pyramid[l], kernel);
         }
-        self.quantized = quantized;
     }
 }
 
@@ -156,6 +163,19 @@ impl Detector {
     /// # Errors
     /// [`LinemodError::BadInput`] for an image too small for the pyramid.
     pub fn quantize(&self, image: &Image<u8>) -> Result<Vec<Image<u8>>, LinemodError> {
+        let mut out = Vec::new();
+        self.quantize_into(image, &mut out, &mut QuantizeWorkspace::default())?;
+        Ok(out)
+    }
+
+    /// [`Detector::quantize`] into `out`, reusing `ws` (the scene quantizer of
+    /// [`super::quantize_fast`], with this detector's kernel choice).
+    fn quantize_into(
+        &self,
+        image: &Image<u8>,
+        out: &mut Vec<Image<u8>>,
+        ws: &mut QuantizeWorkspace,
+    ) -> Result<(), LinemodError> {
         let n = self.params.t_pyramid.len();
         let coarse = 1usize << (n - 1);
         if image.width() / coarse < 3 || image.height() / coarse < 3 {
@@ -164,18 +184,7 @@ impl Detector {
                 detail: format!("{}x{} too small for {n} levels", image.width(), image.height()),
             });
         }
-        // As `image_pyramid`, without copying level 0.
-        let weak = self.params.weak_threshold;
-        let mut out = Vec::with_capacity(n);
-        out.push(quantize_color_gradients(image, weak)?.quantized);
-        let mut prev: Option<Image<u8>> = None;
-        for _ in 1..n {
-            let src = prev.as_ref().unwrap_or(image);
-            let next = pyr_down(src, src.width() / 2, src.height() / 2)?;
-            out.push(quantize_color_gradients(&next, weak)?.quantized);
-            prev = Some(next);
-        }
-        Ok(out)
+        quantize_pyramid_into(image, self.params.weak_threshold, n, out, ws, self.kernel)
     }
 
     /// Prepares `image` for matching.
@@ -197,8 +206,8 @@ impl Detector {
         image: &Image<u8>,
         prepared: &mut PreparedImage,
     ) -> Result<(), LinemodError> {
-        let q = self.quantize(image)?;
-        prepared.build_from_quantized(q, &self.params.t_pyramid, self.kernel);
+        self.quantize_into(image, &mut prepared.quantized, &mut prepared.workspace)?;
+        prepared.build_memories(&self.params.t_pyramid, self.kernel);
         Ok(())
     }
 

@@ -11,6 +11,7 @@
 pub mod matcher;
 pub mod occlusion;
 pub mod quantize;
+pub mod quantize_fast;
 pub mod response;
 pub mod simd;
 pub mod simd_match;
@@ -20,6 +21,7 @@ pub mod templates;
 pub use matcher::{dedupe_matches, Detector, Match, PreparedImage};
 pub use occlusion::{OcclusionMatch, OcclusionParams};
 pub use quantize::{quantize_color_gradients, QuantizedGradients};
+pub use quantize_fast::{quantize_pyramid_into, quantize_scene_into, QuantizeWorkspace};
 pub use template::{extract_template, Feature, Template, TemplateLevel, TemplateMetadata};
 
 use crate::vision::VisionError;

@@ -7,7 +7,7 @@ use super::LinemodError;
 use crate::vision::{fast_atan2_deg, gaussian_blur_7x7, pyr_down, Image};
 
 /// Orientation bins over 360° before folding opposite directions (16 → 8 with `& 7`).
-const BINS_360: f32 = 16.0;
+pub(super) const BINS_360: f32 = 16.0;
 /// A pixel keeps its bin only if at least this many of its 3×3 neighbours agree.
 pub const NEIGHBOR_THRESHOLD: u8 = 5;
 
@@ -23,7 +23,7 @@ pub struct QuantizedGradients {
 /// Round half to even of 0 ≤ v ≤ 255 (`cvRound`/`saturate_cast<uchar>`), branch-free: adding
 /// and subtracting 2²³ leaves the f32 rounded to an integer in the default rounding mode.
 #[inline]
-fn round_half_even_small(v: f32) -> u8 {
+pub(super) fn round_half_even_small(v: f32) -> u8 {
     /// 2²³: f32 values at or above it have no fractional bits.
     const F32_INTEGER_LIMIT: f32 = 8_388_608.0;
     ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT) - F32_INTEGER_LIMIT) as u8
@@ -113,11 +113,11 @@ fn gradient_row<const C: usize>(
 
 /// Per-bin vote counts of a 3×3 window, 4 bits per bin (bin b in bits 4b..4b+4): the
 /// packed form of a pixel with bin b is `1 << 4b`, and 9 votes never overflow a nibble.
-const NIBBLE_BITS: u32 = 4;
+pub(super) const NIBBLE_BITS: u32 = 4;
 /// Adding 3 to a nibble n ≤ 9 sets its top bit iff n ≥ [`NEIGHBOR_THRESHOLD`] (= 5).
-const NIBBLE_GE5_BIAS: u32 = 0x3333_3333;
+pub(super) const NIBBLE_GE5_BIAS: u32 = 0x3333_3333;
 /// The top bit of every nibble.
-const NIBBLE_TOP_BITS: u32 = 0x8888_8888;
+pub(super) const NIBBLE_TOP_BITS: u32 = 0x8888_8888;
 const _: () = assert!(NEIGHBOR_THRESHOLD == 5, "the nibble test hard-codes 5 votes");
 
 /// Quantized orientations of an 8-bit image with 1–4 interleaved channels: 7×7 Gaussian

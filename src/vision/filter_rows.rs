@@ -49,16 +49,10 @@ pub(crate) fn reflect101(mut i: isize, n: usize) -> usize {
 }
 
 /// True when the AVX2 copies of the kernels may run.
+#[cfg(target_arch = "x86_64")]
 #[inline]
 pub(crate) fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    std::arch::is_x86_feature_detected!("avx2")
 }
 
 /// Horizontal pass of the 7×7 blur over one row of `c` interleaved channels: `out[i]` is the
@@ -147,7 +141,7 @@ pub(crate) fn pyr_h_row_generic<const C: usize>(v: &[u16], full: &mut [u8], out:
         }
     };
     // Interior output pixels x: 2x − r ≥ 0 and 2x + r ≤ w − 1.
-    let (x0, x1) = (1usize, if w >= 2 * r + 1 { ((w - 1 - r) / 2 + 1).min(dw) } else { 0 });
+    let (x0, x1) = (1usize, if w > 2 * r { ((w - 1 - r) / 2 + 1).min(dw) } else { 0 });
     if x1 <= x0 {
         (0..dw).for_each(|x| border(x, out));
         return;

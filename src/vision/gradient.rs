@@ -4,12 +4,12 @@ use super::image::{require_channels, require_same_size, Image};
 use super::VisionError;
 
 /// Coefficients of OpenCV's `fastAtan2` polynomial (`mathfuncs_core`), already in degrees.
-const ATAN2_P1: f32 = 0.999_787_84_f32 * (180.0 / std::f32::consts::PI);
-const ATAN2_P3: f32 = -0.325_808_4_f32 * (180.0 / std::f32::consts::PI);
-const ATAN2_P5: f32 = 0.155_578_65_f32 * (180.0 / std::f32::consts::PI);
-const ATAN2_P7: f32 = -0.044_326_556_f32 * (180.0 / std::f32::consts::PI);
+pub(crate) const ATAN2_P1: f32 = 0.999_787_84_f32 * (180.0 / std::f32::consts::PI);
+pub(crate) const ATAN2_P3: f32 = -0.325_808_4_f32 * (180.0 / std::f32::consts::PI);
+pub(crate) const ATAN2_P5: f32 = 0.155_578_65_f32 * (180.0 / std::f32::consts::PI);
+pub(crate) const ATAN2_P7: f32 = -0.044_326_556_f32 * (180.0 / std::f32::consts::PI);
 /// OpenCV adds `(float)DBL_EPSILON` to the denominator to avoid 0/0.
-const ATAN2_EPS: f32 = f64::EPSILON as f32;
+pub(crate) const ATAN2_EPS: f32 = f64::EPSILON as f32;
 
 /// `cv::fastAtan2(y, x)`: the angle of (x, y) in degrees in [0, 360], with OpenCV's
 /// 7th-order polynomial (≈0.01° accuracy). `cv::phase(..., angleInDegrees = true)` uses it,

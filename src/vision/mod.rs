@@ -9,7 +9,7 @@
 pub mod boundary;
 pub mod components;
 pub mod filter;
-mod filter_rows;
+pub(crate) mod filter_rows;
 pub mod gradient;
 pub mod image;
 pub mod morphology;
