@@ -21,12 +21,16 @@ pub struct QuantizedGradients {
 }
 
 /// Round half to even of 0 ≤ v ≤ 255 (`cvRound`/`saturate_cast<uchar>`), branch-free: adding
-/// and subtracting 2²³ leaves the f32 rounded to an integer in the default rounding mode.
-#[inline]
+/// 2²³ leaves the f32 rounded to an integer in the default rounding mode, and as 2²³ ≤ the
+/// sum < 2²⁴ that integer is the low mantissa byte (no float-to-int conversion, which LLVM
+/// does not vectorize for a saturating `as`).
+#[inline(always)]
 pub(super) fn round_half_even_small(v: f32) -> u8 {
     /// 2²³: f32 values at or above it have no fractional bits.
     const F32_INTEGER_LIMIT: f32 = 8_388_608.0;
-    ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT) - F32_INTEGER_LIMIT) as u8
+    /// The mantissa bits that hold an integer ≤ 255 once 2²³ is added.
+    const LOW_BYTE: u32 = 0xFF;
+    ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT).to_bits() & LOW_BYTE) as u8
 }
 
 /// Strongest-channel derivatives at interior/border pixel `x` of one row triple.
@@ -374,6 +378,10 @@ mod tests {
     fn magic_rounding_is_half_even() {
         for (v, r) in [(0.5f32, 0u8), (1.5, 2), (2.5, 2), (2.4999, 2), (15.6, 16), (300.0, 255)] {
             assert_eq!(round_half_even_small(v), r, "{v}");
+            assert_eq!(round_half_even_small(v), v.round_ties_even().clamp(0.0, 255.0) as u8);
+        }
+        for k in -64..=300 * 64 {
+            let v = k as f32 / 64.0;
             assert_eq!(round_half_even_small(v), v.round_ties_even().clamp(0.0, 255.0) as u8);
         }
     }

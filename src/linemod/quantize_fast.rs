@@ -210,6 +210,19 @@ fn vote_row((hu, hm, hd): (&[u32], &[u32], &[u32]), strong: &[u8], out: &mut [u8
     out[w - 1] = 0;
 }
 
+/// Splits a row of `w` pixels with `C` interleaved channels into `C` planes of `w` bytes.
+#[inline(always)]
+fn deinterleave<const C: usize>(row: &[u8], w: usize, planes: &mut [u8]) {
+    let mut it = planes.chunks_exact_mut(w);
+    let mut planes: [&mut [u8]; C] = std::array::from_fn(|_| it.next().unwrap_or_default());
+    let row = &row[..w * C];
+    for (ch, plane) in planes.iter_mut().enumerate() {
+        for (o, px) in plane.iter_mut().zip(row.chunks_exact(C)) {
+            *o = px[ch];
+        }
+    }
+}
+
 /// Quantizes the output rows `y0 .. y0 + out.len() / w` of a `C`-channel image into `out`.
 #[inline(always)]
 fn quantize_band<const C: usize>(
@@ -250,11 +263,7 @@ fn quantize_band<const C: usize>(
                     if C == 1 {
                         blur_h_row_generic(row, 1, hslot);
                     } else {
-                        for (x, px) in row.chunks_exact(C).enumerate() {
-                            for (ch, &v) in px.iter().enumerate() {
-                                s.planes[ch * w + x] = v;
-                            }
-                        }
+                        deinterleave::<C>(row, w, &mut s.planes);
                         for ch in 0..C {
                             let p = &s.planes[ch * w..(ch + 1) * w];
                             blur_h_row_generic(p, 1, &mut hslot[ch * w..(ch + 1) * w]);
