@@ -552,4 +552,48 @@ mod tests {
         let five = Image::<u8>::zeros(9, 9, 5).unwrap();
         assert!(quantize_scene_into(&five, 10.0, &mut out[0], &mut ws, Kernel::Auto).is_err());
     }
+
+    #[test]
+    fn same_size_frames_reuse_every_buffer() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let mut ws = QuantizeWorkspace::default();
+        let mut out = Vec::new();
+        let a = blocky(&mut rng, 96, 64, 3);
+        let b = blocky(&mut rng, 96, 64, 3);
+        quantize_pyramid_into(&a, 10.0, 3, &mut out, &mut ws, Kernel::Auto).unwrap();
+        let ptrs = |out: &[Image<u8>], ws: &QuantizeWorkspace| -> Vec<*const u8> {
+            let mut p: Vec<*const u8> = out.iter().map(|q| q.data().as_ptr()).collect();
+            p.extend(ws.levels.iter().map(|l| l.data().as_ptr()));
+            p.extend(ws.bands.iter().map(|s| s.hring.as_ptr().cast::<u8>()));
+            p.extend(ws.bands.iter().map(|s| s.hsum.as_ptr().cast::<u8>()));
+            p
+        };
+        let before = ptrs(&out, &ws);
+        quantize_pyramid_into(&b, 10.0, 3, &mut out, &mut ws, Kernel::Auto).unwrap();
+        assert_eq!(ptrs(&out, &ws), before, "a same-size frame reallocated a buffer");
+        assert_eq!(out[0], quantize_color_gradients(&b, 10.0).unwrap().quantized);
+    }
+
+    #[test]
+    fn prepare_into_equals_memories_of_the_reference_quantization() {
+        use crate::linemod::{Detector, Line2dParams, PreparedImage};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(24);
+        let det = Detector::new(Line2dParams::default()).unwrap();
+        let mut prepared = PreparedImage::default();
+        for (w, h) in [(120usize, 90usize), (67, 41), (120, 90)] {
+            let im = blocky(&mut rng, w, h, 3);
+            det.prepare_into(&im, &mut prepared).unwrap();
+            let down = pyr_down(&im, w / 2, h / 2).unwrap();
+            let reference = vec![
+                quantize_color_gradients(&im, 10.0).unwrap().quantized,
+                quantize_color_gradients(&down, 10.0).unwrap().quantized,
+            ];
+            let mut expect = PreparedImage::default();
+            expect.build_from_quantized(reference.clone(), &det.params().t_pyramid, det.kernel());
+            assert_eq!(prepared.quantized, reference, "{w}x{h}");
+            for (l, (m, e)) in prepared.levels.iter().zip(&expect.levels).enumerate() {
+                assert_eq!(m.data, e.data, "{w}x{h} level {l} memories");
+            }
+        }
+    }
 }
