@@ -92,19 +92,30 @@ pub(crate) fn blur_h_row_generic(row: &[u8], c: usize, out: &mut [u16]) {
     }
 }
 
-/// Vertical pass of the 7×7 blur: rounds the Q16 sum of the 7 horizontal-pass rows half up.
+/// Vertical pass of the 7×7 blur: rounds the Q16 sum of the 7 horizontal-pass rows half up,
+/// `(Σ G·H + 2¹⁵) >> 16`, in u16 lanes (twice as many per vector as u32, no 32-bit
+/// multiplies). With H = 256·Hhi + Hlo the sum is 256·Thi + Tlo, Thi = Σ G·Hhi and
+/// Tlo = Σ G·Hlo each ≤ 256·255; so the result is `(Thi + (Tlo >> 8) + 2⁷) >> 8` (nested
+/// floors), whose partial sums stay ≤ 255·256 + 2⁷ because every H ≤ 255·256.
 #[inline(always)]
 pub(crate) fn blur_v_row_generic(rows: [&[u16]; BLUR_TAPS], out: &mut [u8]) {
+    /// Bits of the low part of a horizontal sum.
+    const LOW_BITS: u32 = 8;
+    const LOW_MASK: u16 = (1 << LOW_BITS) - 1;
     let n = rows.iter().map(|r| r.len()).fold(out.len(), usize::min);
     let [r0, r1, r2, r3, r4, r5, r6] = rows.map(|r| &r[..n]);
-    let round = 1u32 << (BLUR_SHIFT - 1);
+    let round = 1u16 << (BLUR_SHIFT - LOW_BITS - 1);
     for (i, o) in out[..n].iter_mut().enumerate() {
-        let p = |t: &[u16]| u32::from(t[i]);
-        let acc = u32::from(G7[0]) * (p(r0) + p(r6))
-            + u32::from(G7[1]) * (p(r1) + p(r5))
-            + u32::from(G7[2]) * (p(r2) + p(r4))
-            + u32::from(G7[3]) * p(r3);
-        *o = ((acc + round) >> BLUR_SHIFT) as u8;
+        let (hi, lo) = (|t: &[u16]| t[i] >> LOW_BITS, |t: &[u16]| t[i] & LOW_MASK);
+        let t_hi = G7[0] * (hi(r0) + hi(r6))
+            + G7[1] * (hi(r1) + hi(r5))
+            + G7[2] * (hi(r2) + hi(r4))
+            + G7[3] * hi(r3);
+        let t_lo = G7[0] * (lo(r0) + lo(r6))
+            + G7[1] * (lo(r1) + lo(r5))
+            + G7[2] * (lo(r2) + lo(r4))
+            + G7[3] * lo(r3);
+        *o = ((t_hi + (t_lo >> LOW_BITS) + round) >> (BLUR_SHIFT - LOW_BITS)) as u8;
     }
 }
 
@@ -233,6 +244,9 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// Largest horizontal-pass sum, 255·256.
+    const H_MAX: u16 = 255 * 256;
+
     /// Straight per-pixel references with clamped / reflected indices.
     fn blur_h_ref(row: &[u8], c: usize) -> Vec<u16> {
         let w = row.len() / c;
@@ -299,8 +313,15 @@ mod tests {
     fn vertical_kernels_match_references() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         let n = 77;
-        let hrows: Vec<Vec<u16>> =
-            (0..BLUR_TAPS).map(|_| (0..n).map(|_| rng.random_range(0..=65280)).collect()).collect();
+        // Random sums, plus columns at the extremes (all 255·256, all 0, one 255·256).
+        let mut hrows: Vec<Vec<u16>> =
+            (0..BLUR_TAPS).map(|_| (0..n).map(|_| rng.random_range(0..=H_MAX)).collect()).collect();
+        for (k, row) in hrows.iter_mut().enumerate() {
+            row[0] = H_MAX;
+            row[1] = 0;
+            row[2] = if k == 3 { H_MAX } else { 0 };
+            row[3] = H_MAX - 255 * (k as u16 % 2);
+        }
         let rows: [&[u16]; BLUR_TAPS] = std::array::from_fn(|k| &hrows[k][..]);
         let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
         blur_v_row_generic(rows, &mut a);
