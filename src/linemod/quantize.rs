@@ -7,7 +7,7 @@ use super::LinemodError;
 use crate::vision::{fast_atan2_deg, gaussian_blur_7x7, pyr_down, Image};
 
 /// Orientation bins over 360° before folding opposite directions (16 → 8 with `& 7`).
-const BINS_360: f32 = 16.0;
+pub(super) const BINS_360: f32 = 16.0;
 /// A pixel keeps its bin only if at least this many of its 3×3 neighbours agree.
 pub const NEIGHBOR_THRESHOLD: u8 = 5;
 
@@ -21,12 +21,16 @@ pub struct QuantizedGradients {
 }
 
 /// Round half to even of 0 ≤ v ≤ 255 (`cvRound`/`saturate_cast<uchar>`), branch-free: adding
-/// and subtracting 2²³ leaves the f32 rounded to an integer in the default rounding mode.
-#[inline]
-fn round_half_even_small(v: f32) -> u8 {
+/// 2²³ leaves the f32 rounded to an integer in the default rounding mode, and as 2²³ ≤ the
+/// sum < 2²⁴ that integer is the low mantissa byte (no float-to-int conversion, which LLVM
+/// does not vectorize for a saturating `as`).
+#[inline(always)]
+pub(super) fn round_half_even_small(v: f32) -> u8 {
     /// 2²³: f32 values at or above it have no fractional bits.
     const F32_INTEGER_LIMIT: f32 = 8_388_608.0;
-    ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT) - F32_INTEGER_LIMIT) as u8
+    /// The mantissa bits that hold an integer ≤ 255 once 2²³ is added.
+    const LOW_BYTE: u32 = 0xFF;
+    ((v.clamp(0.0, 255.0) + F32_INTEGER_LIMIT).to_bits() & LOW_BYTE) as u8
 }
 
 /// Strongest-channel derivatives at interior/border pixel `x` of one row triple.
@@ -113,11 +117,11 @@ fn gradient_row<const C: usize>(
 
 /// Per-bin vote counts of a 3×3 window, 4 bits per bin (bin b in bits 4b..4b+4): the
 /// packed form of a pixel with bin b is `1 << 4b`, and 9 votes never overflow a nibble.
-const NIBBLE_BITS: u32 = 4;
+pub(super) const NIBBLE_BITS: u32 = 4;
 /// Adding 3 to a nibble n ≤ 9 sets its top bit iff n ≥ [`NEIGHBOR_THRESHOLD`] (= 5).
-const NIBBLE_GE5_BIAS: u32 = 0x3333_3333;
+pub(super) const NIBBLE_GE5_BIAS: u32 = 0x3333_3333;
 /// The top bit of every nibble.
-const NIBBLE_TOP_BITS: u32 = 0x8888_8888;
+pub(super) const NIBBLE_TOP_BITS: u32 = 0x8888_8888;
 const _: () = assert!(NEIGHBOR_THRESHOLD == 5, "the nibble test hard-codes 5 votes");
 
 /// Quantized orientations of an 8-bit image with 1–4 interleaved channels: 7×7 Gaussian
@@ -374,6 +378,10 @@ mod tests {
     fn magic_rounding_is_half_even() {
         for (v, r) in [(0.5f32, 0u8), (1.5, 2), (2.5, 2), (2.4999, 2), (15.6, 16), (300.0, 255)] {
             assert_eq!(round_half_even_small(v), r, "{v}");
+            assert_eq!(round_half_even_small(v), v.round_ties_even().clamp(0.0, 255.0) as u8);
+        }
+        for k in -64..=300 * 64 {
+            let v = k as f32 / 64.0;
             assert_eq!(round_half_even_small(v), v.round_ties_even().clamp(0.0, 255.0) as u8);
         }
     }
