@@ -130,6 +130,10 @@ enum Command {
         /// ROI margin around the mask's bounding box, px (default: the library's).
         #[arg(long)]
         roi_margin: Option<usize>,
+        /// Drop a hypothesis whose template rotation is within this angle of a better one,
+        /// degrees (default: the library's; 0 keeps all).
+        #[arg(long)]
+        rotation_nms_deg: Option<f64>,
         /// Instances per drop, `N` or `MIN-MAX` (default: the simulator's 8-12).
         #[arg(long, value_parser = cli::parse_instance_range)]
         instances: Option<cli::InstanceRange>,
@@ -201,6 +205,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             min_visible_px,
             scale_tolerance,
             roi_margin,
+            rotation_nms_deg,
             instances,
             spawn_fraction,
             cache,
@@ -217,6 +222,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             min_visible_px,
             scale_tolerance,
             roi_margin_px: roi_margin,
+            rotation_nms_deg,
             instances,
             spawn_fraction,
             cache,

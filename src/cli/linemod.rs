@@ -45,6 +45,8 @@ pub struct EvalHypothesesArgs {
     pub scale_tolerance: Option<f64>,
     /// ROI margin, px (None: library default).
     pub roi_margin_px: Option<usize>,
+    /// Rotation NMS angle, degrees (None: library default; ≤ 0: off).
+    pub rotation_nms_deg: Option<f64>,
     /// Instances per drop (None: the simulator's default range).
     pub instances: Option<InstanceRange>,
     /// Fraction of the tote's free half-size over which instances are spawned (None: the
@@ -153,6 +155,9 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = args.roi_margin_px {
         params.roi_margin_px = m;
+    }
+    if let Some(a) = args.rotation_nms_deg {
+        params.hypothesis.rotation_nms_rad = (a > 0.0).then(|| a.to_radians());
     }
     params.validate()?;
     let mut scene_params = SceneParams::default();

@@ -7,7 +7,7 @@
 //! centre, so the pose is `cam_R_obj = R_ray · R_template`, `cam_t_obj = d · ray`, where
 //! `R_ray` is the smallest rotation taking +z onto the unit ray through the origin pixel.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::{median, DistanceRun, TemplateSet, TemplatesError};
 use crate::geometry::Intrinsics;
@@ -133,6 +133,15 @@ pub struct HypothesisParams {
     /// ([`super::TemplateSetParams::distances_m`]) one or two distances, and room for the
     /// visible surface lying a few per cent in front of the model origin.
     pub scale_tolerance: Option<f64>,
+    /// Rotation non-maximum suppression: a match is dropped when its template's rotation
+    /// lies within this geodesic angle of a better kept match's (radians), so the K
+    /// hypotheses cover K distinct rotations instead of the neighbours of one view (the
+    /// silhouette twin of a view and its neighbours otherwise fill the top K). `None` keeps
+    /// every template. Default 15°, about one view step of the default sampling
+    /// (`glint eval-hypotheses … --rotation-nms-deg 0|15`, issue #4 note: top-50 hit rate
+    /// 71 → 72 % on sparse totes, 57 → 60 % in dense piles, 18 → 21 % (masked 18 → 25 %)
+    /// on occluded instances; depth-re-ranked top-1 of the dsub connector 44 → 31 %).
+    pub rotation_nms_rad: Option<f64>,
 }
 
 impl Default for HypothesisParams {
@@ -144,8 +153,39 @@ impl Default for HypothesisParams {
             one_per_template: true,
             occlusion: OcclusionParams::default(),
             scale_tolerance: Some(0.12),
+            rotation_nms_rad: Some(DEFAULT_ROTATION_NMS_DEG.to_radians()),
         }
     }
+}
+
+/// Keeps, in score order, the matches whose template rotation (`rotation(template_id)`) is
+/// farther than `angle_rad` from every kept one, until `k` are kept; matches without a
+/// rotation are always kept.
+fn suppress_rotations(
+    matches: &mut Vec<Match>,
+    rotation: impl Fn(usize) -> Option<Rotation3<f64>>,
+    angle_rad: f64,
+    k: usize,
+) {
+    let mut kept: Vec<Rotation3<f64>> = Vec::with_capacity(k);
+    let mut n = 0;
+    matches.retain(|m| {
+        if n >= k {
+            return false;
+        }
+        let keep = match rotation(m.template_id) {
+            Some(r) => {
+                let far = kept.iter().all(|q| q.angle_to(&r) > angle_rad);
+                if far {
+                    kept.push(r);
+                }
+                far
+            }
+            None => true,
+        };
+        n += usize::from(keep);
+        keep
+    });
 }
 
 impl TemplateSet {
@@ -234,6 +274,12 @@ impl TemplateSet {
             // Matches are sorted by score (desc), so the first of each template is its best.
             let mut seen = vec![false; self.templates.len()];
             matches.retain(|m| !std::mem::replace(&mut seen[m.template_id], true));
+        }
+        if let Some(angle) = params.rotation_nms_rad {
+            let rotation = |id: usize| {
+                self.templates.get(id).and_then(|t| t.metadata.as_ref()).map(|m| m.cam_r_obj)
+            };
+            suppress_rotations(&mut matches, rotation, angle, params.top_k);
         }
         matches.truncate(params.top_k);
         matches
@@ -324,5 +370,37 @@ impl TemplateSet {
     }
 }
 
+/// Default [`HypothesisParams::rotation_nms_rad`], degrees.
+const DEFAULT_ROTATION_NMS_DEG: f64 = 15.0;
+
 /// Largest relative focal-length difference between the scene camera and the templates'.
 const FOCAL_TOLERANCE: f64 = 0.01;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_nms_keeps_the_best_of_each_rotation_until_k() {
+        let about_z = |deg: f64| Rotation3::from_axis_angle(&Vector3::z_axis(), deg.to_radians());
+        // Template id → rotation about z: 0°, 5°, 40°, 44°, none, 90°.
+        let rot = |id: usize| [Some(0.0), Some(5.0), Some(40.0), Some(44.0), None, Some(90.0)][id];
+        let rotation = |id: usize| rot(id).map(about_z);
+        let mk =
+            |template_id: usize, similarity: f32| Match { template_id, x: 0, y: 0, similarity };
+        let all: Vec<Match> =
+            vec![mk(0, 99.0), mk(1, 98.0), mk(2, 97.0), mk(4, 96.0), mk(3, 95.0), mk(5, 94.0)];
+        let mut m = all.clone();
+        suppress_rotations(&mut m, rotation, 10f64.to_radians(), 10);
+        let ids: Vec<usize> = m.iter().map(|m| m.template_id).collect();
+        assert_eq!(ids, vec![0, 2, 4, 5]);
+        // At most k kept.
+        let mut m = all.clone();
+        suppress_rotations(&mut m, rotation, 10f64.to_radians(), 2);
+        assert_eq!(m.iter().map(|m| m.template_id).collect::<Vec<_>>(), vec![0, 2]);
+        // A small angle suppresses nothing.
+        let mut m = all;
+        suppress_rotations(&mut m, rotation, 1f64.to_radians(), 10);
+        assert_eq!(m.len(), 6);
+    }
+}
