@@ -86,149 +86,78 @@ fn sum_rows_portable(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
     i
 }
 
-/// AVX2 [`sum_rows`] prefix (multiple of 32); returns its length.
-///
-/// # Safety
-/// AVX2 available; `start + acc.len() <= data.len()` for every start.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn sum_rows_avx2(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
-    use std::arch::x86_64::{
-        __m256i, _mm256_add_epi8, _mm256_loadu_si256, _mm256_setzero_si256, _mm256_storeu_si256,
+/// Defines an x86_64 [`sum_rows`] prefix kernel over one vector type: blocks of four
+/// registers, then single registers; returns the length done (a multiple of the width).
+macro_rules! sum_rows_x86 {
+    ($(#[$attr:meta])* $name:ident, $width:literal, $vec:ident, $zero:ident, $add:ident,
+     $load:ident, $store:ident) => {
+        $(#[$attr])*
+        #[cfg(target_arch = "x86_64")]
+        unsafe fn $name(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
+            use std::arch::x86_64::{$add, $load, $store, $vec, $zero};
+            const W: usize = $width;
+            let n = acc.len();
+            let (base, out) = (data.as_ptr(), acc.as_mut_ptr());
+            let mut i = 0;
+            // SAFETY (whole body): reads are at s + i + k·W .. + W <= s + n <= data.len() by
+            // the caller's contract since i + 4·W (resp. W) <= n; writes at i .. i + 4·W (W)
+            // <= n.
+            unsafe {
+                while i + 4 * W <= n {
+                    let mut a = [$zero(); 4];
+                    for &s in starts {
+                        let p = base.add(s + i);
+                        for (k, acc) in a.iter_mut().enumerate() {
+                            *acc = $add(*acc, $load(p.add(k * W).cast::<$vec>()));
+                        }
+                    }
+                    for (k, acc) in a.iter().enumerate() {
+                        $store(out.add(i + k * W).cast::<$vec>(), *acc);
+                    }
+                    i += 4 * W;
+                }
+                while i + W <= n {
+                    let mut a = $zero();
+                    for &s in starts {
+                        a = $add(a, $load(base.add(s + i).cast::<$vec>()));
+                    }
+                    $store(out.add(i).cast::<$vec>(), a);
+                    i += W;
+                }
+            }
+            i
+        }
     };
-    let n = acc.len();
-    let (base, out) = (data.as_ptr(), acc.as_mut_ptr());
-    let mut i = 0;
-    // SAFETY (whole body): reads are at s + i + k·32 .. + 32 <= s + n <= data.len() by the
-    // caller's contract since i + 128 (resp. 32) <= n; writes at i .. i + 128 (32) <= n.
-    unsafe {
-        while i + 128 <= n {
-            let (mut a0, mut a1, mut a2, mut a3) = (
-                _mm256_setzero_si256(),
-                _mm256_setzero_si256(),
-                _mm256_setzero_si256(),
-                _mm256_setzero_si256(),
-            );
-            for &s in starts {
-                let p = base.add(s + i);
-                a0 = _mm256_add_epi8(a0, _mm256_loadu_si256(p.cast::<__m256i>()));
-                a1 = _mm256_add_epi8(a1, _mm256_loadu_si256(p.add(32).cast::<__m256i>()));
-                a2 = _mm256_add_epi8(a2, _mm256_loadu_si256(p.add(64).cast::<__m256i>()));
-                a3 = _mm256_add_epi8(a3, _mm256_loadu_si256(p.add(96).cast::<__m256i>()));
-            }
-            let o = out.add(i).cast::<__m256i>();
-            _mm256_storeu_si256(o, a0);
-            _mm256_storeu_si256(o.add(1), a1);
-            _mm256_storeu_si256(o.add(2), a2);
-            _mm256_storeu_si256(o.add(3), a3);
-            i += 128;
-        }
-        while i + 32 <= n {
-            let mut a = _mm256_setzero_si256();
-            for &s in starts {
-                a = _mm256_add_epi8(a, _mm256_loadu_si256(base.add(s + i).cast::<__m256i>()));
-            }
-            _mm256_storeu_si256(out.add(i).cast::<__m256i>(), a);
-            i += 32;
-        }
-    }
-    i
 }
 
-/// AVX-512BW [`sum_rows`] prefix (multiple of 64); returns its length.
-///
-/// # Safety
-/// AVX-512BW available; `start + acc.len() <= data.len()` for every start.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512bw")]
-unsafe fn sum_rows_avx512(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
-    use std::arch::x86_64::{
-        __m512i, _mm512_add_epi8, _mm512_loadu_si512, _mm512_setzero_si512, _mm512_storeu_si512,
-    };
-    let n = acc.len();
-    let (base, out) = (data.as_ptr(), acc.as_mut_ptr());
-    let mut i = 0;
-    // SAFETY (whole body): as in `sum_rows_avx2`, with 256- and 64-byte blocks.
-    unsafe {
-        while i + 256 <= n {
-            let (mut a0, mut a1, mut a2, mut a3) = (
-                _mm512_setzero_si512(),
-                _mm512_setzero_si512(),
-                _mm512_setzero_si512(),
-                _mm512_setzero_si512(),
-            );
-            for &s in starts {
-                let p = base.add(s + i);
-                a0 = _mm512_add_epi8(a0, _mm512_loadu_si512(p.cast::<__m512i>()));
-                a1 = _mm512_add_epi8(a1, _mm512_loadu_si512(p.add(64).cast::<__m512i>()));
-                a2 = _mm512_add_epi8(a2, _mm512_loadu_si512(p.add(128).cast::<__m512i>()));
-                a3 = _mm512_add_epi8(a3, _mm512_loadu_si512(p.add(192).cast::<__m512i>()));
-            }
-            let o = out.add(i).cast::<__m512i>();
-            _mm512_storeu_si512(o, a0);
-            _mm512_storeu_si512(o.add(1), a1);
-            _mm512_storeu_si512(o.add(2), a2);
-            _mm512_storeu_si512(o.add(3), a3);
-            i += 256;
-        }
-        while i + 64 <= n {
-            let mut a = _mm512_setzero_si512();
-            for &s in starts {
-                a = _mm512_add_epi8(a, _mm512_loadu_si512(base.add(s + i).cast::<__m512i>()));
-            }
-            _mm512_storeu_si512(out.add(i).cast::<__m512i>(), a);
-            i += 64;
-        }
-    }
-    i
-}
+sum_rows_x86!(
+    /// AVX-512BW [`sum_rows`] prefix (multiple of 64); returns its length.
+    ///
+    /// # Safety
+    /// AVX-512BW available; `start + acc.len() <= data.len()` for every start.
+    #[target_feature(enable = "avx512bw")]
+    sum_rows_avx512, 64, __m512i, _mm512_setzero_si512, _mm512_add_epi8, _mm512_loadu_si512,
+    _mm512_storeu_si512
+);
 
-/// SSE2 [`sum_rows`] prefix (multiple of 16); returns its length.
-///
-/// # Safety
-/// `start + acc.len() <= data.len()` for every start.
-#[cfg(target_arch = "x86_64")]
-unsafe fn sum_rows_sse2(data: &[u8], starts: &[usize], acc: &mut [u8]) -> usize {
-    use std::arch::x86_64::{
-        __m128i, _mm_add_epi8, _mm_loadu_si128, _mm_setzero_si128, _mm_storeu_si128,
-    };
-    let n = acc.len();
-    let (base, out) = (data.as_ptr(), acc.as_mut_ptr());
-    let mut i = 0;
-    // SAFETY (whole body): as in `sum_rows_avx2`, with 64- and 16-byte blocks.
-    unsafe {
-        while i + 64 <= n {
-            let (mut a0, mut a1, mut a2, mut a3) = (
-                _mm_setzero_si128(),
-                _mm_setzero_si128(),
-                _mm_setzero_si128(),
-                _mm_setzero_si128(),
-            );
-            for &s in starts {
-                let p = base.add(s + i);
-                a0 = _mm_add_epi8(a0, _mm_loadu_si128(p.cast::<__m128i>()));
-                a1 = _mm_add_epi8(a1, _mm_loadu_si128(p.add(16).cast::<__m128i>()));
-                a2 = _mm_add_epi8(a2, _mm_loadu_si128(p.add(32).cast::<__m128i>()));
-                a3 = _mm_add_epi8(a3, _mm_loadu_si128(p.add(48).cast::<__m128i>()));
-            }
-            let o = out.add(i).cast::<__m128i>();
-            _mm_storeu_si128(o, a0);
-            _mm_storeu_si128(o.add(1), a1);
-            _mm_storeu_si128(o.add(2), a2);
-            _mm_storeu_si128(o.add(3), a3);
-            i += 64;
-        }
-        while i + 16 <= n {
-            let mut a = _mm_setzero_si128();
-            for &s in starts {
-                a = _mm_add_epi8(a, _mm_loadu_si128(base.add(s + i).cast::<__m128i>()));
-            }
-            _mm_storeu_si128(out.add(i).cast::<__m128i>(), a);
-            i += 16;
-        }
-    }
-    i
-}
+sum_rows_x86!(
+    /// AVX2 [`sum_rows`] prefix (multiple of 32); returns its length.
+    ///
+    /// # Safety
+    /// AVX2 available; `start + acc.len() <= data.len()` for every start.
+    #[target_feature(enable = "avx2")]
+    sum_rows_avx2, 32, __m256i, _mm256_setzero_si256, _mm256_add_epi8, _mm256_loadu_si256,
+    _mm256_storeu_si256
+);
+
+sum_rows_x86!(
+    /// SSE2 [`sum_rows`] prefix (multiple of 16); returns its length.
+    ///
+    /// # Safety
+    /// `start + acc.len() <= data.len()` for every start.
+    sum_rows_sse2, 16, __m128i, _mm_setzero_si128, _mm_add_epi8, _mm_loadu_si128,
+    _mm_storeu_si128
+);
 
 /// Calls `f(i, v[i])` for every `i` with `v[i] > threshold`, in increasing `i`. The SIMD
 /// paths skip 16-byte chunks with no such byte.
@@ -505,40 +434,44 @@ unsafe fn window_sum_avx2(
     // col + 32 (16) <= width, so it ends by s + (rows − 1)·stride + width <= src.len(); a
     // write at r·width + col .. + 32 (16) ends by rows·width <= dst.len().
     unsafe {
-        while col + 2 * LOCAL_COLS <= width {
-            let mut r0 = 0;
-            while r0 < rows {
-                let nr = (rows - r0).min(WINDOW_GROUP);
-                let mut acc = [_mm256_setzero_si256(); WINDOW_GROUP];
-                for &s in starts {
-                    let p = base.add(s + r0 * stride + col);
-                    for (r, a) in acc.iter_mut().enumerate().take(nr) {
-                        *a = _mm256_add_epi8(*a, _mm256_loadu_si256(p.add(r * stride).cast()));
+        // One column block (one register wide) over all rows, WINDOW_GROUP rows at a time.
+        macro_rules! column_block {
+            ($vec:ident, $zero:ident, $add:ident, $load:ident, $store:ident) => {{
+                let mut r0 = 0;
+                while r0 < rows {
+                    let nr = (rows - r0).min(WINDOW_GROUP);
+                    let mut acc = [$zero(); WINDOW_GROUP];
+                    for &s in starts {
+                        let p = base.add(s + r0 * stride + col);
+                        for (r, a) in acc.iter_mut().enumerate().take(nr) {
+                            *a = $add(*a, $load(p.add(r * stride).cast()));
+                        }
                     }
+                    for (r, a) in acc.iter().enumerate().take(nr) {
+                        $store(out.add((r0 + r) * width + col).cast::<$vec>(), *a);
+                    }
+                    r0 += nr;
                 }
-                for (r, a) in acc.iter().enumerate().take(nr) {
-                    _mm256_storeu_si256(out.add((r0 + r) * width + col).cast::<__m256i>(), *a);
-                }
-                r0 += nr;
-            }
+            }};
+        }
+        while col + 2 * LOCAL_COLS <= width {
+            column_block!(
+                __m256i,
+                _mm256_setzero_si256,
+                _mm256_add_epi8,
+                _mm256_loadu_si256,
+                _mm256_storeu_si256
+            );
             col += 2 * LOCAL_COLS;
         }
         if col < width {
-            let mut r0 = 0;
-            while r0 < rows {
-                let nr = (rows - r0).min(WINDOW_GROUP);
-                let mut acc = [_mm_setzero_si128(); WINDOW_GROUP];
-                for &s in starts {
-                    let p = base.add(s + r0 * stride + col);
-                    for (r, a) in acc.iter_mut().enumerate().take(nr) {
-                        *a = _mm_add_epi8(*a, _mm_loadu_si128(p.add(r * stride).cast()));
-                    }
-                }
-                for (r, a) in acc.iter().enumerate().take(nr) {
-                    _mm_storeu_si128(out.add((r0 + r) * width + col).cast::<__m128i>(), *a);
-                }
-                r0 += nr;
-            }
+            column_block!(
+                __m128i,
+                _mm_setzero_si128,
+                _mm_add_epi8,
+                _mm_loadu_si128,
+                _mm_storeu_si128
+            );
         }
     }
 }
