@@ -95,59 +95,7 @@ enum Command {
     },
     /// How often the GT rotation is among the top-K LINE-2D hypotheses on simulated totes,
     /// with and without the occlusion mask (issue #4).
-    EvalHypotheses {
-        /// Library parts, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "zigzag")]
-        parts: Vec<String>,
-        /// Scenes per part.
-        #[arg(long, default_value_t = 3)]
-        scenes: u32,
-        /// First scene seed (scene i uses seed + i).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// K hypotheses per instance.
-        #[arg(long, default_value_t = 50)]
-        k: usize,
-        /// ROI and occluders from the GT instance map instead of the predicted masks.
-        #[arg(long)]
-        gt_masks: bool,
-        /// Template icosahedron subdivisions (default: the library's).
-        #[arg(long)]
-        subdivisions: Option<u32>,
-        /// Template in-plane step, degrees (default: the library's).
-        #[arg(long)]
-        in_plane_deg: Option<f64>,
-        /// Template distances, metres, comma-separated (default: the library's).
-        #[arg(long, value_delimiter = ',')]
-        distances: Option<Vec<f64>>,
-        /// Smallest visible area of an evaluated instance, px (default: the library's).
-        #[arg(long)]
-        min_visible_px: Option<u64>,
-        /// Match only templates within this relative distance of the median depth
-        /// (default: the library's; 0 matches every distance).
-        #[arg(long)]
-        scale_tolerance: Option<f64>,
-        /// ROI margin around the mask's bounding box, px (default: the library's).
-        #[arg(long)]
-        roi_margin: Option<usize>,
-        /// Drop a hypothesis whose template rotation is within this angle of a better one,
-        /// degrees (default: the library's; 0 keeps all).
-        #[arg(long)]
-        rotation_nms_deg: Option<f64>,
-        /// Instances per drop, `N` or `MIN-MAX` (default: the simulator's 8-12).
-        #[arg(long, value_parser = cli::parse_instance_range)]
-        instances: Option<cli::InstanceRange>,
-        /// Fraction of the tote's free half-size over which instances are spawned
-        /// (default: the simulator's 0.4; smaller: denser, more occluded piles).
-        #[arg(long)]
-        spawn_fraction: Option<f64>,
-        /// Template cache folder.
-        #[arg(long, default_value = "target/glint-templates")]
-        cache: PathBuf,
-        /// Also write summaries and per-instance outcomes as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
-    },
+    EvalHypotheses(cli::EvalHypothesesArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -193,41 +141,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             cli::eval(&dataset, &results, split.as_deref(), add_for_asymmetric, json)
                 .with_context(|| format!("evaluating {}", results.display()))
         }
-        Command::EvalHypotheses {
-            parts,
-            scenes,
-            seed,
-            k,
-            gt_masks,
-            subdivisions,
-            in_plane_deg,
-            distances,
-            min_visible_px,
-            scale_tolerance,
-            roi_margin,
-            rotation_nms_deg,
-            instances,
-            spawn_fraction,
-            cache,
-            json,
-        } => cli::eval_hypotheses(&cli::EvalHypothesesArgs {
-            parts,
-            scenes,
-            seed,
-            k,
-            gt_masks,
-            subdivisions,
-            in_plane_deg,
-            distances_m: distances,
-            min_visible_px,
-            scale_tolerance,
-            roi_margin_px: roi_margin,
-            rotation_nms_deg,
-            instances,
-            spawn_fraction,
-            cache,
-            json,
-        }),
+        Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
     }
 }
 

@@ -21,40 +21,58 @@ use glint::sim::scene::{SceneError, SceneGenerator, SceneParams};
 const SYMMETRY_STEP_DEG: f64 = 2.0;
 
 /// Options of `glint eval-hypotheses`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct EvalHypothesesArgs {
-    /// Library part names.
+    /// Library parts, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "zigzag")]
     pub parts: Vec<String>,
     /// Scenes per part.
+    #[arg(long, default_value_t = 3)]
     pub scenes: u32,
     /// First scene seed (scene i uses seed + i).
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// K.
+    /// K hypotheses per instance.
+    #[arg(long, default_value_t = 50)]
     pub k: usize,
-    /// Use the GT instance map instead of the predicted one.
+    /// ROI and occluders from the GT instance map instead of the predicted masks.
+    #[arg(long)]
     pub gt_masks: bool,
-    /// Template icosahedron subdivisions (None: library default).
+    /// Template icosahedron subdivisions (default: the library's).
+    #[arg(long)]
     pub subdivisions: Option<u32>,
-    /// In-plane step, degrees (None: library default).
+    /// Template in-plane step, degrees (default: the library's).
+    #[arg(long)]
     pub in_plane_deg: Option<f64>,
-    /// Template distances, metres (None: library default).
+    /// Template distances, metres, comma-separated (default: the library's).
+    #[arg(long = "distances", value_name = "DISTANCES", value_delimiter = ',')]
     pub distances_m: Option<Vec<f64>>,
-    /// Smallest visible area of an evaluated instance, px (None: library default).
+    /// Smallest visible area of an evaluated instance, px (default: the library's).
+    #[arg(long)]
     pub min_visible_px: Option<u64>,
-    /// Depth-based template-distance selection tolerance (None: library default; ≤ 0: off).
+    /// Match only templates within this relative distance of the median depth
+    /// (default: the library's; 0 matches every distance).
+    #[arg(long)]
     pub scale_tolerance: Option<f64>,
-    /// ROI margin, px (None: library default).
+    /// ROI margin around the mask's bounding box, px (default: the library's).
+    #[arg(long = "roi-margin", value_name = "ROI_MARGIN")]
     pub roi_margin_px: Option<usize>,
-    /// Rotation NMS angle, degrees (None: library default; ≤ 0: off).
+    /// Drop a hypothesis whose template rotation is within this angle of a better one,
+    /// degrees (default: the library's; 0 keeps all).
+    #[arg(long)]
     pub rotation_nms_deg: Option<f64>,
-    /// Instances per drop (None: the simulator's default range).
+    /// Instances per drop, `N` or `MIN-MAX` (default: the simulator's 8-12).
+    #[arg(long, value_parser = parse_instance_range)]
     pub instances: Option<InstanceRange>,
-    /// Fraction of the tote's free half-size over which instances are spawned (None: the
-    /// simulator's default); smaller values pour them into a denser, more occluded pile.
+    /// Fraction of the tote's free half-size over which instances are spawned
+    /// (default: the simulator's 0.4; smaller: denser, more occluded piles).
+    #[arg(long)]
     pub spawn_fraction: Option<f64>,
     /// Template cache folder.
+    #[arg(long, default_value = "target/glint-templates")]
     pub cache: PathBuf,
-    /// JSON output file.
+    /// Also write summaries and per-instance outcomes as JSON.
+    #[arg(long)]
     pub json: Option<PathBuf>,
 }
 

@@ -16,7 +16,7 @@ mod parts;
 mod serve;
 mod synth;
 
-pub use linemod::{eval_hypotheses, parse_instance_range, EvalHypothesesArgs, InstanceRange};
+pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use serve::serve;
 pub use synth::{synth, PartSource};

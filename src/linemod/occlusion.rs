@@ -200,14 +200,14 @@ impl Detector {
             let (mut raw, mut visible) = (0u32, 0usize);
             for f in &lv.features {
                 let (x, y) = (m.x - corner + f.x, m.y - corner + f.y);
-                let inside =
-                    x >= 0 && y >= 0 && (x as usize) < mem.width && (y as usize) < mem.height;
-                if inside && occ.data()[y as usize * occ.width() + x as usize] != 0 {
+                // `None` outside the level (negative coordinates wrap to huge ones).
+                let index = mem.index_fast(f.label, x as usize, y as usize);
+                if index.is_some() && occ.data()[y as usize * occ.width() + x as usize] != 0 {
                     continue;
                 }
                 visible += 1;
-                if inside {
-                    raw += u32::from(mem.data[mem.index(f.label, x as usize, y as usize)]);
+                if let Some(i) = index {
+                    raw += u32::from(mem.data[i]);
                 }
             }
             let total = lv.features.len();
