@@ -21,6 +21,7 @@ pub mod linemod;
 pub mod parts;
 pub mod reasoning;
 pub mod render;
+pub mod results;
 pub mod server;
 pub mod sim;
 pub mod store;
