@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use glint::reasoning::bgmm::{Bgmm, BgmmInit, BgmmParams};
+use glint::mixture::bgmm::{Bgmm, BgmmInit, BgmmParams};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -12,7 +12,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glint::geometry::lie::{geodesic_distance, so3_exp};
-use glint::reasoning::icp::{run, IcpParams, IcpResult, IcpTarget, IcpWorkspace};
+use glint::registration::icp::{run, IcpParams, IcpResult, IcpTarget, IcpWorkspace};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

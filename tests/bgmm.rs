@@ -6,10 +6,10 @@ use std::process::Command;
 
 use glint::geometry::lie::{so3_exp, so3_log};
 use glint::geometry::symmetry::{SymmetrySet, DEFAULT_CONTINUOUS_STEP_RAD};
-use glint::reasoning::bgmm::{
+use glint::mixture::bgmm::{
     Bgmm, BgmmFit, BgmmInit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD, MODE_MERGE_SIGMA,
 };
-use glint::reasoning::salbgmm::{SalBgmm, So3Bgmm, So3BgmmParams};
+use glint::mixture::salbgmm::{SalBgmm, So3Bgmm, So3BgmmParams};
 use nalgebra::{DMatrix, Isometry3, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

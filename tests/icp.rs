@@ -1,4 +1,4 @@
-//! Integration tests of `reasoning::icp` on the real CAD meshes (BOP layout, mm → m) with
+//! Integration tests of `registration::icp` on the real CAD meshes (BOP layout, mm → m) with
 //! sparse, noisy, partial observations: the camera-visible side of the surface, cut by an
 //! occluding half-space, subsampled, with 0.5 mm Gaussian noise and outliers.
 
@@ -13,7 +13,7 @@ use glint::geometry::mesh_io::load_bop_model;
 use glint::geometry::model::sample_surface;
 use glint::geometry::models_info::{read_models_info, MM_PER_M};
 use glint::geometry::symmetry::SymmetrySet;
-use glint::reasoning::icp::{
+use glint::registration::icp::{
     correspondences, estimate_normals, run, IcpMethod, IcpParams, IcpStop, IcpTarget, IcpWorkspace,
     RobustKernel,
 };
@@ -288,7 +288,7 @@ fn coarse_to_fine(
     init: &Isometry3<f64>,
     method: IcpMethod,
     ws: &mut IcpWorkspace,
-) -> glint::reasoning::icp::IcpResult {
+) -> glint::registration::icp::IcpResult {
     let coarse = IcpParams {
         method,
         max_correspondence_distance_m: 0.012,

@@ -6,7 +6,7 @@
 
 use std::sync::OnceLock;
 
-use glint::eval::hypotheses::{
+use glint::experiments::hypotheses::{
     evaluate_frame, summarize, EvalScratch, HypothesisEvalParams, PartUnderTest,
 };
 use glint::geometry::lie::geodesic_distance;

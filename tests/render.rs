@@ -238,7 +238,7 @@ fn cad_meshes_match_brute_force_ray_caster() {
 }
 
 /// Edge flags recomputed independently from the id and depth maps.
-fn expected_flags(out: &RenderOutput, x: usize, y: usize, eight: bool) -> (u8, u16) {
+fn expected_flags(out: &RenderOutput, x: usize, y: usize, eight: bool) -> (u8, u32) {
     let (w, h) = (out.width() as isize, out.height() as isize);
     let ids = out.instance_ids();
     let depth = out.depth_m();
@@ -314,13 +314,13 @@ fn overlapping_instances_nearer_wins_with_touching_edges() {
         for (id, st) in s.iter().enumerate() {
             for e in out.edges(id) {
                 let p = out.index(e.x as usize, e.y as usize);
-                assert_eq!(out.instance_ids()[p], id as u16);
+                assert_eq!(out.instance_ids()[p], id as u32);
                 assert_eq!(out.edge_flags()[p], e.flags);
                 assert_eq!(out.edge_neighbours()[p], e.neighbour);
             }
             listed += out.edges(id).len();
             let bbox = st.bbox.unwrap();
-            let mask = out.mask(id as u16);
+            let mask = out.mask(id as u32);
             assert_eq!(mask.iter().filter(|&&b| b).count() as u32, st.pixel_count);
             for (p, _) in mask.iter().enumerate().filter(|(_, &b)| b) {
                 let (x, y) = ((p % out.width()) as u32, (p / out.width()) as u32);
@@ -633,5 +633,67 @@ fn reused_renderer_equals_fresh_renders_across_scenes_windows_and_params() {
         assert_eq!(reused.edge_flags(), fresh.edge_flags(), "step {step}");
         assert_eq!(reused.edge_neighbours(), fresh.edge_neighbours(), "step {step}");
         assert_eq!(reused.stats(), fresh.stats(), "step {step}");
+    }
+}
+
+/// The renderer's fused contour pass and the image-space boundary definition
+/// (`vision::boundary`, issue #11 item 3) give the same pixels on the same instance map: a
+/// contour pixel is a boundary pixel, a contour pixel touching another instance is in O(i, j)
+/// at overlap distance 1 (4-neighbours), and the recorded neighbour is one such j. With the
+/// default distances the rendered O_r/E_r are then `vision::boundary` of the rendered map, so
+/// they mean what O_s/E_s mean.
+#[test]
+fn rendered_contours_equal_the_image_space_boundary_definition() {
+    use glint::vision::{BoundaryParams, BoundaryWorkspace, InstanceBoundaries};
+    let k = Intrinsics::d415_color_1280x720();
+    let cube = cuboid(0.05, 0.04, 0.03);
+    let mesh = RenderMesh::new(&cube).unwrap();
+    let poses = [
+        pose([0.2, 0.3, 0.1], [0.0, 0.0, 0.6]),
+        pose([-0.3, 0.5, 0.2], [0.025, 0.01, 0.5]),
+        pose([0.9, -0.2, 0.4], [-0.02, 0.02, 0.55]),
+    ];
+    let window = CropWindow { x0: 520, y0: 280, width: 260, height: 200 };
+    for window in [None, Some(window)] {
+        let out =
+            render_scene(&k, &[&mesh, &mesh, &mesh], &poses, window, &RenderParams::default());
+        let (w, h) = (out.width(), out.height());
+        let params = BoundaryParams { overlap_distance_px: 1.0, ..BoundaryParams::default() };
+        let mut b = InstanceBoundaries::empty();
+        b.compute_into(out.instance_ids(), w, h, &params, &mut BoundaryWorkspace::new()).unwrap();
+        let mut touching_pairs = 0;
+        for id in 0..poses.len() {
+            let mut contour: Vec<(u32, u32)> =
+                out.edges(id).iter().map(|e| (u32::from(e.x), u32::from(e.y))).collect();
+            contour.sort_unstable();
+            let mut boundary: Vec<(u32, u32)> = b
+                .boundary_of(id as u32)
+                .map(|ib| ib.boundary.iter().map(|p| (p.x, p.y)).collect())
+                .unwrap_or_default();
+            boundary.sort_unstable();
+            assert_eq!(contour, boundary, "instance {id}, window {window:?}");
+            let mut touching: Vec<(u32, u32)> = out
+                .edges(id)
+                .iter()
+                .filter(|e| e.flags.touches_instance())
+                .map(|e| (u32::from(e.x), u32::from(e.y)))
+                .collect();
+            touching.sort_unstable();
+            let mut overlapping: Vec<(u32, u32)> = b
+                .overlaps
+                .iter()
+                .filter(|o| o.id == id as u32)
+                .flat_map(|o| o.overlapping.iter().map(|p| (p.x, p.y)))
+                .collect();
+            overlapping.sort_unstable();
+            overlapping.dedup();
+            assert_eq!(touching, overlapping, "instance {id}, window {window:?}");
+            for e in out.edges(id).iter().filter(|e| e.flags.touches_instance()) {
+                let o = b.overlap(id as u32, e.neighbour).unwrap();
+                assert!(o.overlapping.iter().any(|p| (p.x, p.y) == (e.x.into(), e.y.into())));
+            }
+            touching_pairs += b.overlaps.iter().filter(|o| o.id == id as u32).count();
+        }
+        assert!(touching_pairs >= 2, "the fixture must have touching instances");
     }
 }

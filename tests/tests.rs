@@ -7,6 +7,7 @@ mod bgmm;
 mod camera;
 mod dashboard;
 mod icp;
+mod layering;
 mod linemod;
 mod linemod_templates;
 mod mesh_io;

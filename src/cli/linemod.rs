@@ -1,13 +1,13 @@
 //! `glint eval-hypotheses`: how often the GT rotation is among the top-K LINE-2D hypotheses
 //! on simulated totes, with and without the occlusion mask (issue #4;
-//! `glint::eval::hypotheses`).
+//! `glint::experiments::hypotheses`).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use glint::eval::hypotheses::{
+use glint::experiments::hypotheses::{
     evaluate_frame, summarize, EvalScratch, FrameOutcome, GroupRecall, HypothesisEvalParams,
     HypothesisEvalSummary, MaskSource, PartUnderTest, RecallCounts,
 };

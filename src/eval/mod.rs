@@ -1,8 +1,8 @@
 //! Evaluation (DESIGN.md §8): ADD / ADD-S pose errors, one-to-one matching of estimates to
-//! ground truth, precision / recall / accuracy of ADD-S(0.1d), BOP results CSV; recall of the
-//! LINE-2D pose hypotheses on simulated totes ([`hypotheses`]).
+//! ground truth, precision / recall / accuracy of ADD-S(0.1d), BOP results CSV. Metrics and
+//! matching only: the experiment harnesses that produce what is scored live in
+//! [`crate::experiments`].
 
-pub mod hypotheses;
 pub mod matching;
 pub mod pose_error;
 pub mod results_csv;

@@ -2,6 +2,7 @@
 //! models, pinhole intrinsics. Everything here is in metres and radians; millimetres appear
 //! only in [`models_info`] and [`mesh_io`] at the BOP boundary.
 
+pub mod instance;
 pub mod lie;
 pub mod mesh;
 pub mod mesh_io;
@@ -11,6 +12,7 @@ pub mod pinhole;
 pub mod primitives;
 pub mod symmetry;
 
+pub use instance::{InstanceId, NO_INSTANCE};
 pub use mesh::{MeshError, TriMesh};
 pub use pinhole::Intrinsics;
 pub use symmetry::SymmetrySet;

@@ -5,11 +5,11 @@
 
 use rayon::prelude::*;
 
-use super::raster::clear_rows;
+use super::buffers::{clear_rows, Region};
 
 use super::{
-    EdgeConnectivity, EdgeFlags, EdgePixel, InstanceStats, PixelBox, RenderOutput, RenderParams,
-    NO_INSTANCE,
+    EdgeConnectivity, EdgeFlags, EdgePixel, InstanceId, InstanceStats, PixelBox, RenderOutput,
+    RenderParams, NO_INSTANCE,
 };
 
 /// Neighbour offsets, in the order that decides [`EdgePixel::neighbour`]: 4-neighbours, then
@@ -59,7 +59,7 @@ impl BandScratch {
 
 /// Read-only maps of the whole window.
 struct Maps<'a> {
-    ids: &'a [u16],
+    ids: &'a [InstanceId],
     depth: &'a [f32],
     width: usize,
     height: usize,
@@ -67,23 +67,8 @@ struct Maps<'a> {
     edges: bool,
     /// Window-local region that may hold instance pixels (inclusive); nothing outside.
     region: Region,
-    /// What to clear before writing (see `raster::clear_rows`).
+    /// What to clear before writing (see `buffers::clear_rows`).
     clear: Option<Region>,
-}
-
-/// Inclusive window-local pixel rectangle; empty when `x_lo > x_hi`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Region {
-    pub x_lo: usize,
-    pub x_hi: usize,
-    pub y_lo: usize,
-    pub y_hi: usize,
-}
-
-impl Region {
-    pub fn is_empty(&self) -> bool {
-        self.x_lo > self.x_hi || self.y_lo > self.y_hi
-    }
 }
 
 impl Maps<'_> {
@@ -93,7 +78,7 @@ impl Maps<'_> {
         y0: usize,
         rows: usize,
         flags: &mut [EdgeFlags],
-        neighbour: &mut [u16],
+        neighbour: &mut [InstanceId],
         bs: &mut BandScratch,
         n: usize,
     ) {
@@ -158,7 +143,7 @@ impl Maps<'_> {
 
     /// Edge flags and recorded neighbour of pixel `(x, y)` of instance `i`.
     #[inline]
-    fn classify(&self, x: usize, y: usize, i: u16) -> (u8, u16) {
+    fn classify(&self, x: usize, y: usize, i: InstanceId) -> (u8, InstanceId) {
         let w = self.width;
         let idx = y * w + x;
         let mut f = 0u8;

@@ -29,6 +29,7 @@
 //! (triangles binned per band) when the window has at least
 //! [`RenderParams::parallel_min_pixels`] pixels and the current pool has several threads.
 
+mod buffers;
 mod edges;
 mod mesh;
 mod raster;
@@ -44,11 +45,11 @@ pub use mesh::{BoundingSphere, RenderMesh};
 
 use crate::geometry::{Intrinsics, MeshError};
 
-/// Instance id of background pixels.
-pub const NO_INSTANCE: u16 = u16::MAX;
+pub use crate::geometry::instance::{InstanceId, NO_INSTANCE};
 
-/// Largest number of instances in one render (ids `0..MAX_INSTANCES`).
-pub const MAX_INSTANCES: usize = NO_INSTANCE as usize;
+/// Largest number of instances in one render (ids `0..MAX_INSTANCES`; the raster bins keep
+/// instance indices in 16 bits).
+pub const MAX_INSTANCES: usize = u16::MAX as usize;
 
 /// Largest image width or height accepted (window-local coordinates fit `u16`; a bigger
 /// request is almost certainly a bogus size).
@@ -303,7 +304,7 @@ pub struct EdgePixel {
     pub y: u16,
     /// The first other instance found among the neighbours (order: left, right, up, down,
     /// then diagonals), or [`NO_INSTANCE`] when only background touches.
-    pub neighbour: u16,
+    pub neighbour: InstanceId,
     /// What touches.
     pub flags: EdgeFlags,
 }
@@ -314,9 +315,9 @@ pub struct RenderOutput {
     window: Option<CropWindow>,
     depth_m: Vec<f32>,
     normals: Vec<[f32; 3]>,
-    instance: Vec<u16>,
+    instance: Vec<InstanceId>,
     edge_flags: Vec<EdgeFlags>,
-    edge_neighbour: Vec<u16>,
+    edge_neighbour: Vec<InstanceId>,
     stats: Vec<InstanceStats>,
     edge_offsets: Vec<u32>,
     edge_pixels: Vec<EdgePixel>,
@@ -356,7 +357,7 @@ impl RenderOutput {
         }
     }
     /// Instance id per pixel ([`NO_INSTANCE`] = background).
-    pub fn instance_ids(&self) -> &[u16] {
+    pub fn instance_ids(&self) -> &[InstanceId] {
         &self.instance
     }
     /// Edge flags per pixel (zero off contours). Empty when [`RenderParams::edges`] was off.
@@ -369,7 +370,7 @@ impl RenderOutput {
     }
     /// Touching neighbour per pixel ([`NO_INSTANCE`] if none); see [`EdgePixel::neighbour`].
     /// Empty when [`RenderParams::edges`] was off.
-    pub fn edge_neighbours(&self) -> &[u16] {
+    pub fn edge_neighbours(&self) -> &[InstanceId] {
         if self.edges_valid {
             &self.edge_neighbour
         } else {
@@ -392,11 +393,15 @@ impl RenderOutput {
         }
     }
     /// Contour pixels of instance `id` that touch instance `other` (MoPR's O_r, DESIGN §5.1).
-    pub fn touching_edges(&self, id: usize, other: u16) -> impl Iterator<Item = &EdgePixel> + '_ {
+    pub fn touching_edges(
+        &self,
+        id: usize,
+        other: InstanceId,
+    ) -> impl Iterator<Item = &EdgePixel> + '_ {
         self.edges(id).iter().filter(move |e| e.neighbour == other)
     }
     /// Visible mask of instance `id` (one bool per pixel).
-    pub fn mask(&self, id: u16) -> Vec<bool> {
+    pub fn mask(&self, id: InstanceId) -> Vec<bool> {
         self.instance.iter().map(|&i| i == id).collect()
     }
     /// Bytes reserved by the buffers (capacities), to check that reuse does not grow them.
@@ -404,9 +409,9 @@ impl RenderOutput {
         use std::mem::size_of;
         self.depth_m.capacity() * size_of::<f32>()
             + self.normals.capacity() * size_of::<[f32; 3]>()
-            + self.instance.capacity() * size_of::<u16>()
+            + self.instance.capacity() * size_of::<InstanceId>()
             + self.edge_flags.capacity() * size_of::<EdgeFlags>()
-            + self.edge_neighbour.capacity() * size_of::<u16>()
+            + self.edge_neighbour.capacity() * size_of::<InstanceId>()
             + self.stats.capacity() * size_of::<InstanceStats>()
             + self.edge_offsets.capacity() * size_of::<u32>()
             + self.edge_pixels.capacity() * size_of::<EdgePixel>()

@@ -3,9 +3,12 @@
 
 use rayon::prelude::*;
 
-use super::edges::{self, BandScratch, Region};
+use super::buffers::{clear_rows, Region};
+use super::edges::{self, BandScratch};
 use super::setup::{self, InstanceScratch, TriSetup, View, SUBPIXEL_BITS};
-use super::{CropWindow, RenderInput, RenderMesh, RenderOutput, RenderParams, NO_INSTANCE};
+use super::{
+    CropWindow, InstanceId, RenderInput, RenderMesh, RenderOutput, RenderParams, NO_INSTANCE,
+};
 
 /// Rows per band in parallel renders (small enough to balance 16 threads on 720 rows, large
 /// enough that few triangles straddle bands).
@@ -26,30 +29,6 @@ pub(crate) struct Workspace {
     /// Buffer size and drawn region of the last render: outside that region every buffer
     /// already holds background, so the next render of the same size clears only the region.
     last: Option<(usize, usize, Region)>,
-}
-
-/// Restores background values in the rows `row0..` of a band buffer: everywhere (`None`) or only
-/// inside `Some(region)` (window-local).
-pub(crate) fn clear_rows<T: Copy>(
-    buf: &mut [T],
-    width: usize,
-    row0: usize,
-    clear: Option<Region>,
-    value: T,
-) {
-    match clear {
-        None => buf.fill(value),
-        Some(r) => {
-            if r.is_empty() || width == 0 {
-                return;
-            }
-            let rows = buf.len() / width;
-            for y in row0.max(r.y_lo)..(row0 + rows).min(r.y_hi + 1) {
-                let base = (y - row0) * width;
-                buf[base + r.x_lo..=base + r.x_hi].fill(value);
-            }
-        }
-    }
 }
 
 impl Workspace {
@@ -77,7 +56,7 @@ struct Band<'a> {
     x0: i32,
     width: usize,
     inv_z: &'a mut [f32],
-    id: &'a mut [u16],
+    id: &'a mut [InstanceId],
     tri: &'a mut [u32],
 }
 
@@ -132,7 +111,7 @@ pub(crate) fn for_each_covered<F: FnMut(usize, f32)>(
 
 /// Rasterizes one triangle into a band's z-buffer (nearer wins, earlier wins ties).
 #[inline]
-fn raster_triangle(s: &TriSetup, inst: u16, local: u32, band: &mut Band<'_>) {
+fn raster_triangle(s: &TriSetup, inst: InstanceId, local: u32, band: &mut Band<'_>) {
     let Band { y0, y1, x0, width, inv_z, id, tri } = band;
     for_each_covered(s, *y0, *y1, *x0, *width, |k, iz| {
         if iz > inv_z[k] {
@@ -242,7 +221,12 @@ pub(crate) fn render(
                 let mut band =
                     Band { y0, y1: y0 + rows as i32 - 1, x0: view.x_lo, width: w, inv_z, id, tri };
                 for &(i, t) in bin {
-                    raster_triangle(&scratch[i as usize].setups[t as usize], i, t, &mut band);
+                    raster_triangle(
+                        &scratch[i as usize].setups[t as usize],
+                        InstanceId::from(i),
+                        t,
+                        &mut band,
+                    );
                 }
             });
     } else {
@@ -259,7 +243,7 @@ pub(crate) fn render(
         };
         for (i, s) in scratch.iter().enumerate() {
             for (t, setup) in s.setups.iter().enumerate() {
-                raster_triangle(setup, i as u16, t as u32, &mut band);
+                raster_triangle(setup, i as InstanceId, t as u32, &mut band);
             }
         }
     }
@@ -333,7 +317,7 @@ impl Resolve<'_> {
         depth: &mut [f32],
         mut normals: Option<&mut [[f32; 3]]>,
         inv_z: &[f32],
-        id: &[u16],
+        id: &[InstanceId],
         tri: &[u32],
     ) {
         let w = self.width;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use image::{Rgb, RgbImage};
 
-use super::{EdgeFlags, RenderOutput, NO_INSTANCE};
+use super::{EdgeFlags, InstanceId, RenderOutput, NO_INSTANCE};
 
 /// Errors writing pictures.
 #[derive(Debug, thiserror::Error)]
@@ -112,8 +112,8 @@ pub fn normal_image(out: &RenderOutput) -> RgbImage {
 }
 
 /// A distinct, saturated colour for instance `id`.
-pub fn instance_colour(id: u16) -> [u8; 3] {
-    let h = (f32::from(id) * GOLDEN_HUE_STEP).fract() * 6.0;
+pub fn instance_colour(id: InstanceId) -> [u8; 3] {
+    let h = (id as f32 * GOLDEN_HUE_STEP).fract() * 6.0;
     let x = 1.0 - (h % 2.0 - 1.0).abs();
     let (r, g, b) = match h as u32 {
         0 => (1.0, x, 0.0),

@@ -37,8 +37,7 @@ pub mod synth;
 #[cfg(test)]
 mod test_scene;
 
-/// Instance id of pixels that belong to no part (tote walls, floor, background).
-pub const NO_INSTANCE: u32 = u32::MAX;
+pub use crate::geometry::instance::{InstanceId, NO_INSTANCE};
 
 /// Errors shared by the per-pixel stages: buffers that do not match the image size.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

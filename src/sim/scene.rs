@@ -225,7 +225,7 @@ impl SceneGenerator {
         let gt_ids: Vec<u32> = out
             .instance_ids()
             .iter()
-            .map(|&id| if (id as usize) < n { u32::from(id) } else { NO_INSTANCE })
+            .map(|&id| if (id as usize) < n { id } else { NO_INSTANCE })
             .collect();
         let surface: Vec<SurfaceClass> = gt_ids
             .iter()

@@ -158,7 +158,7 @@ fn ids_tile(ids: &[u32], w: u32, h: u32) -> RgbImage {
         if id == NO_INSTANCE {
             Rgb([40, 40, 40])
         } else {
-            Rgb(instance_colour((id % u32::from(u16::MAX)) as u16))
+            Rgb(instance_colour(id))
         }
     })
 }
@@ -180,7 +180,7 @@ fn overlay_tile(frame: &SimFrame) -> RgbImage {
                 frame.gt_ids[j] != id
             });
             if edge {
-                img.put_pixel(x as u32, y as u32, Rgb(instance_colour(id as u16)));
+                img.put_pixel(x as u32, y as u32, Rgb(instance_colour(id)));
             }
         }
     }
@@ -190,7 +190,7 @@ fn overlay_tile(frame: &SimFrame) -> RgbImage {
             for d in -4i64..=4 {
                 for (x, y) in [(cx + d, cy), (cx, cy + d)] {
                     if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-                        img.put_pixel(x as u32, y as u32, Rgb(instance_colour(i as u16)));
+                        img.put_pixel(x as u32, y as u32, Rgb(instance_colour(i as u32)));
                     }
                 }
             }

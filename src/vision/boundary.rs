@@ -1,19 +1,23 @@
-//! Instance boundaries for the boundary constraints of paper §III-B-1 (DESIGN.md §5.1):
-//! each instance's boundary, the overlapping boundaries O_s(i, j) (boundary pixels of i
-//! within [`BoundaryParams::overlap_distance_px`] of instance j) and the extended
-//! boundaries E_s(i, j) (boundary pixels of i within
-//! [`BoundaryParams::extension_distance_px`] of O_s(i, j)).
+//! Instance boundaries for the boundary constraints of paper §III-B-1 (DESIGN.md §5.1) — the
+//! one definition, for observed masks and rendered id maps alike (the paper's L_B compares E_s
+//! with E_r, so they must mean the same thing):
+//! - the **boundary** of instance i: pixels of i with a 4-neighbour of another id (another
+//!   instance or background); a neighbour outside the map counts only with
+//!   [`BoundaryParams::image_border_is_boundary`] (off by default: the image or window frame
+//!   is not an object edge — the renderer's contour pixels follow the same rule);
+//! - the **overlapping boundary** O(i, j): boundary pixels of i with a pixel of instance j
+//!   within [`BoundaryParams::overlap_distance_px`] (Euclidean disk, default 2 px);
+//! - the **extended boundary** E(i, j) ⊇ O(i, j): boundary pixels of i within
+//!   [`BoundaryParams::extension_distance_px`] of O(i, j) (default 10 px: the paper's
+//!   "non-overlapping boundaries near O_s within a threshold").
 //!
-//! The input is an instance-id map (one `u32` per pixel, [`NO_INSTANCE`] for background),
-//! so the same function serves SAM masks (O_s, E_s) and rendered id maps (O_r, E_r).
-
-use std::collections::BTreeMap;
+//! The input is an instance-id map ([`InstanceId`] per pixel, [`NO_INSTANCE`] for
+//! background), so the same function gives O_s/E_s of the segmenter's masks and O_r/E_r of
+//! the rendered candidates ([`crate::render::RenderOutput::instance_ids`]).
 
 use super::image::{require_channels, Image, Pixel};
 use super::VisionError;
-
-/// Id of pixels that belong to no instance.
-pub const NO_INSTANCE: u32 = u32::MAX;
+pub use crate::geometry::instance::{InstanceId, NO_INSTANCE};
 
 /// Parameters of [`instance_boundaries`].
 #[derive(Debug, Clone, PartialEq)]
@@ -43,7 +47,7 @@ impl Default for BoundaryParams {
 #[derive(Debug, Clone, PartialEq)]
 pub struct InstanceBoundary {
     /// Instance id.
-    pub id: u32,
+    pub id: InstanceId,
     /// Pixels of the instance with a 4-neighbour of another id (or background), raster order.
     pub boundary: Vec<Pixel>,
 }
@@ -52,9 +56,9 @@ pub struct InstanceBoundary {
 #[derive(Debug, Clone, PartialEq)]
 pub struct BoundaryOverlap {
     /// Instance whose boundary this is.
-    pub id: u32,
+    pub id: InstanceId,
     /// The other instance.
-    pub other: u32,
+    pub other: InstanceId,
     /// O_s(i, j): boundary pixels of `id` near `other`, raster order.
     pub overlapping: Vec<Pixel>,
     /// E_s(i, j) ⊇ O_s(i, j): boundary pixels of `id` near O_s(i, j), raster order.
@@ -76,12 +80,12 @@ pub struct InstanceBoundaries {
 
 impl InstanceBoundaries {
     /// The boundary of instance `id`.
-    pub fn boundary_of(&self, id: u32) -> Option<&InstanceBoundary> {
+    pub fn boundary_of(&self, id: InstanceId) -> Option<&InstanceBoundary> {
         self.instances.iter().find(|b| b.id == id)
     }
 
     /// O_s / E_s of the ordered pair (id, other).
-    pub fn overlap(&self, id: u32, other: u32) -> Option<&BoundaryOverlap> {
+    pub fn overlap(&self, id: InstanceId, other: InstanceId) -> Option<&BoundaryOverlap> {
         self.overlaps.iter().find(|o| o.id == id && o.other == other)
     }
 
@@ -98,18 +102,19 @@ impl InstanceBoundaries {
     }
 }
 
-fn disk_offsets(radius: f64) -> Vec<(isize, isize)> {
+/// Offsets `(dx, dy)` with `dx² + dy² ≤ r²` (the disk stencil of a distance test), raster
+/// order.
+fn disk_offsets(radius: f64, out: &mut Vec<(isize, isize)>) {
+    out.clear();
     let r = radius.max(0.0);
     let ri = r.floor() as isize;
-    let mut v = Vec::new();
     for dy in -ri..=ri {
         for dx in -ri..=ri {
             if ((dx * dx + dy * dy) as f64) <= r * r {
-                v.push((dx, dy));
+                out.push((dx, dy));
             }
         }
     }
-    v
 }
 
 fn check_distance(name: &'static str, d: f64) -> Result<(), VisionError> {
@@ -127,96 +132,210 @@ fn check_distance(name: &'static str, d: f64) -> Result<(), VisionError> {
     }
 }
 
+/// Reusable scratch of [`InstanceBoundaries::compute_into`]: with it, computing the
+/// boundaries of same-sized maps again allocates nothing once the buffers have grown.
+#[derive(Debug, Default, Clone)]
+pub struct BoundaryWorkspace {
+    near: Vec<(isize, isize)>,
+    near_radius: Option<f64>,
+    ext: Vec<(isize, isize)>,
+    ext_radius: Option<f64>,
+    /// (id, pixel) of every boundary pixel.
+    boundary: Vec<(InstanceId, Pixel)>,
+    /// (id, other, pixel) of every overlapping-boundary pixel.
+    overlapping: Vec<(InstanceId, InstanceId, Pixel)>,
+    others: Vec<InstanceId>,
+    stamp: Vec<u32>,
+    generation: u32,
+}
+
+impl BoundaryWorkspace {
+    /// An empty workspace.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn stencils(&mut self, params: &BoundaryParams) {
+        if self.near_radius != Some(params.overlap_distance_px) {
+            disk_offsets(params.overlap_distance_px, &mut self.near);
+            self.near_radius = Some(params.overlap_distance_px);
+        }
+        if self.ext_radius != Some(params.extension_distance_px) {
+            disk_offsets(params.extension_distance_px, &mut self.ext);
+            self.ext_radius = Some(params.extension_distance_px);
+        }
+    }
+}
+
+/// Whether pixel `(x, y)` of instance `id` is a boundary pixel: a 4-neighbour has another id
+/// (another instance or background), or lies outside the map when the border counts.
+#[inline]
+pub fn is_boundary_pixel(
+    ids: &[InstanceId],
+    width: usize,
+    height: usize,
+    x: usize,
+    y: usize,
+    image_border_is_boundary: bool,
+) -> bool {
+    let id = ids[y * width + x];
+    let differs = |xx: usize, yy: usize| ids[yy * width + xx] != id;
+    (if x > 0 { differs(x - 1, y) } else { image_border_is_boundary })
+        || (if x + 1 < width { differs(x + 1, y) } else { image_border_is_boundary })
+        || (if y > 0 { differs(x, y - 1) } else { image_border_is_boundary })
+        || (if y + 1 < height { differs(x, y + 1) } else { image_border_is_boundary })
+}
+
+impl InstanceBoundaries {
+    /// An empty result (fill it with [`InstanceBoundaries::compute_into`]).
+    pub fn empty() -> Self {
+        Self { width: 0, height: 0, instances: Vec::new(), overlaps: Vec::new() }
+    }
+
+    /// Computes the boundaries of a row-major id map `width × height` into `self`, reusing
+    /// its vectors and `ws` (module docs give the definition; this is the one implementation,
+    /// used for the observed masks (O_s, E_s) and for rendered id maps (O_r, E_r)).
+    ///
+    /// # Errors
+    /// [`VisionError::DataLength`] when `ids` is not `width·height` long,
+    /// [`VisionError::InvalidParameter`] for negative, non-finite or huge distances.
+    pub fn compute_into(
+        &mut self,
+        ids: &[InstanceId],
+        width: usize,
+        height: usize,
+        params: &BoundaryParams,
+        ws: &mut BoundaryWorkspace,
+    ) -> Result<(), VisionError> {
+        if ids.len() != width * height {
+            return Err(VisionError::DataLength {
+                width,
+                height,
+                channels: 1,
+                expected: width * height,
+                actual: ids.len(),
+            });
+        }
+        check_distance("overlap_distance_px", params.overlap_distance_px)?;
+        check_distance("extension_distance_px", params.extension_distance_px)?;
+        ws.stencils(params);
+        self.width = width;
+        self.height = height;
+        let (w, h) = (width, height);
+        let at = |x: isize, y: isize| -> Option<InstanceId> {
+            (x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h)
+                .then(|| ids[y as usize * w + x as usize])
+        };
+        // Boundary pixels, grouped by id in raster order.
+        ws.boundary.clear();
+        for y in 0..h {
+            for x in 0..w {
+                let id = ids[y * w + x];
+                if id != NO_INSTANCE
+                    && is_boundary_pixel(ids, w, h, x, y, params.image_border_is_boundary)
+                {
+                    ws.boundary.push((id, Pixel { x: x as u32, y: y as u32 }));
+                }
+            }
+        }
+        ws.boundary.sort_unstable_by_key(|&(id, p)| (id, p.y, p.x));
+        // O(i, j): boundary pixels of i with a pixel of j inside the overlap disk.
+        ws.overlapping.clear();
+        for &(id, p) in &ws.boundary {
+            ws.others.clear();
+            for &(dx, dy) in &ws.near {
+                if let Some(n) = at(p.x as isize + dx, p.y as isize + dy) {
+                    if n != id && n != NO_INSTANCE && !ws.others.contains(&n) {
+                        ws.others.push(n);
+                    }
+                }
+            }
+            for &n in &ws.others {
+                ws.overlapping.push((id, n, p));
+            }
+        }
+        ws.overlapping.sort_unstable_by_key(|&(id, n, p)| (id, n, p.y, p.x));
+        // Per-instance boundary lists (reusing the vectors of the previous call).
+        let mut n_inst = 0;
+        for group in ws.boundary.chunk_by(|a, b| a.0 == b.0) {
+            if n_inst == self.instances.len() {
+                self.instances.push(InstanceBoundary { id: group[0].0, boundary: Vec::new() });
+            }
+            let inst = &mut self.instances[n_inst];
+            inst.id = group[0].0;
+            inst.boundary.clear();
+            inst.boundary.extend(group.iter().map(|&(_, p)| p));
+            n_inst += 1;
+        }
+        self.instances.truncate(n_inst);
+        // E(i, j): boundary pixels of i under the extension disk stamped around O(i, j).
+        if ws.stamp.len() < w * h {
+            ws.stamp.clear();
+            ws.stamp.resize(w * h, 0);
+            ws.generation = 0;
+        }
+        let mut n_ov = 0;
+        for group in ws.overlapping.chunk_by(|a, b| a.0 == b.0 && a.1 == b.1) {
+            let (id, other) = (group[0].0, group[0].1);
+            ws.generation = ws.generation.wrapping_add(1);
+            if ws.generation == 0 {
+                ws.stamp.fill(0);
+                ws.generation = 1;
+            }
+            let g = ws.generation;
+            for &(_, _, p) in group {
+                for &(dx, dy) in &ws.ext {
+                    let (x, y) = (p.x as isize + dx, p.y as isize + dy);
+                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                        ws.stamp[y as usize * w + x as usize] = g;
+                    }
+                }
+            }
+            if n_ov == self.overlaps.len() {
+                self.overlaps.push(BoundaryOverlap {
+                    id,
+                    other,
+                    overlapping: Vec::new(),
+                    extended: Vec::new(),
+                });
+            }
+            let o = &mut self.overlaps[n_ov];
+            o.id = id;
+            o.other = other;
+            o.overlapping.clear();
+            o.overlapping.extend(group.iter().map(|&(_, _, p)| p));
+            o.extended.clear();
+            if let Ok(k) = self.instances.binary_search_by_key(&id, |b| b.id) {
+                let stamp = &ws.stamp;
+                o.extended.extend(
+                    self.instances[k]
+                        .boundary
+                        .iter()
+                        .filter(|p| stamp[p.y as usize * w + p.x as usize] == g)
+                        .copied(),
+                );
+            }
+            n_ov += 1;
+        }
+        self.overlaps.truncate(n_ov);
+        Ok(())
+    }
+}
+
 /// Boundaries, overlapping boundaries O_s and extended boundaries E_s of all instances in an
-/// id map (paper §III-B-1 Case 1).
+/// id map (paper §III-B-1 Case 1); a convenience over [`InstanceBoundaries::compute_into`].
 ///
 /// # Errors
 /// [`VisionError::Channels`] for a multi-channel map, [`VisionError::InvalidParameter`] for
 /// negative, non-finite or huge distances.
 pub fn instance_boundaries(
-    ids: &Image<u32>,
+    ids: &Image<InstanceId>,
     params: &BoundaryParams,
 ) -> Result<InstanceBoundaries, VisionError> {
     require_channels(ids, "instance_boundaries", 1)?;
-    check_distance("overlap_distance_px", params.overlap_distance_px)?;
-    check_distance("extension_distance_px", params.extension_distance_px)?;
-    let (w, h) = (ids.width(), ids.height());
-    let d = ids.data();
-    let at = |x: isize, y: isize| -> Option<u32> {
-        if x < 0 || y < 0 || x as usize >= w || y as usize >= h {
-            None
-        } else {
-            Some(d[y as usize * w + x as usize])
-        }
-    };
-    let mut boundaries: BTreeMap<u32, Vec<Pixel>> = BTreeMap::new();
-    for y in 0..h {
-        for x in 0..w {
-            let id = d[y * w + x];
-            if id == NO_INSTANCE {
-                continue;
-            }
-            let entry = boundaries.entry(id).or_default();
-            let (xi, yi) = (x as isize, y as isize);
-            let is_b = [(1, 0), (-1, 0), (0, 1), (0, -1)].iter().any(|&(dx, dy)| {
-                match at(xi + dx, yi + dy) {
-                    Some(n) => n != id,
-                    None => params.image_border_is_boundary,
-                }
-            });
-            if is_b {
-                entry.push(Pixel { x: x as u32, y: y as u32 });
-            }
-        }
-    }
-    // O_s(i, j): scan a disk around each boundary pixel for other ids.
-    let near = disk_offsets(params.overlap_distance_px);
-    let mut overlapping: BTreeMap<(u32, u32), Vec<Pixel>> = BTreeMap::new();
-    let mut others = Vec::new();
-    for (&id, pixels) in &boundaries {
-        for p in pixels {
-            others.clear();
-            for &(dx, dy) in &near {
-                if let Some(n) = at(p.x as isize + dx, p.y as isize + dy) {
-                    if n != id && n != NO_INSTANCE && !others.contains(&n) {
-                        others.push(n);
-                    }
-                }
-            }
-            for &n in &others {
-                overlapping.entry((id, n)).or_default().push(*p);
-            }
-        }
-    }
-    // E_s(i, j): stamp a disk around O_s and keep the boundary pixels of i under it.
-    let ext = disk_offsets(params.extension_distance_px);
-    let mut stamp = vec![0u32; w * h];
-    let mut generation = 0u32;
-    let mut overlaps = Vec::with_capacity(overlapping.len());
-    for ((id, other), o) in overlapping {
-        generation += 1;
-        for p in &o {
-            for &(dx, dy) in &ext {
-                let (x, y) = (p.x as isize + dx, p.y as isize + dy);
-                if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-                    stamp[y as usize * w + x as usize] = generation;
-                }
-            }
-        }
-        let extended = boundaries
-            .get(&id)
-            .map(|b| {
-                b.iter()
-                    .filter(|p| stamp[p.y as usize * w + p.x as usize] == generation)
-                    .copied()
-                    .collect()
-            })
-            .unwrap_or_default();
-        overlaps.push(BoundaryOverlap { id, other, overlapping: o, extended });
-    }
-    let instances =
-        boundaries.into_iter().map(|(id, boundary)| InstanceBoundary { id, boundary }).collect();
-    Ok(InstanceBoundaries { width: w, height: h, instances, overlaps })
+    let mut out = InstanceBoundaries::empty();
+    out.compute_into(ids.data(), ids.width(), ids.height(), params, &mut BoundaryWorkspace::new())?;
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -255,6 +374,107 @@ mod tests {
         assert!(b.overlap(3, 3).is_none());
         let mask = b.mask_of(&o.overlapping).unwrap();
         assert_eq!(mask.data().iter().filter(|&&v| v > 0).count(), 8);
+    }
+
+    /// Brute-force reference of the module's definition: every pixel against every disk.
+    fn naive(ids: &[u32], w: usize, h: usize, p: &BoundaryParams) -> InstanceBoundaries {
+        let mut instances: Vec<InstanceBoundary> = Vec::new();
+        let mut ids_sorted: Vec<u32> = ids.iter().copied().filter(|&i| i != NO_INSTANCE).collect();
+        ids_sorted.sort_unstable();
+        ids_sorted.dedup();
+        let within = |x: usize, y: usize, r: f64, pred: &dyn Fn(usize, usize) -> bool| {
+            let ri = r.floor() as isize;
+            (-ri..=ri).any(|dy| {
+                (-ri..=ri).any(|dx| {
+                    let (xx, yy) = (x as isize + dx, y as isize + dy);
+                    ((dx * dx + dy * dy) as f64) <= r * r
+                        && xx >= 0
+                        && yy >= 0
+                        && (xx as usize) < w
+                        && (yy as usize) < h
+                        && pred(xx as usize, yy as usize)
+                })
+            })
+        };
+        let mut overlaps = Vec::new();
+        for &id in &ids_sorted {
+            let mut boundary = Vec::new();
+            for y in 0..h {
+                for x in 0..w {
+                    if ids[y * w + x] == id
+                        && is_boundary_pixel(ids, w, h, x, y, p.image_border_is_boundary)
+                    {
+                        boundary.push(Pixel { x: x as u32, y: y as u32 });
+                    }
+                }
+            }
+            for &other in ids_sorted.iter().filter(|&&o| o != id) {
+                let overlapping: Vec<Pixel> = boundary
+                    .iter()
+                    .copied()
+                    .filter(|q| {
+                        within(q.x as usize, q.y as usize, p.overlap_distance_px, &|x, y| {
+                            ids[y * w + x] == other
+                        })
+                    })
+                    .collect();
+                if overlapping.is_empty() {
+                    continue;
+                }
+                let extended = boundary
+                    .iter()
+                    .copied()
+                    .filter(|q| {
+                        within(q.x as usize, q.y as usize, p.extension_distance_px, &|x, y| {
+                            overlapping.contains(&Pixel { x: x as u32, y: y as u32 })
+                        })
+                    })
+                    .collect();
+                overlaps.push(BoundaryOverlap { id, other, overlapping, extended });
+            }
+            instances.push(InstanceBoundary { id, boundary });
+        }
+        InstanceBoundaries { width: w, height: h, instances, overlaps }
+    }
+
+    #[test]
+    fn fast_boundaries_equal_the_brute_force_definition_and_reuse_buffers() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut ws = BoundaryWorkspace::new();
+        let mut out = InstanceBoundaries::empty();
+        for case in 0..40 {
+            let (w, h) = (rng.random_range(1..30), rng.random_range(1..24));
+            // Blobs: a few random rectangles of random ids painted over background.
+            let mut ids = vec![NO_INSTANCE; w * h];
+            for _ in 0..rng.random_range(0..6) {
+                let id = rng.random_range(0..4u32);
+                let (x0, y0) = (rng.random_range(0..w), rng.random_range(0..h));
+                let (x1, y1) = (rng.random_range(x0..w), rng.random_range(y0..h));
+                for y in y0..=y1 {
+                    for x in x0..=x1 {
+                        ids[y * w + x] = id;
+                    }
+                }
+            }
+            let params = BoundaryParams {
+                overlap_distance_px: [1.0, 2.0, 2.5][case % 3],
+                extension_distance_px: [0.0, 3.0, 10.0][case % 3],
+                image_border_is_boundary: case % 2 == 0,
+            };
+            out.compute_into(&ids, w, h, &params, &mut ws).unwrap();
+            assert_eq!(out, naive(&ids, w, h, &params), "case {case}: {w}x{h}");
+        }
+        // Same map again: no buffer grows.
+        let ids = two_squares();
+        let p = BoundaryParams::default();
+        out.compute_into(ids.data(), 16, 8, &p, &mut ws).unwrap();
+        let caps = (ws.boundary.capacity(), ws.overlapping.capacity(), ws.stamp.capacity());
+        let first = out.clone();
+        out.compute_into(ids.data(), 16, 8, &p, &mut ws).unwrap();
+        assert_eq!(out, first);
+        assert_eq!(caps, (ws.boundary.capacity(), ws.overlapping.capacity(), ws.stamp.capacity()));
+        assert!(out.compute_into(ids.data(), 16, 7, &p, &mut ws).is_err());
     }
 
     #[test]

@@ -14,7 +14,10 @@ pub mod gradient;
 pub mod image;
 pub mod morphology;
 
-pub use boundary::{instance_boundaries, BoundaryParams, InstanceBoundaries, NO_INSTANCE};
+pub use boundary::{
+    instance_boundaries, is_boundary_pixel, BoundaryParams, BoundaryWorkspace, InstanceBoundaries,
+    NO_INSTANCE,
+};
 pub use components::{connected_components, Components, Connectivity};
 pub use filter::{
     gaussian_blur_7x7, gaussian_blur_7x7_into, pyr_down, pyr_down_into, resize_nearest, sobel_3x3,

@@ -27,7 +27,7 @@ pub fn cad_meshes() -> Vec<TriMesh> {
 /// Ray-cast reference: z-depth (0 = miss) and instance index per window pixel.
 pub struct RayCast {
     pub depth: Vec<f64>,
-    pub id: Vec<u16>,
+    pub id: Vec<u32>,
 }
 
 pub fn ray(k: &Intrinsics, u: f64, v: f64) -> Vector3<f64> {
@@ -98,7 +98,7 @@ pub fn raycast(
                         let p = y as usize * w + x as usize;
                         if z >= near_m && (depth[p] == 0.0 || z < depth[p]) {
                             depth[p] = z;
-                            id[p] = i as u16;
+                            id[p] = i as u32;
                         }
                     }
                 }

@@ -267,7 +267,10 @@ pub struct TemplateSet {
 ///
 /// # Errors
 /// [`TemplatesError::BadInput`] when the render has no normals; image-size errors.
-pub fn shade_render(out: &RenderOutput, id: Option<u16>) -> Result<Image<u8>, TemplatesError> {
+pub fn shade_render(
+    out: &RenderOutput,
+    id: Option<crate::render::InstanceId>,
+) -> Result<Image<u8>, TemplatesError> {
     let normals = out.normals();
     let ids = out.instance_ids();
     if normals.len() != ids.len() || ids.is_empty() {

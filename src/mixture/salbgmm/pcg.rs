@@ -7,7 +7,7 @@ use rand::Rng;
 
 use super::{check_rotations, pick_weighted, SalBgmmError, So3Bgmm, So3BgmmFit, So3BgmmParams};
 use crate::geometry::symmetry::SymmetrySet;
-use crate::reasoning::bgmm::{Bgmm, BgmmFit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD};
+use crate::mixture::bgmm::{Bgmm, BgmmFit, BgmmParams, EFFECTIVE_WEIGHT_THRESHOLD};
 
 /// Symmetry-aware SaL-BGMM (namespace of [`SalBgmm::fit_rotations`], [`SalBgmm::fit_poses`]).
 #[derive(Debug, Clone, Copy)]

@@ -1,7 +1,7 @@
 use super::*;
 use crate::geometry::lie::{geodesic_distance, so3_exp};
 use crate::geometry::symmetry::{SymmetrySet, DEFAULT_CONTINUOUS_STEP_RAD};
-use crate::reasoning::bgmm::{EFFECTIVE_WEIGHT_THRESHOLD, MODE_MERGE_SIGMA};
+use crate::mixture::bgmm::{EFFECTIVE_WEIGHT_THRESHOLD, MODE_MERGE_SIGMA};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use rand_distr::Normal;
 use std::f64::consts::PI;

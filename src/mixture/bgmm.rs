@@ -298,7 +298,7 @@ impl Bgmm {
             }
         }
         let elbo = post.full_lower_bound(&prior, &stats, &mean_offsets, &xbar_offsets, sum_r_ln_r);
-        Ok(BgmmFit::from_posterior(post, lower_bound, elbo, n_iter, converged))
+        BgmmFit::from_posterior(post, lower_bound, elbo, n_iter, converged)
     }
 
     /// The initial responsibilities the fit would start from (`N×K`), e.g. to hand the very
@@ -319,13 +319,19 @@ impl Bgmm {
 }
 
 impl BgmmFit {
+    /// The fit's accessors from a final posterior.
+    ///
+    /// # Errors
+    /// [`BgmmError::NotPositiveDefinite`] (iteration = `n_iter`) when a final covariance has no
+    /// Cholesky factor; the last `update()` succeeded on the same matrices, so this is only
+    /// reachable through a bug, but it is reported rather than leaving a zero factor behind.
     pub(crate) fn from_posterior(
         post: Posterior,
         lower_bound: f64,
         elbo: f64,
         n_iter: usize,
         converged: bool,
-    ) -> Self {
+    ) -> Result<Self, BgmmError> {
         let (k, d) = (post.k, post.d);
         let total: f64 = post.alpha.iter().sum();
         let weights: Vec<f64> = post.alpha.iter().map(|a| a / total).collect();
@@ -339,20 +345,20 @@ impl BgmmFit {
         let mut chol = vec![0.0; k * d * d];
         let mut li = vec![0.0; d * d];
         for c in 0..k {
-            // Positive definite by construction (update() succeeded).
-            let _ = vb::cholesky_inverse(
+            vb::cholesky_inverse(
                 &post.cov[c * d * d..(c + 1) * d * d],
                 d,
                 &mut chol[c * d * d..(c + 1) * d * d],
                 &mut li,
-            );
+            )
+            .ok_or(BgmmError::NotPositiveDefinite { component: c, iteration: n_iter })?;
         }
         let mut rho_consts = vec![0.0; k];
         post.log_rho_consts(&mut rho_consts);
         let plugin_consts = (0..k)
             .map(|c| weights[c].ln() + post.half_log_det_prec[c] - d as f64 * HALF_LN_2PI)
             .collect();
-        Self {
+        Ok(Self {
             post,
             weights,
             means,
@@ -365,7 +371,7 @@ impl BgmmFit {
             elbo,
             n_iter,
             converged,
-        }
+        })
     }
 
     /// Dimension D.

@@ -13,7 +13,7 @@
 //!
 //! The prior mean m0 is the Karcher mean of the data and W0⁻¹ the covariance (ddof = 1) of
 //! the data in the tangent space at m0; α0, β0, ν0, `reg_covar`, `tol`, the update order and
-//! the convergence test are those of [`crate::reasoning::bgmm`] (scikit-learn's).
+//! the convergence test are those of [`crate::mixture::bgmm`] (scikit-learn's).
 //! Clusters straddling the ±π boundary of rotation vectors are no special case: each lives
 //! in the chart of its own mean.
 
@@ -26,8 +26,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::geometry::lie::{exp_at, log_at};
-use crate::reasoning::bgmm::vb::{self, NormScratch, Posterior, Prior, Stats};
-use crate::reasoning::bgmm::{self, BgmmError, BgmmParams};
+use crate::mixture::bgmm::vb::{self, NormScratch, Posterior, Prior, Stats};
+use crate::mixture::bgmm::{self, BgmmError, BgmmParams};
 
 pub use karcher::{
     geodesic_kmeans, karcher_mean, GeodesicKMeans, KARCHER_MAX_ITER, KARCHER_TOL_RAD,

@@ -5,7 +5,7 @@ use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use rand_chacha::ChaCha8Rng;
 
 use crate::geometry::lie::{exp_at, geodesic_distance, log_at};
-use crate::reasoning::bgmm::kmeans::kmeans_plus_plus_seeds;
+use crate::mixture::bgmm::kmeans::kmeans_plus_plus_seeds;
 
 /// Gauss–Newton steps of the Karcher mean stop below this step norm (rad).
 pub const KARCHER_TOL_RAD: f64 = 1e-12;
