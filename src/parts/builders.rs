@@ -14,8 +14,8 @@
 
 use nalgebra::{Point2, Point3, Vector2, Vector3};
 
-use super::triangulate::{triangulate, TriangulateError};
 use crate::geometry::mesh::{Topology, TriMesh};
+use crate::geometry::triangulate::{triangulate, TriangulateError};
 
 /// Errors of the mesh builders.
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]

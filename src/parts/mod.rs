@@ -13,11 +13,11 @@ mod connectors;
 mod fasteners;
 mod gear;
 mod sheet;
-mod triangulate;
 
 use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
+pub use crate::geometry::triangulate::TriangulateError;
 pub use builders::BuildError;
 pub use connectors::{
     din_connector, dsub_connector, tube_fitting, DinParams, DsubParams, TubeFittingParams,
@@ -27,7 +27,6 @@ pub use fasteners::{
 };
 pub use gear::{gear, GearParams, KeywayParams};
 pub use sheet::{spoon, zigzag, SpoonParams, ZigzagParams};
-pub use triangulate::TriangulateError;
 
 use crate::geometry::mesh::TriMesh;
 use crate::geometry::models_info::{ContinuousSymmetryMm, ModelInfoMm, MM_PER_M};

@@ -11,18 +11,17 @@
 
 mod obj;
 mod ply;
-mod polygon;
 mod stl;
 
 use std::path::{Path, PathBuf};
 
 pub use obj::{obj_bytes, read_obj, write_obj};
 pub use ply::{ply_bytes, read_ply, write_ply, PlyFormat};
-pub use polygon::triangulate_polygon;
 pub use stl::{read_stl, stl_bytes, write_stl, StlFormat, STL_WELD_REL_TOL};
 
 use super::mesh::{MeshError, TriMesh};
 use super::models_info::MM_PER_M;
+use super::triangulate::TriangulateError;
 
 /// Absolute cap on any element count read from a file (vertices, faces, list lengths,
 /// triangles): 2²⁸ ≈ 268 M, far above any CAD model glint handles, so a larger count is a
@@ -128,6 +127,17 @@ pub enum MeshIoError {
         index: i64,
         /// Vertices available.
         vertex_count: usize,
+    },
+    /// A polygonal face could not be triangulated (a corner names a missing vertex).
+    #[error("{name}: {what}: {source}")]
+    Polygon {
+        /// File name.
+        name: String,
+        /// Where (face record, line).
+        what: String,
+        /// The triangulator's error, naming the corner and index.
+        #[source]
+        source: TriangulateError,
     },
     /// A malformed STL triangle.
     #[error("{name}: triangle {triangle}: {problem}")]

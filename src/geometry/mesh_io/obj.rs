@@ -1,6 +1,6 @@
 //! Wavefront OBJ: `v` (optionally with `r g b` in [0, 1]), `vt`, `vn`, `f` with `a`, `a/b`,
 //! `a//c`, `a/b/c` corners and negative (relative) indices; polygons ear-clipped
-//! ([`super::triangulate_polygon`]); comments and `o g s usemtl mtllib l p` ignored.
+//! ([`triangulate_polygon`]); comments and `o g s usemtl mtllib l p` ignored.
 //!
 //! OBJ normals belong to face corners; they become per-vertex normals only when every use of
 //! a vertex names the same normal, otherwise the mesh gets no normals.
@@ -9,8 +9,9 @@ use std::path::Path;
 
 use nalgebra::{Point3, Vector3};
 
-use super::{finish, triangulate_polygon, write_file, MeshIoError, MAX_ELEMENT_COUNT};
+use super::{finish, write_file, MeshIoError, MAX_ELEMENT_COUNT};
 use crate::geometry::mesh::TriMesh;
+use crate::geometry::triangulate::triangulate_polygon;
 
 /// Marker for "no normal referenced yet" in the per-vertex normal map.
 const NO_NORMAL: u32 = u32::MAX;
@@ -138,7 +139,13 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
                 if corners.len() == 3 {
                     triangles.push([corners[0], corners[1], corners[2]]);
                 } else {
-                    triangulate_polygon(&vertices, &corners, &mut triangles);
+                    triangulate_polygon(&vertices, &corners, &mut triangles).map_err(|source| {
+                        MeshIoError::Polygon {
+                            name: name.to_string(),
+                            what: format!("line {line_no}"),
+                            source,
+                        }
+                    })?;
                 }
             }
             "o" | "g" | "s" | "usemtl" | "mtllib" | "l" | "p" | "vp" | "cstype" | "deg"

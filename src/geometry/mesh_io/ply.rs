@@ -1,16 +1,17 @@
 //! Stanford PLY: ascii, binary_little_endian and binary_big_endian; any property order and
 //! scalar type (`char`…`double` and `int8`…`float64`), list properties with any count type,
 //! unknown elements and properties skipped, faces with more than three corners triangulated
-//! ([`super::triangulate_polygon`]), optional normals (`nx ny nz`) and colours
+//! ([`triangulate_polygon`]), optional normals (`nx ny nz`) and colours
 //! (`red green blue [alpha]`), face lists named `vertex_indices` or `vertex_index`.
 
 use std::path::Path;
 
 use nalgebra::{Point3, Vector3};
 
-use super::{bounded_capacity, finish, triangulate_polygon, write_file, MeshIoError};
+use super::{bounded_capacity, finish, write_file, MeshIoError};
 use super::{MAX_ELEMENT_COUNT, MIN_ASCII_RECORD_BYTES};
 use crate::geometry::mesh::TriMesh;
+use crate::geometry::triangulate::triangulate_polygon;
 
 /// PLY storage format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -289,6 +290,26 @@ impl<'a> Body<'a> {
         }
     }
 
+    /// Skips one property value (a scalar, or a list with its length): ascii tokens are still
+    /// parsed (malformed text stays an error), binary bytes are jumped over.
+    fn skip(&mut self, kind: Kind) -> Result<(), String> {
+        match kind {
+            Kind::Scalar(ty) => self.read(ty).map(drop),
+            Kind::List { count, item } => {
+                let n = self.read_list_len(count, item)?;
+                if self.format == PlyFormat::Ascii {
+                    for _ in 0..n {
+                        self.read(item)?;
+                    }
+                } else {
+                    // Bounded by read_list_len: n·size ≤ remaining.
+                    self.pos += n * item.size();
+                }
+                Ok(())
+            }
+        }
+    }
+
     /// Smallest possible size of one record of `props`.
     fn min_record_bytes(&self, props: &[Property]) -> usize {
         match self.format {
@@ -428,13 +449,8 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
                                 return Err(data_err(index, &prop.name, "non-finite value".into()));
                             }
                         }
-                        Kind::List { count, item } => {
-                            let n = body
-                                .read_list_len(count, item)
-                                .map_err(|e| data_err(index, &prop.name, e))?;
-                            for _ in 0..n {
-                                body.read(item).map_err(|e| data_err(index, &prop.name, e))?;
-                            }
+                        Kind::List { .. } => {
+                            body.skip(prop.kind).map_err(|e| data_err(index, &prop.name, e))?;
                         }
                     }
                 }
@@ -456,43 +472,34 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
                 .ok_or_else(|| {
                     data_err(0, "vertex_indices", "face element has no index list".into())
                 })?;
-            if matches!(element.props[list_prop].kind, Kind::Scalar(_)) {
+            let Kind::List { count: len_ty, item: index_ty } = element.props[list_prop].kind else {
                 return Err(data_err(0, &element.props[list_prop].name, "not a list".into()));
-            }
+            };
             poly_starts.reserve(capacity);
             poly_indices.reserve(capacity.saturating_mul(3));
             for index in 0..count {
                 for (k, prop) in element.props.iter().enumerate() {
                     let err = |e: String| data_err(index, &prop.name, e);
-                    match prop.kind {
-                        Kind::Scalar(ty) => {
-                            body.read(ty).map_err(err)?;
+                    if k != list_prop {
+                        body.skip(prop.kind).map_err(err)?;
+                        continue;
+                    }
+                    let n = body.read_list_len(len_ty, index_ty).map_err(err)?;
+                    if n < 3 {
+                        return Err(err(format!("face has {n} vertices (at least 3 needed)")));
+                    }
+                    poly_starts.push(poly_indices.len());
+                    for _ in 0..n {
+                        let v = body.read(index_ty).map_err(err)?;
+                        if !(v >= 0.0 && v <= f64::from(u32::MAX) && v.fract() == 0.0) {
+                            return Err(MeshIoError::IndexOutOfRange {
+                                name: name.to_string(),
+                                what: format!("face {index}"),
+                                index: v as i64,
+                                vertex_count: vertices.as_ref().map_or(0, Vec::len),
+                            });
                         }
-                        Kind::List { count, item } => {
-                            let n = body.read_list_len(count, item).map_err(err)?;
-                            if k == list_prop {
-                                if n < 3 {
-                                    return Err(err(format!(
-                                        "face has {n} vertices (at least 3 needed)"
-                                    )));
-                                }
-                                poly_starts.push(poly_indices.len());
-                            }
-                            for _ in 0..n {
-                                let v = body.read(item).map_err(err)?;
-                                if k == list_prop {
-                                    if !(v >= 0.0 && v <= f64::from(u32::MAX) && v.fract() == 0.0) {
-                                        return Err(MeshIoError::IndexOutOfRange {
-                                            name: name.to_string(),
-                                            what: format!("face {index}"),
-                                            index: v as i64,
-                                            vertex_count: vertices.as_ref().map_or(0, Vec::len),
-                                        });
-                                    }
-                                    poly_indices.push(v as u32);
-                                }
-                            }
-                        }
+                        poly_indices.push(v as u32);
                     }
                 }
             }
@@ -500,23 +507,7 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
             // Unknown element (edges, materials, a second vertex set): skip its records.
             for index in 0..count {
                 for prop in &element.props {
-                    let err = |e: String| data_err(index, &prop.name, e);
-                    match prop.kind {
-                        Kind::Scalar(ty) => {
-                            body.read(ty).map_err(err)?;
-                        }
-                        Kind::List { count, item } => {
-                            let n = body.read_list_len(count, item).map_err(err)?;
-                            if header.format == PlyFormat::Ascii {
-                                for _ in 0..n {
-                                    body.read(item).map_err(err)?;
-                                }
-                            } else {
-                                // Bounded by read_list_len: n·size ≤ remaining.
-                                body.pos += n * item.size();
-                            }
-                        }
-                    }
+                    body.skip(prop.kind).map_err(|e| data_err(index, &prop.name, e))?;
                 }
             }
         }
@@ -539,7 +530,13 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<TriMesh, MeshIoError> {
         if let [a, b, c] = *poly {
             triangles.push([a, b, c]);
         } else {
-            triangulate_polygon(&vertices, poly, &mut triangles);
+            triangulate_polygon(&vertices, poly, &mut triangles).map_err(|source| {
+                MeshIoError::Polygon {
+                    name: name.to_string(),
+                    what: format!("face {face}"),
+                    source,
+                }
+            })?;
         }
     }
     let mesh = TriMesh {
