@@ -35,6 +35,7 @@ pub mod config;
 pub mod eval;
 pub mod experiments;
 pub mod geometry;
+pub mod hash;
 pub mod linemod;
 pub mod mixture;
 pub mod parts;

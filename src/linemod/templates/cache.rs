@@ -16,6 +16,7 @@ use nalgebra::{Matrix3, Rotation3, Vector2};
 
 use super::{TemplateSetParams, TemplateView};
 use crate::geometry::TriMesh;
+use crate::hash::Fnv1a64;
 use crate::linemod::{Feature, Template, TemplateLevel, TemplateMetadata, MAX_FEATURES_PER_LEVEL};
 
 /// File magic.
@@ -31,45 +32,10 @@ const FEATURE_BYTES: usize = 5;
 /// Bytes of a level header.
 const LEVEL_HEADER_BYTES: usize = 10;
 
-const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
-
-/// 64-bit FNV-1a (stable across platforms and Rust versions, unlike `DefaultHasher`).
-#[derive(Debug, Clone, Copy)]
-pub struct Fnv64(u64);
-
-impl Default for Fnv64 {
-    fn default() -> Self {
-        Fnv64(FNV_OFFSET)
-    }
-}
-
-impl Fnv64 {
-    /// Feeds bytes.
-    pub fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 ^= u64::from(b);
-            self.0 = self.0.wrapping_mul(FNV_PRIME);
-        }
-    }
-    /// Feeds an f64's bit pattern.
-    pub fn f64(&mut self, v: f64) {
-        self.write(&v.to_bits().to_le_bytes());
-    }
-    /// Feeds a u64.
-    pub fn u64(&mut self, v: u64) {
-        self.write(&v.to_le_bytes());
-    }
-    /// The hash.
-    pub fn finish(&self) -> u64 {
-        self.0
-    }
-}
-
 /// The cache key: hash of the format version, the mesh (vertices and triangles) and every
 /// parameter of `params`.
 pub fn cache_key(mesh: &TriMesh, params: &TemplateSetParams) -> u64 {
-    let mut h = Fnv64::default();
+    let mut h = Fnv1a64::default();
     h.u64(u64::from(CACHE_VERSION));
     h.u64(mesh.vertices.len() as u64);
     for v in &mesh.vertices {
@@ -151,7 +117,7 @@ pub(crate) fn encode(
             }
         }
     }
-    let mut h = Fnv64::default();
+    let mut h = Fnv1a64::default();
     h.write(&out);
     out.extend_from_slice(&h.finish().to_le_bytes());
     out
@@ -227,7 +193,7 @@ pub(crate) fn decode(
         .checked_sub(8)
         .ok_or_else(|| CacheReject(format!("{} bytes: too short", bytes.len())))?;
     let (body, tail) = bytes.split_at(body_len);
-    let mut h = Fnv64::default();
+    let mut h = Fnv1a64::default();
     h.write(body);
     let mut stored = [0u8; 8];
     stored.copy_from_slice(tail);
@@ -326,18 +292,6 @@ pub(crate) fn decode(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fnv_reference_values() {
-        // Published FNV-1a-64 test vectors.
-        let mut h = Fnv64::default();
-        assert_eq!(h.finish(), 0xcbf2_9ce4_8422_2325);
-        h.write(b"a");
-        assert_eq!(h.finish(), 0xaf63_dc4c_8601_ec8c);
-        let mut h = Fnv64::default();
-        h.write(b"foobar");
-        assert_eq!(h.finish(), 0x8594_4171_f739_67e8);
-    }
 
     #[test]
     fn decode_rejects_garbage_without_panicking() {

@@ -180,7 +180,7 @@ impl TemplateSetParams {
     }
 
     /// Feeds every field (and the shading constants) into the cache-key hash.
-    pub(crate) fn hash_into(&self, h: &mut cache::Fnv64) {
+    pub(crate) fn hash_into(&self, h: &mut crate::hash::Fnv1a64) {
         h.u64(u64::from(self.subdivisions));
         h.u64(u64::from(self.hemisphere));
         h.f64(self.in_plane_step_rad);
