@@ -1,110 +1,89 @@
-//! BOP images: uint16 depth PNGs (`depth_mm = value · depth_scale`) and 8-bit mask PNGs.
-//! Depth in code is `f32` metres with `0.0` = no measurement.
+//! BOP image files: uint16 depth PNGs (`depth_mm = value · depth_scale`), 8-bit RGB and mask
+//! PNGs, read and written through the one codec of [`super::png`] (and its overflow policy:
+//! a depth beyond the 16-bit range is an error). Depth in code is `f32` metres with `0.0` = no
+//! measurement.
 
 use std::path::{Path, PathBuf};
 
-use image::{ImageBuffer, Luma};
+pub use super::png::DepthImage;
+use super::png::{self, PngError, FAST_PNG_COMPRESSION};
 
-use crate::geometry::models_info::MM_PER_M;
-
-/// Errors of BOP image files.
+/// Errors of BOP image files; every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ImageFileError {
-    /// Decoding or encoding failed.
+    /// Reading or writing the file failed.
     #[error("{path}: {source}")]
-    Image {
+    Io {
         /// The file.
         path: PathBuf,
-        /// The image crate's error.
-        source: image::ImageError,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
     },
-    /// The file decoded to an unexpected type or size.
-    #[error("{path}: {problem}")]
-    Format {
+    /// Encoding or decoding failed (bad size or pixel type, depth out of range, not a PNG).
+    #[error("{path}: {source}")]
+    Codec {
         /// The file.
         path: PathBuf,
-        /// What is wrong.
-        problem: String,
+        /// The codec's error.
+        #[source]
+        source: PngError,
     },
 }
 
-/// A depth image in metres, row-major.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DepthImage {
-    /// Width, px.
-    pub width: u32,
-    /// Height, px.
-    pub height: u32,
-    /// Depth, metres, `0.0` = missing.
-    pub depth_m: Vec<f32>,
+fn codec_err(path: &Path) -> impl FnOnce(PngError) -> ImageFileError + '_ {
+    move |source| ImageFileError::Codec { path: path.to_path_buf(), source }
 }
 
-/// BOP's depth quantization: `round(depth_mm / depth_scale)`, saturating at 65535; missing
-/// (≤ 0 or non-finite) depth is 0.
-pub fn depth_units_from_m(depth_m: f32, depth_scale_mm: f64) -> u16 {
-    let v = (f64::from(depth_m) * MM_PER_M / depth_scale_mm).round();
-    if v.is_finite() && v > 0.0 {
-        v.min(f64::from(u16::MAX)) as u16
-    } else {
-        0
-    }
+fn write(path: &Path, bytes: Result<Vec<u8>, PngError>) -> Result<(), ImageFileError> {
+    let bytes = bytes.map_err(codec_err(path))?;
+    std::fs::write(path, bytes)
+        .map_err(|source| ImageFileError::Io { path: path.to_path_buf(), source })
 }
 
-/// Writes a uint16 depth PNG: `value = round(depth_mm / depth_scale)`, saturating at 65535.
+fn read(path: &Path) -> Result<Vec<u8>, ImageFileError> {
+    std::fs::read(path).map_err(|source| ImageFileError::Io { path: path.to_path_buf(), source })
+}
+
+/// Writes a uint16 depth PNG: `value = round(depth_mm / depth_scale)`, `0` = missing.
 ///
 /// # Errors
-/// A size mismatch or an encoding/I/O failure.
+/// A size mismatch, a bad scale, a depth beyond the 16-bit range (naming the pixel, the
+/// largest representable depth and the scale), or an encoding/I/O failure.
 pub fn write_depth_png(
     path: &Path,
     depth: &DepthImage,
     depth_scale: f64,
 ) -> Result<(), ImageFileError> {
-    let expect = depth.width as usize * depth.height as usize;
-    if depth.depth_m.len() != expect || depth_scale.is_nan() || depth_scale <= 0.0 {
-        return Err(ImageFileError::Format {
-            path: path.to_path_buf(),
-            problem: format!(
-                "{} depth values for {}x{} (depth_scale {depth_scale})",
-                depth.depth_m.len(),
-                depth.width,
-                depth.height
-            ),
-        });
-    }
-    let data: Vec<u16> =
-        depth.depth_m.iter().map(|&d| depth_units_from_m(d, depth_scale)).collect();
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_raw(depth.width, depth.height, data).ok_or_else(|| {
-            ImageFileError::Format { path: path.to_path_buf(), problem: "buffer size".into() }
-        })?;
-    img.save(path).map_err(|source| ImageFileError::Image { path: path.to_path_buf(), source })
+    let png = png::encode_depth_png(
+        depth.width,
+        depth.height,
+        &depth.depth_m,
+        depth_scale,
+        FAST_PNG_COMPRESSION,
+    );
+    write(path, png)
 }
 
 /// Reads a uint16 depth PNG into metres.
 ///
 /// # Errors
-/// Decoding failure, or an image that is not single-channel 16-bit.
+/// I/O, decoding failure, or an image that is not single-channel 16-bit.
 pub fn read_depth_png(path: &Path, depth_scale: f64) -> Result<DepthImage, ImageFileError> {
-    let img = image::open(path)
-        .map_err(|source| ImageFileError::Image { path: path.to_path_buf(), source })?;
-    let img = match img {
-        image::DynamicImage::ImageLuma16(i) => i,
-        other => {
-            return Err(ImageFileError::Format {
-                path: path.to_path_buf(),
-                problem: format!(
-                    "depth must be a 16-bit single-channel PNG, found {:?}",
-                    other.color()
-                ),
-            })
-        }
-    };
-    let scale = (depth_scale / MM_PER_M) as f32;
-    Ok(DepthImage {
-        width: img.width(),
-        height: img.height(),
-        depth_m: img.as_raw().iter().map(|&v| f32::from(v) * scale).collect(),
-    })
+    png::decode_depth_png(&read(path)?, depth_scale).map_err(codec_err(path))
+}
+
+/// Writes an 8-bit RGB PNG from a `width × height × 3` buffer.
+///
+/// # Errors
+/// Size mismatch, encoding or I/O.
+pub fn write_rgb_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgb: &[u8],
+) -> Result<(), ImageFileError> {
+    write(path, png::encode_rgb_png(width, height, rgb, FAST_PNG_COMPRESSION))
 }
 
 /// Writes a binary mask PNG (255 = inside).
@@ -117,24 +96,15 @@ pub fn write_mask_png(
     height: u32,
     mask: &[bool],
 ) -> Result<(), ImageFileError> {
-    let data: Vec<u8> = mask.iter().map(|&m| if m { 255 } else { 0 }).collect();
-    let img: ImageBuffer<Luma<u8>, Vec<u8>> = ImageBuffer::from_raw(width, height, data)
-        .ok_or_else(|| ImageFileError::Format {
-            path: path.to_path_buf(),
-            problem: format!("{} mask values for {width}x{height}", mask.len()),
-        })?;
-    img.save(path).map_err(|source| ImageFileError::Image { path: path.to_path_buf(), source })
+    write(path, png::encode_mask_png(width, height, mask, FAST_PNG_COMPRESSION))
 }
 
 /// Reads a mask PNG (any 8-bit gray; nonzero = inside). Returns `(width, height, mask)`.
 ///
 /// # Errors
-/// Decoding failure.
+/// I/O or decoding failure.
 pub fn read_mask_png(path: &Path) -> Result<(u32, u32, Vec<bool>), ImageFileError> {
-    let img = image::open(path)
-        .map_err(|source| ImageFileError::Image { path: path.to_path_buf(), source })?;
-    let g = img.to_luma8();
-    Ok((g.width(), g.height(), g.as_raw().iter().map(|&v| v > 0).collect()))
+    png::decode_mask_png(&read(path)?).map_err(codec_err(path))
 }
 
 #[cfg(test)]
@@ -157,15 +127,45 @@ mod tests {
     }
 
     #[test]
+    fn depth_beyond_range_is_refused_naming_the_file_and_nothing_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("far.png");
+        let depth = DepthImage { width: 2, height: 1, depth_m: vec![0.5, 7.0] };
+        let e = write_depth_png(&p, &depth, 0.1).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                ImageFileError::Codec { source: PngError::DepthOutOfRange { pixel: 1, .. }, .. }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("far.png") && e.to_string().contains("6.5535 m"), "{e}");
+        assert!(!p.exists());
+    }
+
+    #[test]
     fn wrong_kind_of_png_is_rejected() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("m.png");
         write_mask_png(&p, 2, 2, &[true, false, false, true]).unwrap();
         let e = read_depth_png(&p, 1.0).unwrap_err().to_string();
-        assert!(e.contains("16-bit"), "{e}");
+        assert!(e.contains("16-bit") && e.contains("m.png"), "{e}");
         assert_eq!(read_mask_png(&p).unwrap().2, vec![true, false, false, true]);
         let bad = dir.path().join("bad.png");
         std::fs::write(&bad, b"not a png").unwrap();
         assert!(read_mask_png(&bad).is_err());
+        let missing = dir.path().join("missing.png");
+        assert!(matches!(read_depth_png(&missing, 1.0), Err(ImageFileError::Io { .. })));
+    }
+
+    #[test]
+    fn rgb_png_file_roundtrip() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("rgb.png");
+        let rgb: Vec<u8> = (0..2 * 2 * 3).map(|i| (i * 20) as u8).collect();
+        write_rgb_png(&p, 2, 2, &rgb).unwrap();
+        let back = png::decode_rgb_png(&std::fs::read(&p).unwrap()).unwrap();
+        assert_eq!(back.as_raw(), &rgb);
+        assert!(write_rgb_png(&p, 3, 2, &rgb).is_err());
     }
 }

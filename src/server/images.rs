@@ -1,9 +1,8 @@
 //! PNG encodings the API serves: colour, colour-mapped depth (turbo, for eyes), uint16
-//! BOP depth (for files), each optionally downscaled for thumbnails.
+//! BOP depth (for files), each optionally downscaled for thumbnails. Encoding is the one codec
+//! of [`crate::bop::png`] (fast compression), with its depth overflow policy.
 
-use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-use image::{ExtendedColorType, ImageEncoder};
-
+use crate::bop::png::{self, PngError, FAST_PNG_COMPRESSION};
 use crate::camera::Frame;
 use crate::render::viz::turbo;
 
@@ -22,9 +21,9 @@ pub enum ImageError {
         /// Expected height.
         height: u32,
     },
-    /// The PNG encoder failed.
+    /// The PNG codec failed (encoder error, depth beyond the 16-bit range).
     #[error("PNG encoding failed: {0}")]
-    Encode(#[from] image::ImageError),
+    Encode(#[from] PngError),
 }
 
 /// Quantile range used to stretch depth over the colour map (robust to speckle).
@@ -34,18 +33,6 @@ pub const DEPTH_VIEW_HIGH_QUANTILE: f64 = 0.98;
 
 /// Colour of pixels without depth in the colour-mapped view.
 pub const NO_DEPTH_RGB: [u8; 3] = [0, 0, 0];
-
-fn encode(
-    data: &[u8],
-    width: u32,
-    height: u32,
-    color: ExtendedColorType,
-) -> Result<Vec<u8>, ImageError> {
-    let mut out = Vec::new();
-    PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive)
-        .write_image(data, width, height, color)?;
-    Ok(out)
-}
 
 /// Integer downscale factor so that the width is at most `max_width` (≥ 1).
 fn factor(width: u32, max_width: Option<u32>) -> u32 {
@@ -86,7 +73,7 @@ pub fn rgb_png(frame: &Frame, max_width: Option<u32>) -> Result<Vec<u8>, ImageEr
     let k = &frame.color_intrinsics.pinhole;
     check("rgb", frame.rgb.len(), 3, k.width, k.height)?;
     let (data, w, h) = subsample(&frame.rgb, k.width, k.height, 3, factor(k.width, max_width));
-    encode(&data, w, h, ExtendedColorType::Rgb8)
+    Ok(png::encode_rgb_png(w, h, &data, FAST_PNG_COMPRESSION)?)
 }
 
 /// The depth image (registered to colour when the frame has it) and its size.
@@ -125,14 +112,14 @@ pub fn depth_colormap_png(frame: &Frame, max_width: Option<u32>) -> Result<Vec<u
         let c = if d.is_finite() && d > 0.0 { turbo((d - lo) / span) } else { NO_DEPTH_RGB };
         rgb.extend_from_slice(&c);
     }
-    encode(&rgb, w, h, ExtendedColorType::Rgb8)
+    Ok(png::encode_rgb_png(w, h, &rgb, FAST_PNG_COMPRESSION)?)
 }
 
-/// Depth as a BOP uint16 PNG: `value = round(depth_mm / depth_scale_mm)`, saturating,
-/// `0` = missing (same rule as [`crate::bop::images::write_depth_png`]).
+/// Depth as a BOP uint16 PNG: `value = round(depth_mm / depth_scale_mm)`, `0` = missing
+/// ([`crate::bop::png::encode_depth_png`]: a depth beyond the 16-bit range is an error).
 ///
 /// # Errors
-/// Buffer size mismatch or encoder failure.
+/// Buffer size mismatch, depth out of range or encoder failure.
 pub fn depth_u16_png(
     depth_m: &[f32],
     width: u32,
@@ -140,14 +127,7 @@ pub fn depth_u16_png(
     depth_scale_mm: f64,
 ) -> Result<Vec<u8>, ImageError> {
     check("depth", depth_m.len(), 1, width, height)?;
-    let mut bytes = Vec::with_capacity(depth_m.len() * 2);
-    for &d in depth_m {
-        let v = crate::bop::images::depth_units_from_m(d, depth_scale_mm);
-        // The image crate takes 16-bit samples in native byte order (it writes PNG's
-        // big-endian itself).
-        bytes.extend_from_slice(&v.to_ne_bytes());
-    }
-    encode(&bytes, width, height, ExtendedColorType::L16)
+    Ok(png::encode_depth_png(width, height, depth_m, depth_scale_mm, FAST_PNG_COMPRESSION)?)
 }
 
 /// The depth the BOP export writes (colour-registered when available) and its size.

@@ -13,7 +13,9 @@ use image::{Rgb, RgbImage};
 
 use super::scene::SimFrame;
 use super::NO_INSTANCE;
-use crate::bop::images::{write_depth_png, write_mask_png, DepthImage, ImageFileError};
+use crate::bop::images::{
+    write_depth_png, write_mask_png, write_rgb_png, DepthImage, ImageFileError,
+};
 use crate::bop::scene::{
     write_scene_camera, write_scene_gt, write_scene_gt_info, CameraEntryMm, GtEntryMm, GtInfoEntry,
     SceneCamera, SceneFileError, SceneGt, SceneGtInfo,
@@ -86,10 +88,7 @@ pub fn write_bop_scene(
     let k = &frame.intrinsics;
     let (w, h) = (k.width, k.height);
     let im = format!("{IMAGE_ID:06}");
-    let rgb_path = dir.join("rgb").join(format!("{im}.png"));
-    rgb_image(frame)
-        .save(&rgb_path)
-        .map_err(|source| SynthError::Preview { path: rgb_path.clone(), source })?;
+    write_rgb_png(&dir.join("rgb").join(format!("{im}.png")), w, h, &frame.rgb)?;
     for (sub, depth) in [("depth", &frame.depth_lc_m), ("depth_hc", &frame.depth_hc_m)] {
         let img = DepthImage { width: w, height: h, depth_m: depth.clone() };
         write_depth_png(&dir.join(sub).join(format!("{im}.png")), &img, depth_scale_mm)?;

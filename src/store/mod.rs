@@ -16,7 +16,6 @@
 //! [`StoreConfig::max_bytes`]) deletes oldest scenes first after each commit and on open;
 //! deleting a scene removes its frames, results and picks in one transaction.
 
-mod codec;
 mod mutate;
 mod record;
 pub mod synthetic;
@@ -28,10 +27,10 @@ use image::RgbImage;
 use sled::transaction::{abort, ConflictableTransactionError, TransactionError, Transactional};
 use sled::{Db, Tree};
 
-pub use codec::{fnv1a64, CodecError};
 pub use record::{BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
 
-use crate::bop::images::DepthImage;
+use crate::bop::png::{self, DepthImage, PngCompression, PngError};
+use crate::hash::fnv1a64;
 use record::{frame_key, BlobKind};
 
 /// Version of the on-disk layout described in this module. Bump it on any incompatible change
@@ -46,6 +45,11 @@ const NEXT_ID_KEY: &[u8] = b"next_scene_id";
 
 /// Default millimetres per depth PNG unit: 0.1 mm (BOP's common `depth_scale`), range 6.5 m.
 pub const DEFAULT_DEPTH_SCALE_MM: f64 = 0.1;
+
+/// PNG compression of stored frames: balanced, not fast (a frame is written once and kept, so
+/// smaller blobs win over encoding time). Depth beyond the 16-bit range of the depth scale is
+/// refused, never clamped (the overflow policy of [`crate::bop::png`]).
+const FRAME_PNG_COMPRESSION: PngCompression = PngCompression::Default;
 
 /// Default sled page cache: small, this runs on an edge box next to the reasoning workers.
 pub const DEFAULT_CACHE_CAPACITY_BYTES: u64 = 64 * 1024 * 1024;
@@ -173,7 +177,7 @@ pub enum StoreError {
         /// Which image.
         what: &'static str,
         /// The codec error.
-        source: CodecError,
+        source: PngError,
     },
     /// Stored data is damaged or inconsistent.
     #[error("{path}: corrupt store: {problem}")]
@@ -396,13 +400,19 @@ impl Store {
                         });
                     }
                 }
-                let rgb =
-                    codec::encode_rgb_png(c.width, c.height, &f.rgb).map_err(codec(i, "rgb"))?;
-                let depth = codec::encode_depth_png(d.width, d.height, &f.depth_m, scale)
-                    .map_err(codec(i, "depth"))?;
+                let rgb = png::encode_rgb_png(c.width, c.height, &f.rgb, FRAME_PNG_COMPRESSION)
+                    .map_err(codec(i, "rgb"))?;
+                let depth = png::encode_depth_png(
+                    d.width,
+                    d.height,
+                    &f.depth_m,
+                    scale,
+                    FRAME_PNG_COMPRESSION,
+                )
+                .map_err(codec(i, "depth"))?;
                 let depth_aligned = match &f.depth_aligned_to_color {
                     Some(a) => Some(
-                        codec::encode_depth_png(c.width, c.height, a, scale)
+                        png::encode_depth_png(c.width, c.height, a, scale, FRAME_PNG_COMPRESSION)
                             .map_err(codec(i, "aligned depth"))?,
                     ),
                     None => None,
@@ -606,7 +616,7 @@ impl Store {
     /// As [`Store::frame_rgb_png`], plus PNG decoding.
     pub fn frame_rgb(&self, id: SceneId, index: usize) -> Result<RgbImage, StoreError> {
         let png = self.frame_rgb_png(id, index)?;
-        codec::decode_rgb_png(&png).map_err(|source| StoreError::Codec {
+        png::decode_rgb_png(&png).map_err(|source| StoreError::Codec {
             scene: id,
             index,
             what: "rgb",
@@ -648,7 +658,7 @@ impl Store {
         png: &[u8],
         what: &'static str,
     ) -> Result<DepthImage, StoreError> {
-        codec::decode_depth_png(png, fr.depth_scale_mm).map_err(|source| StoreError::Codec {
+        png::decode_depth_png(png, fr.depth_scale_mm).map_err(|source| StoreError::Codec {
             scene: id,
             index,
             what,
