@@ -644,6 +644,7 @@ fn replay_serves_a_bop_folder_in_order_and_loops() {
                 depth_scale: 0.1,
                 cam_r_w2c: None,
                 cam_t_w2c: None,
+                depth_cam_k: None,
             },
         );
         let rgb = image::RgbImage::from_pixel(w, h, image::Rgb([im_id as u8, 20, 30]));

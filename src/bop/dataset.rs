@@ -235,12 +235,12 @@ impl BopDataset {
             for (&im_id, list) in &scene.gt {
                 for (gt_index, g) in list.iter().enumerate() {
                     // Poses were validated on read.
-                    let cam_t_obj = g.pose().map_err(|problem| {
-                        BopError::Scene(SceneFileError::Field {
+                    let cam_t_obj = g.pose().map_err(|source| {
+                        BopError::Scene(SceneFileError::Pose {
                             path: scene.dir.join(SCENE_GT),
-                            im_id: im_id.to_string(),
-                            field: "cam_R_m2c".into(),
-                            problem,
+                            im_id,
+                            instance: gt_index,
+                            source,
                         })
                     })?;
                     out.push(GtInstance { scene_id, im_id, obj_id: g.obj_id, gt_index, cam_t_obj });
@@ -282,6 +282,7 @@ mod tests {
                     depth_scale: 0.1,
                     cam_r_w2c: None,
                     cam_t_w2c: None,
+                    depth_cam_k: None,
                 },
             );
         }

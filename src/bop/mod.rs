@@ -8,6 +8,7 @@ pub mod evaluate;
 pub mod images;
 pub mod models;
 pub mod png;
+pub mod pose;
 pub mod scene;
 
 pub use dataset::{BopDataset, BopError};

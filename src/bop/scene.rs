@@ -5,15 +5,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::lie::rotation_from_matrix;
-use crate::geometry::models_info::MM_PER_M;
-
-/// A rotation read from a file must be orthonormal to this tolerance (Frobenius of RᵀR − I);
-/// BOP files carry about 8 digits.
-const ROTATION_TOL: f64 = 1e-3;
+use super::pose::{pose_from_mm, pose_mm_from_rowmajor_m, pose_to_mm, PoseMmError};
 
 /// Errors of BOP scene files.
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +41,19 @@ pub enum SceneFileError {
         /// What is wrong.
         problem: String,
     },
+    /// A GT instance whose pose fields do not form a pose.
+    #[error("{path}: image {im_id}, instance {instance}: {source}")]
+    Pose {
+        /// The file.
+        path: PathBuf,
+        /// The image id.
+        im_id: u32,
+        /// Index of the instance in the image's list.
+        instance: usize,
+        /// What is wrong with the pose.
+        #[source]
+        source: PoseMmError,
+    },
 }
 
 /// One entry of `scene_camera.json` as written (mm).
@@ -62,6 +70,10 @@ pub struct CameraEntryMm {
     /// World-to-camera translation, mm (optional).
     #[serde(rename = "cam_t_w2c", default, skip_serializing_if = "Option::is_none")]
     pub cam_t_w2c: Option<Vec<f64>>,
+    /// glint extension: row-major 3×3 intrinsics of the depth image when it is not registered
+    /// to the colour image (`cam_K` is the colour camera's); absent in plain BOP files.
+    #[serde(rename = "depth_cam_K", default, skip_serializing_if = "Option::is_none")]
+    pub depth_cam_k: Option<Vec<f64>>,
 }
 
 /// One GT instance of `scene_gt.json` as written (mm).
@@ -75,6 +87,17 @@ pub struct GtEntryMm {
     pub cam_t_m2c: Vec<f64>,
     /// Object id.
     pub obj_id: u32,
+}
+
+/// One pose estimate of glint's `scene_pose_est.json` (mm): the `scene_gt.json` entry of the
+/// estimated pose plus its score.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstEntryMm {
+    /// The estimated pose and object id, in the `scene_gt.json` layout.
+    #[serde(flatten)]
+    pub pose: GtEntryMm,
+    /// The estimate's score (higher is better).
+    pub score: f64,
 }
 
 /// One GT-info entry of `scene_gt_info.json`.
@@ -100,6 +123,8 @@ pub type SceneCamera = BTreeMap<u32, CameraEntryMm>;
 pub type SceneGt = BTreeMap<u32, Vec<GtEntryMm>>;
 /// `scene_gt_info.json`: image id → per-instance info.
 pub type SceneGtInfo = BTreeMap<u32, Vec<GtInfoEntry>>;
+/// `scene_pose_est.json`: image id → pose estimates.
+pub type ScenePoseEst = BTreeMap<u32, Vec<EstEntryMm>>;
 
 fn read_json<T: for<'de> Deserialize<'de>>(
     path: &Path,
@@ -110,11 +135,23 @@ fn read_json<T: for<'de> Deserialize<'de>>(
         .map_err(|source| SceneFileError::Json { path: path.to_path_buf(), source })
 }
 
-fn write_json<T: Serialize>(path: &Path, map: &BTreeMap<u32, T>) -> Result<(), SceneFileError> {
+/// A scene file's contents (image id → entry, ids as string keys as BOP writes them), pretty
+/// JSON: what the `write_scene_*` functions write, for writers that do not go to a file (the
+/// HTTP export's archive).
+///
+/// # Errors
+/// Serialization failure (non-string map keys cannot occur here; kept for the serializer).
+pub fn scene_json_bytes<T: Serialize>(
+    map: &BTreeMap<u32, T>,
+) -> Result<Vec<u8>, serde_json::Error> {
     let as_strings: BTreeMap<String, &T> = map.iter().map(|(k, v)| (k.to_string(), v)).collect();
-    let text = serde_json::to_string_pretty(&as_strings)
+    serde_json::to_vec_pretty(&as_strings)
+}
+
+fn write_json<T: Serialize>(path: &Path, map: &BTreeMap<u32, T>) -> Result<(), SceneFileError> {
+    let bytes = scene_json_bytes(map)
         .map_err(|source| SceneFileError::Json { path: path.to_path_buf(), source })?;
-    std::fs::write(path, text)
+    std::fs::write(path, bytes)
         .map_err(|source| SceneFileError::Io { path: path.to_path_buf(), source })
 }
 
@@ -182,6 +219,9 @@ pub fn read_scene_camera(path: &Path) -> Result<SceneCamera, SceneFileError> {
         if let Some(t) = &c.cam_t_w2c {
             check_len(path, *im, "cam_t_w2c", t, 3)?;
         }
+        if let Some(k) = &c.depth_cam_k {
+            check_len(path, *im, "depth_cam_K", k, 9)?;
+        }
     }
     Ok(cams)
 }
@@ -193,11 +233,15 @@ pub fn read_scene_camera(path: &Path) -> Result<SceneCamera, SceneFileError> {
 pub fn read_scene_gt(path: &Path) -> Result<SceneGt, SceneFileError> {
     let gt = keyed(path, read_json::<Vec<GtEntryMm>>(path)?)?;
     for (im, list) in &gt {
-        for g in list {
+        for (instance, g) in list.iter().enumerate() {
             check_len(path, *im, "cam_R_m2c", &g.cam_r_m2c, 9)?;
             check_len(path, *im, "cam_t_m2c", &g.cam_t_m2c, 3)?;
-            pose_from_mm(&g.cam_r_m2c, &g.cam_t_m2c)
-                .map_err(|problem| field_err(path, &im.to_string(), "cam_R_m2c", problem))?;
+            g.pose().map_err(|source| SceneFileError::Pose {
+                path: path.to_path_buf(),
+                im_id: *im,
+                instance,
+                source,
+            })?;
         }
     }
     Ok(gt)
@@ -235,35 +279,6 @@ pub fn write_scene_gt_info(path: &Path, info: &SceneGtInfo) -> Result<(), SceneF
     write_json(path, info)
 }
 
-/// A pose from BOP's row-major rotation and millimetre translation.
-///
-/// # Errors
-/// A message when the rotation is not orthonormal with det +1 or lengths are wrong.
-pub fn pose_from_mm(r_rowmajor: &[f64], t_mm: &[f64]) -> Result<Isometry3<f64>, String> {
-    if r_rowmajor.len() != 9 || t_mm.len() != 3 {
-        return Err("rotation needs 9 numbers and translation 3".into());
-    }
-    let m = Matrix3::from_row_slice(r_rowmajor);
-    let dev = (m.transpose() * m - Matrix3::identity()).norm();
-    if !(dev < ROTATION_TOL && m.determinant() > 0.0) {
-        return Err(format!(
-            "not a rotation (|RᵀR − I| = {dev:.2e}, det = {:.4})",
-            m.determinant()
-        ));
-    }
-    let r = UnitQuaternion::from_rotation_matrix(&rotation_from_matrix(&m));
-    let t = Vector3::new(t_mm[0], t_mm[1], t_mm[2]) / MM_PER_M;
-    Ok(Isometry3::from_parts(Translation3::from(t), r))
-}
-
-/// BOP's row-major rotation and millimetre translation of a pose.
-pub fn pose_to_mm(cam_t_obj: &Isometry3<f64>) -> (Vec<f64>, Vec<f64>) {
-    let m = cam_t_obj.rotation.to_rotation_matrix().into_inner();
-    let r = (0..3).flat_map(|i| (0..3).map(move |j| m[(i, j)])).collect();
-    let t = (cam_t_obj.translation.vector * MM_PER_M).iter().copied().collect();
-    (r, t)
-}
-
 impl GtEntryMm {
     /// From a pose in metres.
     pub fn from_pose(obj_id: u32, cam_t_obj: &Isometry3<f64>) -> Self {
@@ -271,11 +286,17 @@ impl GtEntryMm {
         Self { cam_r_m2c, cam_t_m2c, obj_id }
     }
 
+    /// From a row-major rotation and a translation in metres (as typed results keep poses).
+    pub fn from_rowmajor_m(obj_id: u32, cam_r_obj: &[f64; 9], cam_t_obj_m: &[f64; 3]) -> Self {
+        let (cam_r_m2c, cam_t_m2c) = pose_mm_from_rowmajor_m(cam_r_obj, cam_t_obj_m);
+        Self { cam_r_m2c, cam_t_m2c, obj_id }
+    }
+
     /// The pose in metres (validated on read, so this re-validates cheaply).
     ///
     /// # Errors
     /// As [`pose_from_mm`].
-    pub fn pose(&self) -> Result<Isometry3<f64>, String> {
+    pub fn pose(&self) -> Result<Isometry3<f64>, PoseMmError> {
         pose_from_mm(&self.cam_r_m2c, &self.cam_t_m2c)
     }
 }
@@ -283,6 +304,7 @@ impl GtEntryMm {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
     fn scene_files_roundtrip() {
@@ -307,6 +329,7 @@ mod tests {
                 depth_scale: 0.1,
                 cam_r_w2c: None,
                 cam_t_w2c: None,
+                depth_cam_k: None,
             },
         );
         let p = dir.path().join("scene_camera.json");
@@ -332,8 +355,21 @@ mod tests {
             r#"{"0": [{"cam_R_m2c": [2,0,0,0,1,0,0,0,1], "cam_t_m2c": [0,0,500], "obj_id": 1}]}"#,
         )
         .unwrap();
-        let e = read_scene_gt(&p).unwrap_err().to_string();
-        assert!(e.contains("not a rotation"), "{e}");
+        let e = read_scene_gt(&p).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                SceneFileError::Pose {
+                    im_id: 0,
+                    instance: 0,
+                    source: PoseMmError::NotARotation { .. },
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let e = e.to_string();
+        assert!(e.contains("scene_gt.json") && e.contains("not a rotation"), "{e}");
         std::fs::write(&p, r#"{"0": [{"cam_t_m2c": [0,0,500], "obj_id": 1}]}"#).unwrap();
         let e = read_scene_gt(&p).unwrap_err().to_string();
         assert!(e.contains("cam_R_m2c"), "{e}");

@@ -7,17 +7,21 @@
 //! scene_pose_est.json    only when the pose-results slot is filled (estimates, not GT)
 //! ```
 //!
-//! The archive is built in memory (a scene is a few MB) and sent as one body.
-
-use serde_json::json;
+//! The archive is built in memory (a scene is a few MB) and sent as one body. The JSON files
+//! are `bop::scene`'s types and serializer, so poses cross the millimetre boundary only in
+//! [`crate::bop`].
 
 use super::images::{depth_u16_png, export_depth, rgb_png, ImageError};
 use super::repo::PoseResults;
+use crate::bop::scene::{
+    scene_json_bytes, CameraEntryMm, EstEntryMm, GtEntryMm, SceneCamera, ScenePoseEst,
+};
 use crate::camera::Frame;
-use crate::geometry::models_info::MM_PER_M;
 
 /// Depth unit of the exported depth PNG, mm per PNG value (BOP's most common choice).
 pub const EXPORT_DEPTH_SCALE_MM: f64 = 1.0;
+/// Image id of the one image of an exported scene.
+const IMAGE_ID: u32 = 0;
 /// Tar block size, bytes.
 const BLOCK: usize = 512;
 /// Longest file name the plain ustar `name` field holds.
@@ -82,16 +86,20 @@ pub fn bop_tar(
 ) -> Result<Vec<u8>, ExportError> {
     let (depth, dw, dh) = export_depth(frame);
     let k = &frame.color_intrinsics.pinhole;
-    let mut camera = json!({"cam_K": k.cam_k(), "depth_scale": EXPORT_DEPTH_SCALE_MM});
-    if (dw, dh) != (k.width, k.height) || frame.depth_aligned_to_color.is_none() {
+    let registered = (dw, dh) == (k.width, k.height) && frame.depth_aligned_to_color.is_some();
+    let camera = CameraEntryMm {
+        cam_k: k.cam_k().to_vec(),
+        depth_scale: EXPORT_DEPTH_SCALE_MM,
+        cam_r_w2c: None,
+        cam_t_w2c: None,
         // Unregistered depth: keep its own intrinsics beside the BOP fields.
-        camera["depth_cam_K"] = json!(frame.depth_intrinsics.pinhole.cam_k());
-    }
+        depth_cam_k: (!registered).then(|| frame.depth_intrinsics.pinhole.cam_k().to_vec()),
+    };
     let mut tar = Vec::new();
     append(
         &mut tar,
         "scene_camera.json",
-        &serde_json::to_vec_pretty(&json!({"0": camera}))?,
+        &scene_json_bytes(&SceneCamera::from([(IMAGE_ID, camera)]))?,
         mtime_unix_s,
     )?;
     append(&mut tar, "rgb/000000.png", &rgb_png(frame, None)?, mtime_unix_s)?;
@@ -102,22 +110,18 @@ pub fn bop_tar(
         mtime_unix_s,
     )?;
     if let Some(p) = poses {
-        let est: Vec<_> = p
+        let est: Vec<EstEntryMm> = p
             .objects
             .iter()
-            .map(|o| {
-                json!({
-                    "obj_id": o.obj_id,
-                    "cam_R_m2c": o.cam_r_obj,
-                    "cam_t_m2c": o.cam_t_obj_m.map(|t| t * MM_PER_M),
-                    "score": o.score,
-                })
+            .map(|o| EstEntryMm {
+                pose: GtEntryMm::from_rowmajor_m(o.obj_id, &o.cam_r_obj, &o.cam_t_obj_m),
+                score: o.score,
             })
             .collect();
         append(
             &mut tar,
             "scene_pose_est.json",
-            &serde_json::to_vec_pretty(&json!({"0": est}))?,
+            &scene_json_bytes(&ScenePoseEst::from([(IMAGE_ID, est)]))?,
             mtime_unix_s,
         )?;
     }
@@ -167,6 +171,16 @@ mod tests {
         let cam: serde_json::Value = serde_json::from_slice(&files[0].1).unwrap();
         assert_eq!(cam["0"]["depth_scale"], 1.0);
         assert_eq!(cam["0"]["cam_K"][0], 500.0);
+        // The test frame has no colour-registered depth: its own intrinsics ride along.
+        assert_eq!(cam["0"]["depth_cam_K"][4], 500.0);
+        assert_eq!(cam["0"].as_object().unwrap().len(), 3, "{cam}");
+        // It reads back as the BOP layout.
+        let typed: std::collections::BTreeMap<String, CameraEntryMm> =
+            serde_json::from_slice(&files[0].1).unwrap();
+        assert_eq!(
+            typed["0"].depth_cam_k.as_deref(),
+            Some(&f.depth_intrinsics.pinhole.cam_k()[..])
+        );
         let depth = image::load_from_memory(&files[2].1).unwrap().into_luma16();
         assert_eq!(depth.get_pixel(1, 0).0[0], (f.depth_m[1] * 1000.0).round() as u16);
     }
@@ -186,7 +200,17 @@ mod tests {
         let files = untar(&bop_tar(&f, Some(&poses), 0).unwrap());
         assert_eq!(files[3].0, "scene_pose_est.json");
         let v: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
-        assert_eq!(v["0"][0]["cam_t_m2c"][2], 500.0);
+        assert_eq!(v["0"][0]["cam_t_m2c"], serde_json::json!([0.0, 100.0, 500.0]));
+        assert_eq!(v["0"][0]["cam_R_m2c"][4], 1.0);
+        assert_eq!(
+            (v["0"][0]["obj_id"].as_u64(), v["0"][0]["score"].as_f64()),
+            (Some(3), Some(0.9))
+        );
+        assert_eq!(v["0"][0].as_object().unwrap().len(), 4, "{v}");
+        let typed: std::collections::BTreeMap<String, Vec<EstEntryMm>> =
+            serde_json::from_slice(&files[3].1).unwrap();
+        let pose = typed["0"][0].pose.pose().unwrap();
+        assert!((pose.translation.vector - nalgebra::Vector3::new(0.0, 0.1, 0.5)).norm() < 1e-15);
     }
 
     #[test]

@@ -131,6 +131,7 @@ pub fn write_bop_scene(
             depth_scale: depth_scale_mm,
             cam_r_w2c: None,
             cam_t_w2c: None,
+            depth_cam_k: None,
         },
     );
     write_scene_camera(&dir.join("scene_camera.json"), &cams)?;
