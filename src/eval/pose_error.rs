@@ -20,17 +20,33 @@ pub enum PoseErrorError {
 }
 
 /// ADD: `mean_i ‖(R_e x_i + t_e) − (R_g x_i + t_g)‖` (BOP `add`), metres.
+///
+/// # Errors
+/// No model points (the mean is undefined; BOP's numpy would give NaN), or a non-finite one.
 pub fn add(
     model_points_m: &[Point3<f64>],
     cam_t_obj_est: &Isometry3<f64>,
     cam_t_obj_gt: &Isometry3<f64>,
-) -> f64 {
+) -> Result<f64, PoseErrorError> {
+    check_points(model_points_m)?;
+    Ok(mean_add(model_points_m, cam_t_obj_est, cam_t_obj_gt))
+}
+
+/// Model points usable for a pose error: at least one, all finite.
+fn check_points(model_points_m: &[Point3<f64>]) -> Result<(), PoseErrorError> {
     if model_points_m.is_empty() {
-        return f64::NAN;
+        return Err(PoseErrorError::NoPoints);
     }
-    let sum: f64 =
-        model_points_m.iter().map(|x| (cam_t_obj_est * x - cam_t_obj_gt * x).norm()).sum();
-    sum / model_points_m.len() as f64
+    match model_points_m.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+        Some(i) => Err(PoseErrorError::NonFinite(i)),
+        None => Ok(()),
+    }
+}
+
+/// The ADD mean over points checked by [`check_points`] (non-empty, so never NaN).
+fn mean_add(points: &[Point3<f64>], est: &Isometry3<f64>, gt: &Isometry3<f64>) -> f64 {
+    let sum: f64 = points.iter().map(|x| (est * x - gt * x).norm()).sum();
+    sum / points.len() as f64
 }
 
 /// ADD-S evaluator for one model: the model points and a kd-tree over them, built once and
@@ -39,6 +55,9 @@ pub fn add(
 /// ADD-S is computed in the model frame: for a GT point `p = T_g x_i`, the nearest
 /// estimate-posed point `T_e x_j` is at the same distance as the nearest `x_j` to `T_e⁻¹ p`,
 /// so one tree over the model points serves every pose.
+///
+/// The evaluator holds at least one finite point by construction ([`AddsEvaluator::new`]), so
+/// its ADD and ADD-S are always defined (never NaN) and need no `Result`.
 pub struct AddsEvaluator {
     points: Vec<Point3<f64>>,
     tree: ImmutableKdTree<f64, 3>,
@@ -56,13 +75,7 @@ impl AddsEvaluator {
     /// # Errors
     /// No points, or a non-finite point.
     pub fn new(model_points_m: &[Point3<f64>]) -> Result<Self, PoseErrorError> {
-        if model_points_m.is_empty() {
-            return Err(PoseErrorError::NoPoints);
-        }
-        if let Some(i) = model_points_m.iter().position(|p| !p.coords.iter().all(|c| c.is_finite()))
-        {
-            return Err(PoseErrorError::NonFinite(i));
-        }
+        check_points(model_points_m)?;
         let pts: Vec<[f64; 3]> = model_points_m.iter().map(|p| [p.x, p.y, p.z]).collect();
         Ok(Self { points: model_points_m.to_vec(), tree: ImmutableKdTree::new_from_slice(&pts) })
     }
@@ -89,7 +102,7 @@ impl AddsEvaluator {
 
     /// ADD.
     pub fn add(&self, cam_t_obj_est: &Isometry3<f64>, cam_t_obj_gt: &Isometry3<f64>) -> f64 {
-        add(&self.points, cam_t_obj_est, cam_t_obj_gt)
+        mean_add(&self.points, cam_t_obj_est, cam_t_obj_gt)
     }
 
     /// The error used for correctness: ADD-S for symmetric parts, ADD otherwise (BOP "ad").
@@ -137,7 +150,7 @@ mod tests {
         let pts = cloud(500, 1);
         let gt = Isometry3::translation(0.1, 0.0, 0.6);
         let est = Isometry3::translation(0.1, 0.003, 0.6 + 0.004);
-        assert!((add(&pts, &est, &gt) - 0.005).abs() < 1e-12);
+        assert!((add(&pts, &est, &gt).unwrap() - 0.005).abs() < 1e-12);
         let ev = AddsEvaluator::new(&pts).unwrap();
         assert!(ev.adds(&est, &gt) <= 0.005 + 1e-12);
         assert_eq!(ev.adds(&gt, &gt), 0.0);
@@ -193,7 +206,10 @@ mod tests {
     #[test]
     fn rejects_bad_points() {
         assert_eq!(AddsEvaluator::new(&[]).unwrap_err(), PoseErrorError::NoPoints);
-        let p = [Point3::new(0.0, f64::NAN, 0.0)];
-        assert_eq!(AddsEvaluator::new(&p).unwrap_err(), PoseErrorError::NonFinite(0));
+        let p = [Point3::origin(), Point3::new(0.0, f64::NAN, 0.0)];
+        assert_eq!(AddsEvaluator::new(&p).unwrap_err(), PoseErrorError::NonFinite(1));
+        let id = Isometry3::identity();
+        assert_eq!(add(&[], &id, &id), Err(PoseErrorError::NoPoints));
+        assert_eq!(add(&p, &id, &id), Err(PoseErrorError::NonFinite(1)));
     }
 }
