@@ -9,6 +9,7 @@ use std::path::Path;
 /// import only from strictly lower layers.
 const LAYERS: &[(&str, u32)] = &[
     ("geometry", 0),
+    ("hash", 0),
     ("parts", 1),
     ("render", 1),
     ("vision", 1),
