@@ -308,9 +308,18 @@ fn check_complete(part: &Part) -> Result<(), String> {
     Ok(())
 }
 
+/// The library plus the long thin parts of issue #14 that are not in it (an M10×50 hex bolt,
+/// a Ø3×40 dowel pin): every check a library part passes, they pass too.
+fn library_and_long_thin_parts() -> Vec<Part> {
+    let mut all = parts::library().unwrap();
+    all.push(parts::hex_bolt(&parts::HexBoltParams::default()).unwrap());
+    all.push(parts::dowel_pin(&parts::DowelPinParams::default()).unwrap());
+    all
+}
+
 #[test]
 fn every_part_is_a_watertight_solid_of_realistic_size() {
-    for part in parts::library().unwrap() {
+    for part in library_and_long_thin_parts() {
         let topo = part.mesh.topology();
         assert!(topo.is_watertight(), "{}: {topo:?}", part.name);
         assert_eq!(topo.degenerate_triangles, 0, "{}", part.name);
@@ -335,14 +344,14 @@ fn self_intersection_check_catches_overlapping_shells() {
 
 #[test]
 fn claimed_symmetries_map_every_part_onto_itself() {
-    for part in parts::library().unwrap() {
+    for part in library_and_long_thin_parts() {
         check_claimed(&part).unwrap();
     }
 }
 
 #[test]
 fn claimed_groups_are_complete_against_probe_rotations() {
-    for part in parts::library().unwrap() {
+    for part in library_and_long_thin_parts() {
         check_complete(&part).unwrap();
     }
 }

@@ -1,13 +1,19 @@
 //! Integration tests of the simulated totes (`glint::sim`): a full physics drop of an elongated
 //! hexagonal prism, checked with an exact convex inside test independent of the library's own
-//! mesh check; determinism; re-settling after a pick; the tote mesh and camera together.
+//! mesh check; determinism; re-settling after a pick; the tote mesh and camera together; every
+//! library part and the long thin user parts of issue #14 (a hex bolt, a thin pin).
 
+use glint::bop::models::{write_bop_models, ModelToWrite};
 use glint::geometry::mesh::TriMesh;
+use glint::geometry::mesh_io::load_bop_model;
 use glint::geometry::primitives::{fan_prism, regular_polygon};
+use glint::parts::{dowel_pin, hex_bolt, DowelPinParams, HexBoltParams};
 use glint::sim::camera::{place_camera, CameraParams};
 use glint::sim::drop::{
-    drop_instances, settle_after_pick, DecompositionParams, DropParams, DropScene, PartModel,
+    drop_instances, settle_after_pick, DecompositionParams, DropError, DropParams, DropScene,
+    PartModel,
 };
+use glint::sim::scene::{SceneError, SceneGenerator, SceneParams};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// Across-flats radius and half length of the test prism, metres.
@@ -158,23 +164,53 @@ fn camera_sees_the_settled_parts() {
     assert!(tote_mesh.validate().is_ok());
 }
 
-/// Every library part drops into the tote for one seed: 8–12 instances at rest, inside the
-/// tote, actual meshes interpenetrating by at most 1 mm (`DropParams` defaults), and the same
-/// seed gives the same poses.
+/// The long thin parts of issue #14 as a user gives them to `glint synth --models DIR
+/// --obj-id N`: an ISO 4014 M10×50 hex bolt (shank 5× its diameter, 16 mm head) and an
+/// ISO 8734 Ø3×40 dowel pin, written as BOP models and read back.
+fn long_thin_user_parts() -> Vec<(&'static str, TriMesh)> {
+    let parts = [
+        hex_bolt(&HexBoltParams::default()).unwrap(),
+        dowel_pin(&DowelPinParams::default()).unwrap(),
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let models: Vec<ModelToWrite<'_>> = parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ModelToWrite {
+            obj_id: i as u32 + 1,
+            mesh_m: &p.mesh,
+            info: p.models_info_mm(),
+        })
+        .collect();
+    write_bop_models(dir.path(), &models).unwrap();
+    parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let path = dir.path().join(format!("obj_{:06}.ply", i + 1));
+            (p.name, load_bop_model(&path).unwrap())
+        })
+        .collect()
+}
+
+/// Every library part, and the long thin user parts, drop into the tote for one seed: 8–12
+/// instances at rest, inside the tote, actual meshes interpenetrating by at most 1 mm
+/// (`DropParams` defaults), and the same seed gives the same poses.
 #[test]
 fn every_library_part_drops_at_rest_without_interpenetration() {
     let params = DropParams::default();
-    for part in glint::parts::library().unwrap() {
+    let library = glint::parts::library().unwrap().into_iter().map(|p| (p.name, p.mesh));
+    for (name, mesh) in library.chain(long_thin_user_parts()) {
         let t0 = std::time::Instant::now();
-        let model = PartModel::new(&part.mesh, &DecompositionParams::default()).unwrap();
+        let model = PartModel::new(&mesh, &DecompositionParams::default()).unwrap();
         let scene = drop_instances(&model, &params, 2)
-            .unwrap_or_else(|e| panic!("{}: {e}", part.name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
             .into_scene();
         let r = &scene.report;
         eprintln!(
             "{}: {} hulls, {} instances, {} steps, {} attempt(s), mesh penetration {:.5} m, \
              tote violation {:.5} m, {:.2} s",
-            part.name,
+            name,
             model.hull_count(),
             scene.world_t_obj.len(),
             r.steps,
@@ -184,13 +220,55 @@ fn every_library_part_drops_at_rest_without_interpenetration() {
             t0.elapsed().as_secs_f64()
         );
         let n = scene.world_t_obj.len();
-        assert!((8..=12).contains(&n), "{}: {n} instances", part.name);
-        assert!(r.at_rest, "{}", part.name);
-        assert!(r.max_mesh_penetration_m <= 1e-3, "{}: {}", part.name, r.max_mesh_penetration_m);
-        assert!(r.max_tote_violation_m <= 1e-3, "{}: {}", part.name, r.max_tote_violation_m);
-        if part.name == "gear" {
+        assert!((8..=12).contains(&n), "{name}: {n} instances");
+        assert!(r.at_rest, "{name}");
+        assert!(r.max_mesh_penetration_m <= 1e-3, "{name}: {}", r.max_mesh_penetration_m);
+        assert!(r.max_tote_violation_m <= 1e-3, "{name}: {}", r.max_tote_violation_m);
+        if name == "gear" {
             let again = drop_instances(&model, &params, 2).unwrap().into_scene();
             assert_eq!(again.world_t_obj, scene.world_t_obj, "same seed, same poses");
         }
     }
+}
+
+/// Issue #14 item 5: `glint synth --models DIR --obj-id N` with a long hex bolt failed for 2
+/// of 3 seeds ("no valid resting scene after 4 drops (last: meshes interpenetrate by
+/// 0.0015 m)"). Each of 5 synth seeds of the bolt and of a Ø3 × 40 mm pin must now give a
+/// valid pile on the *first* drop (one attempt: retries are not the fix).
+#[test]
+fn long_thin_user_parts_drop_on_the_first_try_for_every_seed() {
+    let mut params = SceneParams::default();
+    params.drop.max_attempts = 1;
+    for (name, mesh) in long_thin_user_parts() {
+        let generator = SceneGenerator::new(&mesh, &params).unwrap();
+        for seed in 0..5 {
+            let state = generator
+                .drop_tote(&params, seed)
+                .unwrap_or_else(|e| panic!("{name}, seed {seed}: {:#}", anyhow::Error::new(e)));
+            let r = &state.scene().report;
+            eprintln!(
+                "{name} seed {seed}: {} instances, {} steps, mesh penetration {:.5} m",
+                state.scene().world_t_obj.len(),
+                r.steps,
+                r.max_mesh_penetration_m
+            );
+            assert!(r.at_rest && r.max_mesh_penetration_m <= 1e-3, "{name}, seed {seed}: {r:?}");
+        }
+    }
+}
+
+/// The CLI prints errors as their chain (`{:#}`): each message appears once, not repeated
+/// after a second colon.
+#[test]
+fn drop_failure_message_is_printed_once() {
+    let e = SceneError::Drop(DropError::NoValidScene {
+        attempts: 4,
+        last_failure: "meshes interpenetrate by 0.0015 m".into(),
+    });
+    let text = format!("{:#}", anyhow::Error::new(e).context("scene 0"));
+    assert_eq!(
+        text,
+        "scene 0: drop: no valid resting scene after 4 drops (last: meshes interpenetrate by \
+         0.0015 m)"
+    );
 }

@@ -438,3 +438,160 @@ pub fn eye_bolt(p: &EyeBoltParams) -> Result<Part, PartsError> {
     let mesh = b.loft(&stations, false).and_then(|_| b.finish());
     make_part("eye_bolt", mesh, PartSymmetry::half_turn(Vector3::z()))
 }
+
+/// Hex head bolt (ISO 4014 M10×50 by default: a long, thin part, shank 5× its diameter), axis
+/// z, head up, origin at the middle of its length; partly threaded with axisymmetric V-grooves
+/// (as [`screw`]), so the claimed group is C6 about z. Not in the [`super::library`]: it stands
+/// for the long user CAD parts `glint synth --models` must drop (issue #14).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HexBoltParams {
+    /// Shank (major thread) radius; default 5 mm.
+    pub shank_radius_m: f64,
+    /// Shank length under the head; default 50 mm.
+    pub shank_length_m: f64,
+    /// Head width across flats; default 16 mm.
+    pub head_across_flats_m: f64,
+    /// Head height; default 6.4 mm.
+    pub head_height_m: f64,
+    /// Radius of the 30° corner chamfer circle of the head, between its flats and corners;
+    /// default 8.7 mm.
+    pub head_chamfer_radius_m: f64,
+    /// Threaded length from the tip; default 26 mm.
+    pub thread_length_m: f64,
+    /// Thread pitch; default 1.5 mm.
+    pub thread_pitch_m: f64,
+    /// Groove depth; default 0.7 mm.
+    pub thread_depth_m: f64,
+    /// Chamfer at the tip; default 0.8 mm.
+    pub chamfer_m: f64,
+    /// Ring resolution, a multiple of 6; default 36.
+    pub segments: usize,
+}
+
+impl Default for HexBoltParams {
+    fn default() -> Self {
+        Self {
+            shank_radius_m: 0.005,
+            shank_length_m: 0.050,
+            head_across_flats_m: 0.016,
+            head_height_m: 0.0064,
+            head_chamfer_radius_m: 0.0087,
+            thread_length_m: 0.026,
+            thread_pitch_m: 0.0015,
+            thread_depth_m: 0.0007,
+            chamfer_m: 0.0008,
+            segments: 36,
+        }
+    }
+}
+
+/// Builds the hex head bolt (name `hex_bolt`, `obj_id` 0: not a library part).
+///
+/// # Errors
+/// Non-positive sizes, a shank wider than the head's flats, a head chamfer circle outside the
+/// corners, grooves deeper than the shank, a segment count that is not a multiple of 6.
+pub fn hex_bolt(p: &HexBoltParams) -> Result<Part, PartsError> {
+    let c = Check("hex_bolt");
+    for (f, v) in [
+        ("shank_radius_m", p.shank_radius_m),
+        ("shank_length_m", p.shank_length_m),
+        ("head_across_flats_m", p.head_across_flats_m),
+        ("head_height_m", p.head_height_m),
+        ("head_chamfer_radius_m", p.head_chamfer_radius_m),
+        ("thread_pitch_m", p.thread_pitch_m),
+        ("thread_depth_m", p.thread_depth_m),
+        ("chamfer_m", p.chamfer_m),
+    ] {
+        c.positive(f, v)?;
+    }
+    c.count("segments", p.segments, 12, 720)?;
+    if !p.segments.is_multiple_of(6) {
+        return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
+    }
+    let flats = 0.5 * p.head_across_flats_m;
+    c.below("shank_radius_m", p.shank_radius_m, flats, "half the head's width across flats")?;
+    if p.head_chamfer_radius_m <= flats {
+        return Err(c.bad(
+            "head_chamfer_radius_m",
+            format!(
+                "{} must exceed half the width across flats ({flats})",
+                p.head_chamfer_radius_m
+            ),
+        ));
+    }
+    let corner = p.head_across_flats_m / 3f64.sqrt();
+    c.below("head_chamfer_radius_m", p.head_chamfer_radius_m, corner, "the corner radius")?;
+    let ch = hex_chamfer_height(p.head_across_flats_m, p.head_chamfer_radius_m);
+    c.below("head_chamfer_radius_m", 2.0 * ch, p.head_height_m, "head_height_m")?;
+    c.below(
+        "thread_depth_m",
+        p.thread_depth_m.max(p.chamfer_m),
+        p.shank_radius_m,
+        "shank_radius_m",
+    )?;
+    c.below("thread_length_m", p.thread_length_m, p.shank_length_m, "shank_length_m")?;
+    let total = p.shank_length_m + p.head_height_m;
+    let z0 = -0.5 * total;
+    let (zh, ztop) = (z0 + p.shank_length_m, z0 + total);
+    let rz = threaded_shank(
+        z0,
+        p.shank_radius_m,
+        p.chamfer_m,
+        p.thread_length_m,
+        p.thread_pitch_m,
+        p.thread_depth_m,
+    );
+    let mut profile: Vec<ProfilePoint<'_>> =
+        rz.iter().map(|&(z, r)| ProfilePoint::circle(z, r)).collect();
+    profile.push(ProfilePoint::circle(zh, p.shank_radius_m));
+    profile.extend(hex_band(zh, ztop, p.head_across_flats_m, p.head_chamfer_radius_m));
+    profile.push(ProfilePoint::circle(ztop, 0.0));
+    let mesh = revolved_solid(&profile, &angles(p.segments), false);
+    make_part("hex_bolt", mesh, PartSymmetry::cyclic_z(6))
+}
+
+/// Parallel dowel pin (ISO 8734 Ø3×40 by default: length 13× the diameter), axis z, origin at
+/// its centre, both ends chamfered alike: continuous symmetry about z plus the half-turn flip.
+/// Not in the [`super::library`]: the thinnest long part `glint synth --models` must drop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DowelPinParams {
+    /// Radius; default 1.5 mm.
+    pub radius_m: f64,
+    /// Length; default 40 mm.
+    pub length_m: f64,
+    /// 45° chamfer of both ends; default 0.3 mm.
+    pub chamfer_m: f64,
+    /// Ring resolution; default 24.
+    pub segments: usize,
+}
+
+impl Default for DowelPinParams {
+    fn default() -> Self {
+        Self { radius_m: 0.0015, length_m: 0.040, chamfer_m: 0.0003, segments: 24 }
+    }
+}
+
+/// Builds the dowel pin (name `dowel_pin`, `obj_id` 0: not a library part).
+///
+/// # Errors
+/// Non-positive sizes, a chamfer not below the radius or half the length.
+pub fn dowel_pin(p: &DowelPinParams) -> Result<Part, PartsError> {
+    let c = Check("dowel_pin");
+    for (f, v) in [("radius_m", p.radius_m), ("length_m", p.length_m), ("chamfer_m", p.chamfer_m)] {
+        c.positive(f, v)?;
+    }
+    c.count("segments", p.segments, 8, 720)?;
+    c.below("chamfer_m", p.chamfer_m, p.radius_m, "radius_m")?;
+    c.below("chamfer_m", 2.0 * p.chamfer_m, p.length_m, "length_m")?;
+    let (h, r, ch) = (0.5 * p.length_m, p.radius_m, p.chamfer_m);
+    let profile = [
+        ProfilePoint::circle(-h, 0.0),
+        ProfilePoint::circle(-h, r - ch),
+        ProfilePoint::circle(-h + ch, r),
+        ProfilePoint::circle(h - ch, r),
+        ProfilePoint::circle(h, r - ch),
+        ProfilePoint::circle(h, 0.0),
+    ];
+    let mesh = revolved_solid(&profile, &angles(p.segments), false);
+    make_part("dowel_pin", mesh, PartSymmetry::continuous_z_with_flip())
+}

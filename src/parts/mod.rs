@@ -23,7 +23,8 @@ pub use connectors::{
     din_connector, dsub_connector, tube_fitting, DinParams, DsubParams, TubeFittingParams,
 };
 pub use fasteners::{
-    eye_bolt, hex_nut, screw, washer, EyeBoltParams, HexNutParams, ScrewParams, WasherParams,
+    dowel_pin, eye_bolt, hex_bolt, hex_nut, screw, washer, DowelPinParams, EyeBoltParams,
+    HexBoltParams, HexNutParams, ScrewParams, WasherParams,
 };
 pub use gear::{gear, GearParams, KeywayParams};
 pub use sheet::{spoon, zigzag, SpoonParams, ZigzagParams};

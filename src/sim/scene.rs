@@ -35,23 +35,24 @@ fn stage_seed(seed: u64, k: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k)
 }
 
-/// Errors of scene generation, naming the stage.
+/// Errors of scene generation, naming the stage; the stage's error is the source (so
+/// `{:#}` prints each message once).
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     /// Physics drop.
-    #[error("drop: {0}")]
+    #[error("drop")]
     Drop(#[from] DropError),
     /// Rendering.
-    #[error("render: {0}")]
+    #[error("render")]
     Render(#[from] RenderError),
     /// Depth models.
-    #[error("depth model: {0}")]
+    #[error("depth model")]
     Depth(#[from] DepthModelError),
     /// Shading.
-    #[error("shading: {0}")]
+    #[error("shading")]
     Shading(#[from] ShadingError),
     /// Segmentation degradation.
-    #[error("segmentation: {0}")]
+    #[error("segmentation")]
     Segmentation(#[from] SegmentationError),
 }
 

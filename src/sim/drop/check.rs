@@ -7,7 +7,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
 use rapier3d::parry::query::PointQuery;
-use rapier3d::pipeline::PhysicsWorld;
 
 use super::{PartModel, SettleReport, Tote};
 use crate::geometry::mesh::TriMesh;
@@ -51,16 +50,17 @@ pub(crate) fn surface_samples(mesh: &TriMesh, count: usize) -> Vec<Vector> {
 
 /// Deepest point of instance `a`'s surface samples inside instance `b`, metres (0 if none).
 pub fn pair_penetration_m(
-    part: &PartModel,
+    part_a: &PartModel,
     world_t_a: &Isometry3<f64>,
+    part_b: &PartModel,
     world_t_b: &Isometry3<f64>,
 ) -> f64 {
     let b_t_a = world_t_b.inverse() * world_t_a;
     let mut deepest = 0.0_f64;
-    for s in &part.surface_samples {
+    for s in &part_a.surface_samples {
         let p = b_t_a * Point3::new(f64::from(s.x), f64::from(s.y), f64::from(s.z));
         let q = Vector::new(p.x as f32, p.y as f32, p.z as f32);
-        let proj = part.inside_mesh.project_local_point(q, false);
+        let proj = part_b.inside_mesh.project_local_point(q, false);
         if proj.is_inside {
             deepest = deepest.max(f64::from((proj.point - q).length()));
         }
@@ -68,34 +68,41 @@ pub fn pair_penetration_m(
     deepest
 }
 
-/// Deepest interpenetration between any two instances of `part` at the given poses, metres,
-/// tested both ways on pairs whose bounding spheres overlap.
-pub fn max_mesh_penetration_m(part: &PartModel, world_t_obj: &[Isometry3<f64>]) -> f64 {
-    let reach = 2.0 * part.bounding_radius_m;
+/// Deepest interpenetration between any two instances at the given poses (`parts[i]` is the
+/// part of instance `i`), metres, tested both ways on pairs whose bounding spheres overlap.
+pub fn max_mesh_penetration_m(parts: &[&PartModel], world_t_obj: &[Isometry3<f64>]) -> f64 {
     let mut deepest = 0.0_f64;
-    for (i, a) in world_t_obj.iter().enumerate() {
-        for b in &world_t_obj[i + 1..] {
+    for (i, (pa, a)) in parts.iter().zip(world_t_obj).enumerate() {
+        for (pb, b) in parts.iter().zip(world_t_obj).skip(i + 1) {
+            let reach = pa.bounding_radius_m + pb.bounding_radius_m;
             if (a.translation.vector - b.translation.vector).norm() > reach {
                 continue;
             }
             deepest =
-                deepest.max(pair_penetration_m(part, a, b)).max(pair_penetration_m(part, b, a));
+                deepest.max(pair_penetration_m(pa, a, pb, b)).max(pair_penetration_m(pb, b, pa, a));
         }
     }
     deepest
 }
 
-/// Deepest mesh vertex outside the tote's inner volume, metres.
-pub fn max_tote_violation_m(part: &PartModel, tote: &Tote, world_t_obj: &[Isometry3<f64>]) -> f64 {
-    world_t_obj
+/// Deepest mesh vertex outside the tote's inner volume, metres (`parts[i]`: instance `i`'s).
+pub fn max_tote_violation_m(
+    parts: &[&PartModel],
+    tote: &Tote,
+    world_t_obj: &[Isometry3<f64>],
+) -> f64 {
+    parts
         .iter()
-        .flat_map(|pose| part.mesh.vertices.iter().map(move |v| tote.violation_m(&(pose * v))))
+        .zip(world_t_obj)
+        .flat_map(|(part, pose)| {
+            part.mesh.vertices.iter().map(move |v| tote.violation_m(&(pose * v)))
+        })
         .fold(0.0_f64, f64::max)
 }
 
 /// Containment and mesh interpenetration of a scene (steps/at_rest/attempts left at defaults).
 pub(super) fn verify(
-    part: &PartModel,
+    parts: &[&PartModel],
     tote: &Tote,
     world_t_obj: &[Isometry3<f64>],
 ) -> SettleReport {
@@ -103,18 +110,8 @@ pub(super) fn verify(
         steps: 0,
         at_rest: false,
         attempts: 0,
-        max_mesh_penetration_m: max_mesh_penetration_m(part, world_t_obj),
-        max_tote_violation_m: max_tote_violation_m(part, tote, world_t_obj),
+        max_mesh_penetration_m: max_mesh_penetration_m(parts, world_t_obj),
+        max_tote_violation_m: max_tote_violation_m(parts, tote, world_t_obj),
         max_contact_penetration_m: 0.0,
     }
-}
-
-/// Deepest contact reported by rapier's narrow phase (hull compounds), metres (≥ 0).
-pub(super) fn max_contact_depth(world: &PhysicsWorld) -> f64 {
-    world
-        .contact_pairs()
-        .flat_map(|pair| pair.manifolds().iter())
-        .flat_map(|m| m.points.iter())
-        .map(|c| f64::from(-c.dist))
-        .fold(0.0_f64, f64::max)
 }

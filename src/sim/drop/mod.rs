@@ -1,14 +1,17 @@
-//! Physics drop of one part type into a tote (DESIGN.md §4 "Tote and drop").
+//! Physics drop of one part type — or several, [`drop_mixed`] — into a tote (DESIGN.md §4
+//! "Tote and drop").
 //!
 //! Engine: rapier3d 0.36 (f32, single-threaded, hence deterministic for a seed). Its math types
-//! are glam's; they are converted to nalgebra `f64` at this module's boundary only.
+//! are glam's; they are converted to nalgebra `f64` metres at the boundary of `physics` only (the
+//! world runs in centimetres: parry's contact queries misreport millimetre penetrations at
+//! metre units).
 //!
 //! World frame: z up, origin at the centre of the tote's inner floor (floor top at z = 0),
 //! tote inner size along x × y. The part's collision shape is a compound of convex hulls from
-//! VHACD (`SharedShape::convex_decomposition_with_params`), computed once per part by
-//! [`PartModel::new`] and shared (`Arc`) by every instance. VHACD at the default resolution 96 costs
-//! up to a few tenths of a second for the library parts (it grows with the cube of the resolution); the exact
-//! convex hulls of the clusters enclose the mesh, so hull contacts are conservative.
+//! VHACD, merged where VHACD sliced a convex region and grown until they enclose the mesh
+//! (module `part`), computed once per part by [`PartModel::new`] and shared (`Arc`) by every
+//! instance. VHACD at the default resolution 96 costs up to a few tenths of a second for the
+//! library parts (it grows with the cube of the resolution).
 //!
 //! After the bodies come to rest the scene is verified against the *actual* meshes
 //! ([`check`]): every vertex inside the tote, and no surface sample of one instance
@@ -17,27 +20,29 @@
 //! poses of the same seeded stream, up to [`DropParams::max_attempts`].
 
 pub mod check;
+mod part;
+mod physics;
 mod tote;
 
+pub use part::{CompoundReport, DecompositionParams, PartModel};
 pub use tote::{Tote, ToteBox, ToteParams};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rapier3d::dynamics::{IntegrationParameters, RigidBodyBuilder, RigidBodyHandle};
-use rapier3d::geometry::{ColliderBuilder, SharedShape};
-use rapier3d::math::{Pose, Rotation, Vector};
-use rapier3d::parry::shape::{TriMesh as ParryTriMesh, TriMeshFlags};
-use rapier3d::parry::transformation::vhacd::VHACDParameters;
+use rapier3d::dynamics::RigidBodyHandle;
 use rapier3d::pipeline::PhysicsWorld;
 
-use crate::geometry::mesh::{MeshError, TriMesh};
+use physics::{build_world, read_poses, run_until_rest, Body};
+
+use crate::geometry::mesh::MeshError;
 
 /// Errors of the physics drop.
 #[derive(Debug, thiserror::Error)]
 pub enum DropError {
     /// The part mesh is invalid.
-    #[error("part mesh is invalid: {0}")]
+    #[error("part mesh is invalid")]
     Mesh(#[from] MeshError),
     /// The part mesh is not closed and consistently oriented (needed for inside tests).
     #[error("part mesh is not watertight ({boundary_edges} boundary, {non_manifold_edges} non-manifold, {misoriented_edges} misoriented edges)")]
@@ -81,124 +86,6 @@ pub enum DropError {
         /// Remaining instances.
         count: usize,
     },
-}
-
-/// VHACD settings for the part's collision shape (coarse: the drop needs plausibility, not
-/// tight fits; the resting check uses the real mesh).
-#[derive(Debug, Clone, PartialEq)]
-pub struct DecompositionParams {
-    /// Voxel resolution of VHACD (parry default 64). 96 resolves the eye bolt's ring and the
-    /// gear's teeth: at 32 the ring's hulls leave gaps another bolt's shank slips into
-    /// (3–4 mm mesh overlap) and the gear becomes one many-sided hull that wobbles like
-    /// Euler's disk instead of coming to rest.
-    pub resolution: u32,
-    /// Maximum concavity, relative to the mesh size (parry default 0.01; 0.005 splits the
-    /// gear's toothed rim and the eye bolt's ring into several hulls).
-    pub concavity: f32,
-    /// Upper bound on the number of convex hulls.
-    pub max_convex_hulls: u32,
-    /// Number of surface samples per part for the mesh interpenetration check.
-    pub penetration_samples: usize,
-}
-
-impl Default for DecompositionParams {
-    fn default() -> Self {
-        Self { resolution: 96, concavity: 0.005, max_convex_hulls: 64, penetration_samples: 1500 }
-    }
-}
-
-/// One part type, ready to drop: its mesh, VHACD compound and inside-test mesh. Build once per
-/// part and reuse for every instance and every scene.
-#[derive(Clone)]
-pub struct PartModel {
-    mesh: TriMesh,
-    shape: SharedShape,
-    hull_count: usize,
-    inside_mesh: ParryTriMesh,
-    surface_samples: Vec<Vector>,
-    bounding_radius_m: f64,
-}
-
-impl std::fmt::Debug for PartModel {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PartModel")
-            .field("triangles", &self.mesh.triangles.len())
-            .field("hull_count", &self.hull_count)
-            .field("bounding_radius_m", &self.bounding_radius_m)
-            .finish()
-    }
-}
-
-impl PartModel {
-    /// Decomposes a watertight part mesh (metres, model frame) into convex hulls and prepares
-    /// the interpenetration check. Deterministic.
-    ///
-    /// # Errors
-    /// An invalid or open mesh, or a decomposition with no hull.
-    pub fn new(mesh: &TriMesh, params: &DecompositionParams) -> Result<Self, DropError> {
-        mesh.validate()?;
-        let topo = mesh.topology();
-        if !topo.is_watertight() {
-            return Err(DropError::NotWatertight {
-                boundary_edges: topo.boundary_edges,
-                non_manifold_edges: topo.non_manifold_edges,
-                misoriented_edges: topo.misoriented_edges,
-            });
-        }
-        if params.resolution < 8 || params.resolution > 256 {
-            return Err(DropError::Param {
-                field: "resolution",
-                value: f64::from(params.resolution),
-                reason: "expected 8..=256",
-            });
-        }
-        let vertices: Vec<Vector> =
-            mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
-        let vhacd = VHACDParameters {
-            resolution: params.resolution,
-            concavity: params.concavity,
-            max_convex_hulls: params.max_convex_hulls.max(1),
-            ..VHACDParameters::default()
-        };
-        let shape =
-            SharedShape::convex_decomposition_with_params(&vertices, &mesh.triangles, &vhacd);
-        let hull_count = shape.as_compound().map_or(0, |c| c.shapes().len());
-        if hull_count == 0 {
-            return Err(DropError::EmptyDecomposition);
-        }
-        let inside_mesh = ParryTriMesh::with_flags(
-            vertices.clone(),
-            mesh.triangles.clone(),
-            TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
-        )
-        .map_err(|e| DropError::CollisionMesh(format!("{e:?}")))?;
-        let surface_samples = check::surface_samples(mesh, params.penetration_samples);
-        let bounding_radius_m =
-            mesh.vertices.iter().map(|p| p.coords.norm()).fold(0.0_f64, f64::max);
-        Ok(Self {
-            mesh: mesh.clone(),
-            shape,
-            hull_count,
-            inside_mesh,
-            surface_samples,
-            bounding_radius_m,
-        })
-    }
-
-    /// Number of convex hulls in the collision compound.
-    pub fn hull_count(&self) -> usize {
-        self.hull_count
-    }
-
-    /// Largest distance of a vertex from the model origin, metres.
-    pub fn bounding_radius_m(&self) -> f64 {
-        self.bounding_radius_m
-    }
-
-    /// The part mesh (model frame, metres).
-    pub fn mesh(&self) -> &TriMesh {
-        &self.mesh
-    }
 }
 
 /// Parameters of a drop. Defaults: a 0.40 × 0.30 m tote, 8–12 instances, 240 Hz steps, rest
@@ -267,8 +154,10 @@ pub struct DropParams {
     /// few mm/s and tenths of rad/s that flip sign every step) without the pose drifting, so
     /// the instantaneous speed test alone can fail on a settled pile.
     pub rest_window_steps: usize,
-    /// Largest motion of a body over [`Self::rest_window_steps`] for rest, metres (translation
-    /// plus rotation angle × bounding radius).
+    /// Largest motion of a body over [`Self::rest_window_steps`] for rest, metres: the largest
+    /// displacement of a corner of the part's bounding box. (Not rotation angle × bounding
+    /// radius: a Ø3 × 40 mm pin lying on the floor rocks about its own axis by a few hundredths
+    /// of a radian, which moves its surface by 0.05 mm but its bounding sphere by 0.6 mm.)
     pub rest_window_motion_m: f64,
     /// Velocity-solver iterations per step (rapier default 4): more iterations lower the
     /// residual penetration of stacked thin parts (washers, nuts).
@@ -392,6 +281,9 @@ pub struct SettleReport {
 pub struct DropScene {
     /// Pose of each instance, world frame (z up, tote inner floor at z = 0).
     pub world_t_obj: Vec<Isometry3<f64>>,
+    /// Part type of each instance: an index into the parts the drop was given (all 0 for
+    /// [`drop_instances`]).
+    pub part_index: Vec<usize>,
     /// The tote.
     pub tote: Tote,
     /// Diagnostics of the last settling run.
@@ -403,7 +295,7 @@ pub struct DropState {
     scene: DropScene,
     world: PhysicsWorld,
     handles: Vec<RigidBodyHandle>,
-    part: PartModel,
+    parts: Vec<PartModel>,
     params: DropParams,
 }
 
@@ -423,6 +315,37 @@ impl DropState {
     pub fn into_scene(self) -> DropScene {
         self.scene
     }
+
+    /// The part types of the drop ([`DropScene::part_index`] indexes them).
+    pub fn parts(&self) -> &[PartModel] {
+        &self.parts
+    }
+}
+
+/// `parts[part_index[i]]` for every instance (`part_index` entries are in range by
+/// construction).
+fn instance_parts<'a>(parts: &'a [PartModel], part_index: &[usize]) -> Vec<&'a PartModel> {
+    part_index.iter().filter_map(|&k| parts.get(k)).collect()
+}
+
+/// Largest bounding radius of the given parts, metres.
+fn max_radius_m(parts: &[&PartModel]) -> f64 {
+    parts.iter().map(|p| p.bounding_radius_m).fold(0.0_f64, f64::max)
+}
+
+/// Seed offset of the part-type assignment of a mixed drop (its own stream, so a one-part
+/// drop draws nothing from it and keeps the poses of [`drop_instances`]).
+const MIX_SEED: u64 = 0x4D49_5845_4450_4152;
+
+/// The part type of each of `count` instances of a drop over `types` part types: as even a
+/// split as possible (counts differ by at most one), in a seeded random order. All zeros for
+/// one type.
+pub fn assign_part_types(count: usize, types: usize, seed: u64) -> Vec<usize> {
+    let mut out: Vec<usize> = (0..count).map(|i| i % types.max(1)).collect();
+    if types > 1 {
+        out.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ MIX_SEED));
+    }
+    out
 }
 
 /// Drops a seeded number of instances of `part` into the tote from seeded random poses and
@@ -436,29 +359,54 @@ pub fn drop_instances(
     params: &DropParams,
     seed: u64,
 ) -> Result<DropState, DropError> {
+    drop_mixed(std::slice::from_ref(part), params, seed)
+}
+
+/// [`drop_instances`] over several part types in one tote (issue #14, mixed totes): the
+/// seeded instance count is split between `parts` by [`assign_part_types`]; spawn spacing
+/// uses the largest part. With one part this is exactly [`drop_instances`].
+///
+/// # Errors
+/// No part, invalid parameters, or no valid scene after `max_attempts` drops.
+pub fn drop_mixed(
+    parts: &[PartModel],
+    params: &DropParams,
+    seed: u64,
+) -> Result<DropState, DropError> {
     params.validate()?;
+    if parts.is_empty() {
+        return Err(DropError::Param { field: "parts", value: 0.0, reason: "expected a part" });
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let count = rng.random_range(params.instance_count_min..=params.instance_count_max);
+    let part_index = assign_part_types(count, parts.len(), seed);
+    let instance = instance_parts(parts, &part_index);
+    let reach_m = max_radius_m(&instance);
     let tote = Tote::new(&params.tote);
     let mut last_failure = String::new();
     for attempt in 1..=params.max_attempts {
-        let spawn = spawn_poses(part, params, count, &mut rng);
-        let (mut world, handles) = build_world(part, params, &tote, &spawn);
-        let steps = run_until_rest(&mut world, &handles, params, part.bounding_radius_m);
+        let spawn = spawn_poses(reach_m, params, count, &mut rng);
+        let bodies: Vec<Body<'_>> = spawn
+            .iter()
+            .zip(&instance)
+            .map(|(s, part)| Body { part, world_t_obj: s.world_t_obj, linvel_m_s: s.linvel_m_s })
+            .collect();
+        let (mut world, handles) = build_world(params, &tote, &bodies);
+        let steps = run_until_rest(&mut world, &handles, params, &instance);
         let poses = read_poses(&world, &handles);
-        let mut report = check::verify(part, &tote, &poses);
-        report.max_contact_penetration_m = check::max_contact_depth(&world);
+        let mut report = check::verify(&instance, &tote, &poses);
+        report.max_contact_penetration_m = physics::max_contact_depth_m(&world);
         report.steps = steps.unwrap_or(params.max_steps);
         report.at_rest = steps.is_some();
         report.attempts = attempt;
         match failure(&report, params) {
             None => {
-                let scene = DropScene { world_t_obj: poses, tote, report };
+                let scene = DropScene { world_t_obj: poses, part_index, tote, report };
                 return Ok(DropState {
                     scene,
                     world,
                     handles,
-                    part: part.clone(),
+                    parts: parts.to_vec(),
                     params: params.clone(),
                 });
             }
@@ -483,17 +431,14 @@ pub fn settle_after_pick(
         return Err(DropError::PickIndex { index: removed_index, count });
     }
     let handle = state.handles.remove(removed_index);
+    state.scene.part_index.remove(removed_index);
     state.world.remove_body(handle);
     state.world.wake_up_all(true);
-    let steps = run_until_rest(
-        &mut state.world,
-        &state.handles,
-        &state.params,
-        state.part.bounding_radius_m,
-    );
+    let parts = instance_parts(&state.parts, &state.scene.part_index);
+    let steps = run_until_rest(&mut state.world, &state.handles, &state.params, &parts);
     let poses = read_poses(&state.world, &state.handles);
-    let mut report = check::verify(&state.part, &state.scene.tote, &poses);
-    report.max_contact_penetration_m = check::max_contact_depth(&state.world);
+    let mut report = check::verify(&parts, &state.scene.tote, &poses);
+    report.max_contact_penetration_m = physics::max_contact_depth_m(&state.world);
     report.steps = steps.unwrap_or(state.params.max_steps);
     report.at_rest = steps.is_some();
     report.attempts = 0;
@@ -520,7 +465,7 @@ fn failure(report: &SettleReport, params: &DropParams) -> Option<String> {
 }
 
 /// Uniformly random rotation (Shoemake's method).
-fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
+pub(crate) fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
     let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
     let tau = std::f64::consts::TAU;
     let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
@@ -542,13 +487,8 @@ struct Spawn {
     linvel_m_s: Vector3<f64>,
 }
 
-fn spawn_poses(
-    part: &PartModel,
-    params: &DropParams,
-    count: usize,
-    rng: &mut ChaCha8Rng,
-) -> Vec<Spawn> {
-    let r = part.bounding_radius_m;
+/// `r`: the (largest) bounding radius of the instances, metres.
+fn spawn_poses(r: f64, params: &DropParams, count: usize, rng: &mut ChaCha8Rng) -> Vec<Spawn> {
     let f = params.spawn_region_fraction.clamp(0.0, 1.0);
     let hx = f * (0.5 * params.tote.inner_size_x_m - r).max(0.0);
     let hy = f * (0.5 * params.tote.inner_size_y_m - r).max(0.0);
@@ -585,137 +525,10 @@ fn spawn_poses(
     out
 }
 
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let q = iso.rotation.quaternion();
-    let t = iso.translation.vector;
-    Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
-    )
-}
-
-fn from_pose(pose: &Pose) -> Isometry3<f64> {
-    let t = pose.translation;
-    let q = pose.rotation;
-    Isometry3::from_parts(
-        Translation3::new(f64::from(t.x), f64::from(t.y), f64::from(t.z)),
-        UnitQuaternion::new_normalize(Quaternion::new(
-            f64::from(q.w),
-            f64::from(q.x),
-            f64::from(q.y),
-            f64::from(q.z),
-        )),
-    )
-}
-
-fn build_world(
-    part: &PartModel,
-    params: &DropParams,
-    tote: &Tote,
-    spawn: &[Spawn],
-) -> (PhysicsWorld, Vec<RigidBodyHandle>) {
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vector::new(0.0, 0.0, -9.81);
-    world.integration_parameters = IntegrationParameters {
-        dt: params.timestep_s as f32,
-        length_unit: params.length_unit_m as f32,
-        num_solver_iterations: params.solver_iterations,
-        ..IntegrationParameters::default()
-    };
-    for b in &tote.boxes {
-        let h = b.half_extents_m;
-        let collider = ColliderBuilder::cuboid(h.x as f32, h.y as f32, h.z as f32)
-            .position(to_pose(&b.world_t_box))
-            .friction(params.friction as f32)
-            .restitution(params.restitution as f32);
-        world.insert_collider(collider, None);
-    }
-    let mut handles = Vec::with_capacity(spawn.len());
-    for s in spawn {
-        let v = s.linvel_m_s;
-        let body = RigidBodyBuilder::dynamic()
-            .pose(to_pose(&s.world_t_obj))
-            .linvel(Vector::new(v.x as f32, v.y as f32, v.z as f32))
-            .linear_damping(params.linear_damping as f32)
-            .angular_damping(params.angular_damping as f32)
-            .ccd_enabled(true);
-        let handle = world.insert_body(body);
-        let collider = ColliderBuilder::new(part.shape.clone())
-            .contact_skin(params.contact_skin_m.max(0.0) as f32)
-            .density(params.density_kg_m3 as f32)
-            .friction(params.friction as f32)
-            .restitution(params.restitution as f32);
-        world.insert_collider(collider, Some(handle));
-        handles.push(handle);
-    }
-    (world, handles)
-}
-
-/// Steps until every body is asleep or quiet for `rest_consecutive_steps` steps, or no body
-/// moved more than `rest_window_motion_m` over the last `rest_window_steps` steps
-/// (`reach_m`: the part's bounding radius, which turns a rotation into a motion); the step
-/// count on success, `None` at the cap.
-fn run_until_rest(
-    world: &mut PhysicsWorld,
-    handles: &[RigidBodyHandle],
-    params: &DropParams,
-    reach_m: f64,
-) -> Option<usize> {
-    let mut window_start = read_poses(world, handles);
-    let lin = params.rest_linear_velocity_m_s as f32;
-    let ang = params.rest_angular_velocity_rad_s as f32;
-    let mut quiet = 0usize;
-    set_damping(world, handles, params.linear_damping, params.angular_damping);
-    for step in 1..=params.max_steps {
-        if step == params.rest_damping_after_steps {
-            set_damping(world, handles, params.rest_linear_damping, params.rest_angular_damping);
-        }
-        world.step();
-        let all_quiet = handles.iter().all(|&h| {
-            world.bodies.get(h).is_none_or(|b| {
-                b.is_sleeping() || (b.linvel().length() < lin && b.angvel().length() < ang)
-            })
-        });
-        quiet = if all_quiet { quiet + 1 } else { 0 };
-        if quiet >= params.rest_consecutive_steps {
-            return Some(step);
-        }
-        if step % params.rest_window_steps == 0 {
-            let now = read_poses(world, handles);
-            let motion = window_start
-                .iter()
-                .zip(&now)
-                .map(|(a, b)| {
-                    (a.translation.vector - b.translation.vector).norm()
-                        + a.rotation.angle_to(&b.rotation) * reach_m
-                })
-                .fold(0.0_f64, f64::max);
-            if motion < params.rest_window_motion_m {
-                return Some(step);
-            }
-            window_start = now;
-        }
-    }
-    None
-}
-
-/// Sets the damping of every listed body.
-fn set_damping(world: &mut PhysicsWorld, handles: &[RigidBodyHandle], linear: f64, angular: f64) {
-    for &h in handles {
-        if let Some(b) = world.bodies.get_mut(h) {
-            b.set_linear_damping(linear as f32);
-            b.set_angular_damping(angular as f32);
-        }
-    }
-}
-
-fn read_poses(world: &PhysicsWorld, handles: &[RigidBodyHandle]) -> Vec<Isometry3<f64>> {
-    handles.iter().filter_map(|&h| world.bodies.get(h).map(|b| from_pose(b.position()))).collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::mesh::TriMesh;
 
     /// A closed box mesh, half extents (a, b, c).
     pub(crate) fn box_mesh(a: f64, b: f64, c: f64) -> TriMesh {
@@ -765,16 +578,6 @@ mod tests {
         let m = box_mesh(0.02, 0.01, 0.005);
         assert!(m.topology().is_watertight());
         assert!(m.signed_volume() > 0.0);
-    }
-
-    #[test]
-    fn pose_conversion_round_trips() {
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let iso =
-            Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.3), random_rotation(&mut rng));
-        let back = from_pose(&to_pose(&iso));
-        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
-        assert!(back.rotation.angle_to(&iso.rotation) < 1e-5);
     }
 
     #[test]
