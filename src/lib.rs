@@ -20,7 +20,7 @@
 //! | 1 | [`results`] | typed pose results: poses, scores, uncertainty, candidates, diagnostics |
 //! | 2 | [`linemod`], [`eval`] | LINE-2D, occlusion-aware matching, model templates, pose hypotheses; ADD(-S) metrics and matching |
 //! | 3 | [`bop`] | BOP dataset I/O; the one PNG codec (depth overflow is an error) and pose ↔ mm conversion, shared by sim, store and server |
-//! | 4 | [`sim`] | simulated totes (the testbed and the sim camera's engine) |
+//! | 4 | [`sim`] | simulated totes, mixed totes and pick sequences (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | devices: RealSense D4xx, sim, replay |
 //! | 6 | [`store`], [`config`] | sled scene store; daemon config |
 //! | 7 | [`server`], [`experiments`] | HTTP daemon; measurement harnesses used by the CLI |

@@ -45,15 +45,27 @@ enum Command {
     },
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
-        /// A part of the embedded library (see `glint parts list`).
-        #[arg(long, conflicts_with = "models")]
-        parts: Option<String>,
+        /// Parts of the embedded library (see `glint parts list`); several, comma-separated,
+        /// make mixed totes (instances split between them, seeded).
+        #[arg(long, conflicts_with = "models", value_delimiter = ',')]
+        parts: Vec<String>,
         /// A BOP models folder instead (with --obj-id).
         #[arg(long, requires = "obj_id")]
         models: Option<PathBuf>,
-        /// Object id in --models.
-        #[arg(long)]
-        obj_id: Option<u32>,
+        /// Object id(s) in --models; several, comma-separated, make mixed totes.
+        #[arg(long, value_delimiter = ',')]
+        obj_id: Vec<u32>,
+        /// Pick sequences: each scene is one tote imaged N + 1 times, each image after one
+        /// more part is picked and the rest re-settle (`pick_sequence.json` names the picks).
+        #[arg(long, value_name = "N")]
+        pick_sequence: Option<usize>,
+        /// Which part each pick of --pick-sequence takes.
+        #[arg(long, value_enum, default_value_t = cli::PickOrderArg::Top, requires = "pick_sequence")]
+        pick_order: cli::PickOrderArg,
+        /// Offset the camera of every image after the first by a small seeded jitter (up to
+        /// 5 mm, 0.5°) instead of keeping it fixed.
+        #[arg(long, requires = "pick_sequence")]
+        camera_jitter: bool,
         /// Number of scenes.
         #[arg(long, default_value_t = 3)]
         scenes: u32,
@@ -127,14 +139,22 @@ fn run(args: Args) -> anyhow::Result<()> {
         Command::Serve { config, camera, store } => {
             cli::serve(config.as_deref(), &camera, store.as_deref())
         }
-        Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
-            let source = match (parts, models, obj_id) {
-                (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },
-                (Some(name), None, _) => cli::PartSource::Library(name),
-                (None, None, _) => cli::PartSource::Library(cli::DEFAULT_SYNTH_PART.to_string()),
-                (_, Some(_), None) => anyhow::bail!("--models needs --obj-id"),
-            };
-            cli::synth(&source, scenes, seed, &out, preview)
+        Command::Synth {
+            parts,
+            models,
+            obj_id,
+            pick_sequence,
+            pick_order,
+            camera_jitter,
+            scenes,
+            seed,
+            out,
+            preview,
+        } => {
+            let sources = cli::part_sources(parts, models, obj_id)?;
+            let sequence =
+                pick_sequence.map(|picks| cli::sequence_params(picks, pick_order, camera_jitter));
+            cli::synth(&sources, scenes, seed, &out, preview, sequence.as_ref())
         }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
         Command::Eval { dataset, results, split, add_for_asymmetric, json } => {

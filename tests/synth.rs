@@ -1,16 +1,23 @@
 //! End-to-end: a simulated tote written as BOP, read back with the BOP reader, evaluated with
-//! GT as estimates; determinism of the written bytes. Heavy-ish: one small scene.
+//! GT as estimates; determinism of the written bytes; pick sequences and mixed totes (issue
+//! #14). Heavy-ish: small scenes.
 
 use std::collections::BTreeMap;
 
 use glint::bop::evaluate::evaluate_dataset;
 use glint::bop::images::read_depth_png;
 use glint::bop::models::{write_bop_models, ModelToWrite};
+use glint::bop::pick_sequence::{read_pick_sequence, PickSequenceFile, PICK_SEQUENCE_FILE};
+use glint::bop::scene::read_scene_camera;
 use glint::bop::BopDataset;
 use glint::eval::{Estimate, MatchParams};
 use glint::parts::by_name;
 use glint::sim::scene::{SceneGenerator, SceneParams};
-use glint::sim::synth::{write_bop_scene, write_preview, DEFAULT_DEPTH_SCALE_MM};
+use glint::sim::sequence::{CameraJitterParams, SequenceCamera, SequenceParams};
+use glint::sim::synth::{
+    write_bop_scene, write_pick_sequence_scene, write_preview, SceneTarget, SceneWriter,
+    DEFAULT_DEPTH_SCALE_MM,
+};
 
 fn write_dataset(root: &std::path::Path, seed: u64) {
     let part = by_name("zigzag").unwrap();
@@ -93,4 +100,161 @@ fn e2e_synth_same_seed_gives_byte_identical_files() {
         assert!(v == &fb[k], "{k} differs between two runs with the same seed");
     }
     assert!(fa.iter().any(|(k, v)| fc.get(k) != Some(v)), "another seed gives another scene");
+}
+
+/// Writes the pick sequence `seq` of the zigzag tote of `seed` as scene 0 under `root`.
+fn write_sequence(root: &std::path::Path, seed: u64, seq: &SequenceParams) -> PickSequenceFile {
+    let part = by_name("zigzag").unwrap();
+    let params = SceneParams::default();
+    let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
+    let target = SceneTarget {
+        split_dir: &root.join("test"),
+        scene_id: 0,
+        part_obj_ids: &[part.obj_id],
+        depth_scale_mm: DEFAULT_DEPTH_SCALE_MM,
+        preview_dir: None,
+    };
+    write_pick_sequence_scene(&target, &mut generator, &params, seq, seed).unwrap()
+}
+
+/// Issue #14 item 1: one tote, N + 1 images in pick order, a sidecar naming each removed part
+/// with stable instance ids; the parts left keep their GT poses up to the reported motion;
+/// image 0 is the plain scene of the seed; two runs give identical bytes.
+#[test]
+fn e2e_pick_sequence_is_consistent_and_byte_reproducible() {
+    let seq = SequenceParams { picks: 2, ..SequenceParams::default() };
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let file = write_sequence(a.path(), 21, &seq);
+    write_sequence(b.path(), 21, &seq);
+    let (fa, fb) = (files(a.path()), files(b.path()));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{k} differs between two runs with the same seed");
+    }
+    let sidecar = a.path().join("test/000000").join(PICK_SEQUENCE_FILE);
+    assert_eq!(read_pick_sequence(&sidecar).unwrap(), file);
+    assert_eq!((file.pick_order.as_str(), file.camera.as_str()), ("top", "fixed"));
+
+    let ds = BopDataset::open(a.path()).unwrap();
+    let scene = ds.load_scene("test", 0).unwrap();
+    assert_eq!(scene.image_ids(), vec![0, 1, 2]);
+    let n0 = scene.gt[&0].len();
+    for (k, frame) in file.frames.iter().enumerate().skip(1) {
+        let im = k as u32;
+        assert_eq!(scene.gt[&im].len(), n0 - k, "one part fewer per pick");
+        assert_eq!(frame.inst_ids.len(), scene.gt[&im].len());
+        let pick = frame.pick.as_ref().unwrap();
+        // Each part left: its GT moved by the reported motion (fixed camera: camera-frame
+        // distances are world distances).
+        let before = &file.frames[k - 1].inst_ids;
+        for (g, m) in pick.motion.iter().enumerate() {
+            let prev = before.iter().position(|&i| i == m.inst_id).unwrap();
+            let p0 = scene.gt[&(im - 1)][prev].pose().unwrap();
+            let p1 = scene.gt[&im][g].pose().unwrap();
+            let moved_mm = (p1.translation.vector - p0.translation.vector).norm() * 1e3;
+            assert!(
+                (moved_mm - m.translation_mm).abs() < 1e-3,
+                "{moved_mm} vs {}",
+                m.translation_mm
+            );
+        }
+        assert!(scene.mask_path("mask_visib", im, frame.inst_ids.len() - 1).is_file());
+    }
+    // Image 0 is `glint synth`'s scene of the same seed.
+    let part = by_name("zigzag").unwrap();
+    let params = SceneParams::default();
+    let plain = SceneGenerator::new(&part.mesh, &params).unwrap().generate(&params, 21).unwrap();
+    let c = tempfile::tempdir().unwrap();
+    write_bop_scene(c.path(), 0, part.obj_id, &plain, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    let rgb = |root: &std::path::Path| std::fs::read(root.join("000000/rgb/000000.png")).unwrap();
+    assert!(rgb(&a.path().join("test")) == rgb(c.path()));
+}
+
+/// A jittered camera: every image after the first is seen from a slightly different pose,
+/// written as `cam_R_w2c`/`cam_t_w2c`.
+#[test]
+fn e2e_pick_sequence_with_camera_jitter_records_the_camera() {
+    let seq = SequenceParams {
+        picks: 1,
+        camera: SequenceCamera::Jitter(CameraJitterParams::default()),
+        ..SequenceParams::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_sequence(dir.path(), 4, &seq);
+    assert_eq!(file.camera, "jitter");
+    let cams = read_scene_camera(&dir.path().join("test/000000/scene_camera.json")).unwrap();
+    let t = |im: u32| cams[&im].cam_t_w2c.clone().unwrap();
+    let shift_mm = t(0).iter().zip(t(1)).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    // 5 mm at the centre plus ≤ 0.5° of a ≤ 0.9 m lever arm.
+    assert!(shift_mm > 0.0 && shift_mm < 5.0 + 0.9e3 * 0.5_f64.to_radians(), "{shift_mm} mm");
+}
+
+/// Issue #14 item 4 (simulator side): a mixed tote of two part types; scene_gt carries each
+/// instance's obj_id, both models are written, the split is even, masks stay per instance.
+#[test]
+fn e2e_mixed_tote_carries_each_instance_obj_id() {
+    let parts = [by_name("zigzag").unwrap(), by_name("hex_nut").unwrap()];
+    let root = tempfile::tempdir().unwrap();
+    let models: Vec<ModelToWrite<'_>> = parts
+        .iter()
+        .map(|p| ModelToWrite { obj_id: p.obj_id, mesh_m: &p.mesh, info: p.models_info_mm() })
+        .collect();
+    write_bop_models(&root.path().join("models"), &models).unwrap();
+    let params = SceneParams::default();
+    let meshes: Vec<&glint::geometry::mesh::TriMesh> = parts.iter().map(|p| &p.mesh).collect();
+    let mut generator = SceneGenerator::new_mixed(&meshes, &params).unwrap();
+    let frame = generator.generate(&params, 9).unwrap();
+    let obj_ids: Vec<u32> = parts.iter().map(|p| p.obj_id).collect();
+    let mut writer =
+        SceneWriter::create(&root.path().join("test"), 0, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    writer.add_image(0, &obj_ids, &frame, false).unwrap();
+    writer.finish().unwrap();
+    let ds = BopDataset::open(root.path()).unwrap();
+    let counts = ds.object_counts("test").unwrap();
+    let (z, n) = (counts[&parts[0].obj_id], counts[&parts[1].obj_id]);
+    assert!(z.abs_diff(n) <= 1 && z + n == frame.cam_t_obj.len(), "{counts:?}");
+    for (g, entry) in ds.load_scene("test", 0).unwrap().gt[&0].iter().enumerate() {
+        assert_eq!(entry.obj_id, obj_ids[frame.part_index[g]]);
+    }
+    let gt = ds.gt_instances("test").unwrap();
+    let est: Vec<Estimate> = gt
+        .iter()
+        .map(|g| Estimate {
+            scene_id: g.scene_id,
+            im_id: g.im_id,
+            obj_id: g.obj_id,
+            score: 1.0,
+            cam_t_obj: g.cam_t_obj,
+            time_s: -1.0,
+        })
+        .collect();
+    let report = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap();
+    assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
+}
+
+/// `--parts a` (the mixed-tote path with one part) writes exactly the bytes of the one-part
+/// generator and writer.
+#[test]
+fn e2e_one_part_through_the_mixed_path_gives_the_same_bytes() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    write_dataset(a.path(), 5);
+    let part = by_name("zigzag").unwrap();
+    write_bop_models(
+        &b.path().join("models"),
+        &[ModelToWrite { obj_id: part.obj_id, mesh_m: &part.mesh, info: part.models_info_mm() }],
+    )
+    .unwrap();
+    let params = SceneParams::default();
+    let mut generator = SceneGenerator::new_mixed(&[&part.mesh], &params).unwrap();
+    let frame = generator.generate(&params, 5).unwrap();
+    let mut writer =
+        SceneWriter::create(&b.path().join("test"), 0, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    writer.add_image(0, &[part.obj_id], &frame, false).unwrap();
+    writer.finish().unwrap();
+    write_preview(&b.path().join("preview.png"), &frame).unwrap();
+    let (fa, fb) = (files(a.path()), files(b.path()));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (k, v) in &fa {
+        assert!(v == &fb[k], "{k} differs between the one-part and the mixed path");
+    }
 }

@@ -7,6 +7,7 @@ pub mod dataset;
 pub mod evaluate;
 pub mod images;
 pub mod models;
+pub mod pick_sequence;
 pub mod png;
 pub mod pose;
 pub mod scene;

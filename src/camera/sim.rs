@@ -20,18 +20,17 @@ use super::{
     StreamIntrinsics,
 };
 use crate::geometry::mesh::TriMesh;
-use crate::sim::drop::{settle_after_pick, DropState};
+use crate::sim::drop::DropState;
 use crate::sim::scene::{SceneGenerator, SceneParams, SimFrame};
+use crate::sim::sequence::{pick_and_resettle, pick_noise_seed};
 
 /// Default interval between simulated frames.
 pub const DEFAULT_SIM_FRAME_INTERVAL: Duration = Duration::from_millis(1000);
 /// Depth scale reported by the simulated camera, metres per unit (D4xx default, 1 mm).
 const SIM_DEPTH_SCALE_M: f32 = 0.001;
-/// Noise seed of a tote state: after `p` picks from the tote of seed `t` the rendering uses
-/// `t ^ (p × PICK_NOISE_SEED_STRIDE)` (an odd 64-bit constant, so every state of a tote gets
-/// its own sensor noise and state 0 is the plain [`SceneGenerator::generate`] of `t`).
-/// Consecutive totes (refills) use seeds `seed`, `seed + 1`, ….
-const PICK_NOISE_SEED_STRIDE: u64 = 0xD1B5_4A32_D192_ED03;
+// Noise seed of a tote state: `crate::sim::sequence::pick_noise_seed` (shared with the
+// pick-sequence datasets, so both show the same images for the same picks). Consecutive totes
+// (refills) use seeds `seed`, `seed + 1`, ….
 
 /// What a frame of the simulated camera shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -215,7 +214,7 @@ impl SimCamera {
                     });
                 };
                 if tote.frame.is_none() {
-                    let noise = tote.seed ^ tote.picks.wrapping_mul(PICK_NOISE_SEED_STRIDE);
+                    let noise = pick_noise_seed(tote.seed, tote.picks);
                     let f = generator
                         .render(&self.params.scene, tote.drop.scene(), tote.seed, noise)
                         .map_err(|e| {
@@ -335,18 +334,14 @@ impl Camera for SimCamera {
         };
         let started = Instant::now();
         let tote = self.live_tote()?;
-        let report = settle_after_pick(&mut tote.drop, index)
+        let resettle = pick_and_resettle(&mut tote.drop, index)
             .map_err(|e| CameraError::protocol(format!("re-settling after picking {index}"), e))?;
+        let report = &resettle.report;
         tote.picks += 1;
         tote.frame = None;
         let elapsed_s = started.elapsed().as_secs_f64();
-        let after = self.ground_truth()?;
-        let kept = before.iter().enumerate().filter(|(i, _)| *i != index).map(|(_, p)| p);
-        let max_displacement_m = kept
-            .zip(&after)
-            .map(|(a, b)| (a.translation.vector - b.translation.vector).norm())
-            .fold(0.0, f64::max);
-        let instances_after = after.len();
+        let max_displacement_m = resettle.max_translation_m();
+        let instances_after = resettle.motion.len();
         let refilled = instances_after == 0 && self.params.refill_when_empty;
         if refilled {
             self.tote = None;

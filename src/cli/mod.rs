@@ -19,7 +19,7 @@ mod synth;
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use serve::serve;
-pub use synth::{synth, PartSource};
+pub use synth::{part_sources, sequence_params, synth, PartSource, PickOrderArg};
 
 /// `glint mesh FILE`.
 pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {

@@ -202,7 +202,7 @@ pub fn demo(out: &Path) -> anyhow::Result<()> {
     parts_render(&out.join("renders"))?;
     println!("simulating totes of `{DEFAULT_SYNTH_PART}`:");
     let source = super::PartSource::Library(DEFAULT_SYNTH_PART.to_string());
-    super::synth(&source, DEMO_SCENES, DEMO_SEED, &out.join("totes"), true)?;
+    super::synth(&[source], DEMO_SCENES, DEMO_SEED, &out.join("totes"), true, None)?;
     println!("done: open {0}/renders/*.png and {0}/totes/preview/*.png", out.display());
     Ok(())
 }

@@ -14,6 +14,10 @@
 //!    hemisphere environment, saturation, sensor noise, blur).
 //! 5. [`segmentation`]: a ground-truth instance map degraded like a trained segmenter's output.
 //!
+//! [`scene`] wires the stages into one frame (one part type, or a mixed tote of several);
+//! [`sequence`] steps a tote through picks (image after image, each after a re-settle);
+//! [`synth`] writes frames and pick sequences as BOP scenes.
+//!
 //! Per-pixel buffers are row-major, `width × height`, index `v * width + u`. Instance ids index
 //! the per-instance arrays; [`NO_INSTANCE`] marks tote, floor and background pixels.
 //!
@@ -32,6 +36,7 @@ pub mod drop;
 mod noise;
 pub mod scene;
 pub mod segmentation;
+pub mod sequence;
 pub mod shading;
 pub mod synth;
 #[cfg(test)]

@@ -9,7 +9,7 @@ use super::depth_model::{
     hc_depth, lc_depth, DepthInputs, DepthModelError, HcDepthParams, LcDepthParams, SurfaceClass,
 };
 use super::drop::{
-    drop_instances, DecompositionParams, DropError, DropParams, DropScene, DropState, PartModel,
+    drop_mixed, DecompositionParams, DropError, DropParams, DropScene, DropState, PartModel,
 };
 use super::segmentation::{degrade_segmentation, SegmentationError, SegmentationParams};
 use super::shading::{
@@ -54,6 +54,14 @@ pub enum SceneError {
     /// Segmentation degradation.
     #[error("segmentation")]
     Segmentation(#[from] SegmentationError),
+    /// A scene to render names a part type the generator does not have.
+    #[error("an instance is of part type {index}, but the generator has {parts} part type(s)")]
+    PartIndex {
+        /// The part index.
+        index: usize,
+        /// Part types of the generator.
+        parts: usize,
+    },
 }
 
 /// All parameters of a simulated frame, with documented defaults per stage.
@@ -111,6 +119,9 @@ pub struct SimFrame {
     pub cam_t_world: Isometry3<f64>,
     /// GT poses of the parts in the camera frame.
     pub cam_t_obj: Vec<Isometry3<f64>>,
+    /// Part type of each instance: an index into the meshes of [`SceneGenerator::new_mixed`]
+    /// (all 0 for one part).
+    pub part_index: Vec<usize>,
     /// Shaded RGB, interleaved.
     pub rgb: Vec<u8>,
     /// D415-like depth, metres, 0 = missing.
@@ -146,16 +157,18 @@ fn bbox_of(mask: impl Iterator<Item = bool>, width: usize) -> ([i64; 4], u64) {
     }
 }
 
-/// Prepared, reusable inputs for generating many frames of one part.
+/// Prepared, reusable inputs for generating many frames of one part type, or of a mixed tote
+/// of several.
 pub struct SceneGenerator {
-    part: PartModel,
-    part_mesh: RenderMesh,
+    parts: Vec<PartModel>,
+    part_meshes: Vec<RenderMesh>,
     renderer: Renderer,
 }
 
 impl std::fmt::Debug for SceneGenerator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SceneGenerator").field("hulls", &self.part.hull_count()).finish()
+        let hulls: Vec<usize> = self.parts.iter().map(PartModel::hull_count).collect();
+        f.debug_struct("SceneGenerator").field("hulls", &hulls).finish()
     }
 }
 
@@ -165,9 +178,33 @@ impl SceneGenerator {
     /// # Errors
     /// A mesh the physics or the renderer cannot use.
     pub fn new(mesh: &crate::geometry::TriMesh, params: &SceneParams) -> Result<Self, SceneError> {
-        let part = PartModel::new(mesh, &params.decomposition)?;
-        let part_mesh = RenderMesh::new(mesh)?;
-        Ok(Self { part, part_mesh, renderer: Renderer::new() })
+        Self::new_mixed(&[mesh], params)
+    }
+
+    /// Prepares several part types for mixed totes (issue #14): every tote holds instances of
+    /// all of them ([`drop_mixed`]); [`SimFrame::part_index`] tells which is which. With one
+    /// mesh this is [`Self::new`].
+    ///
+    /// # Errors
+    /// No mesh, or a mesh the physics or the renderer cannot use.
+    pub fn new_mixed(
+        meshes: &[&crate::geometry::TriMesh],
+        params: &SceneParams,
+    ) -> Result<Self, SceneError> {
+        let parts = meshes
+            .iter()
+            .map(|m| PartModel::new(m, &params.decomposition))
+            .collect::<Result<Vec<_>, _>>()?;
+        if parts.is_empty() {
+            return Err(SceneError::PartIndex { index: 0, parts: 0 });
+        }
+        let part_meshes = meshes.iter().map(|m| RenderMesh::new(m)).collect::<Result<_, _>>()?;
+        Ok(Self { parts, part_meshes, renderer: Renderer::new() })
+    }
+
+    /// Number of part types.
+    pub fn part_count(&self) -> usize {
+        self.parts.len()
     }
 
     /// Generates one frame from `seed`.
@@ -185,7 +222,7 @@ impl SceneGenerator {
     /// # Errors
     /// Invalid drop parameters, or no valid drop.
     pub fn drop_tote(&self, params: &SceneParams, seed: u64) -> Result<DropState, SceneError> {
-        Ok(drop_instances(&self.part, &params.drop, stage_seed(seed, SEED_DROP))?)
+        Ok(drop_mixed(&self.parts, &params.drop, stage_seed(seed, SEED_DROP))?)
     }
 
     /// The camera placement [`Self::render`] uses for `camera_seed`.
@@ -206,18 +243,35 @@ impl SceneGenerator {
         camera_seed: u64,
         noise_seed: u64,
     ) -> Result<SimFrame, SceneError> {
+        self.render_with_camera(params, scene, &Self::camera(params, camera_seed), noise_seed)
+    }
+
+    /// [`Self::render`] from a given camera (pick sequences with a jittered camera).
+    ///
+    /// # Errors
+    /// Any imaging stage's error.
+    pub fn render_with_camera(
+        &mut self,
+        params: &SceneParams,
+        scene: &DropScene,
+        cam: &PlacedCamera,
+        noise_seed: u64,
+    ) -> Result<SimFrame, SceneError> {
         let s = |k: u64| stage_seed(noise_seed, k);
-        let cam = Self::camera(params, camera_seed);
         let k = cam.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let cam_t_obj: Vec<Isometry3<f64>> =
             scene.world_t_obj.iter().map(|p| cam.cam_t_world * p).collect();
         let n = cam_t_obj.len();
         let tote_mesh = RenderMesh::new(&scene.tote.mesh())?;
-        let mut instances: Vec<RenderInstance<'_>> = cam_t_obj
-            .iter()
-            .map(|p| RenderInstance { mesh: &self.part_mesh, cam_t_obj: *p })
-            .collect();
+        let mut instances: Vec<RenderInstance<'_>> = Vec::with_capacity(n + 1);
+        for (p, &part) in cam_t_obj.iter().zip(&scene.part_index) {
+            let mesh = self
+                .part_meshes
+                .get(part)
+                .ok_or(SceneError::PartIndex { index: part, parts: self.part_meshes.len() })?;
+            instances.push(RenderInstance { mesh, cam_t_obj: *p });
+        }
         instances.push(RenderInstance { mesh: &tote_mesh, cam_t_obj: cam.cam_t_world });
         let input = RenderInput { intrinsics: k, instances: &instances, window: None };
         let out = self.renderer.render(&input, &RenderParams::default())?;
@@ -295,6 +349,7 @@ impl SceneGenerator {
             intrinsics: k,
             cam_t_world: cam.cam_t_world,
             cam_t_obj,
+            part_index: scene.part_index.clone(),
             rgb,
             depth_lc_m: lc.depth.depth_m,
             depth_hc_m: hc.depth_m,

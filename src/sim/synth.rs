@@ -1,7 +1,8 @@
 //! `glint synth`: simulated totes written as a BOP dataset (DESIGN.md §8) with glint's extras
 //! (`depth_hc/`, `mask_pred/`), and preview contact sheets a person can look at.
 //!
-//! Layout per scene `{split}/{scene:06d}/` (one image, id 0): `rgb/000000.png`,
+//! Layout per scene `{split}/{scene:06d}/` (one image, id 0; a pick sequence has images
+//! 0..=N, see [`super::sequence`] and `bop::pick_sequence`): `rgb/000000.png`,
 //! `depth/000000.png` (LC, uint16, `depth_scale` mm per unit), `depth_hc/000000.png`,
 //! `mask/000000_{gt:06d}.png` (unoccluded), `mask_visib/…` (GT visible), `mask_pred/…`
 //! (degraded segmenter output; file index = the GT instance the predicted segment grew from),
@@ -11,15 +12,22 @@ use std::path::{Path, PathBuf};
 
 use image::{Rgb, RgbImage};
 
-use super::scene::SimFrame;
+use super::scene::{SceneGenerator, SceneParams, SimFrame};
+use super::sequence::{PickSequenceRun, SequenceCamera, SequenceError, SequenceParams};
 use super::NO_INSTANCE;
 use crate::bop::images::{
     write_depth_png, write_mask_png, write_rgb_png, DepthImage, ImageFileError,
 };
+use crate::bop::pick_sequence::{
+    write_pick_sequence, InstanceMotionMm, PickRecord, PickSequenceError, PickSequenceFile,
+    PickSequenceFrame, PICK_SEQUENCE_FILE, PICK_SEQUENCE_FORMAT, PICK_SEQUENCE_VERSION,
+};
+use crate::bop::pose::pose_to_mm;
 use crate::bop::scene::{
     write_scene_camera, write_scene_gt, write_scene_gt_info, CameraEntryMm, GtEntryMm, GtInfoEntry,
     SceneCamera, SceneFileError, SceneGt, SceneGtInfo,
 };
+use crate::geometry::models_info::MM_PER_M;
 use crate::render::viz::{instance_colour, turbo};
 
 /// BOP depth scale of written depth PNGs: 0.1 mm per unit (ROBI-like precision, 6.5 m range).
@@ -48,6 +56,20 @@ pub enum SynthError {
     /// A JSON file could not be written.
     #[error(transparent)]
     Scene(#[from] SceneFileError),
+    /// The pick-sequence sidecar could not be written.
+    #[error(transparent)]
+    PickSequence(#[from] PickSequenceError),
+    /// Simulating a pick sequence failed.
+    #[error("simulating the pick sequence")]
+    Sequence(#[from] SequenceError),
+    /// A frame's instance is of a part type with no object id.
+    #[error("an instance is of part type {part}, but only {known} object id(s) are given")]
+    ObjId {
+        /// The part index.
+        part: usize,
+        /// Object ids given.
+        known: usize,
+    },
     /// The preview could not be written.
     #[error("{path}: {source}")]
     Preview {
@@ -70,7 +92,8 @@ fn rgb_image(frame: &SimFrame) -> RgbImage {
     })
 }
 
-/// Writes one simulated frame as BOP scene `scene_id` under `split_dir`.
+/// Writes one simulated frame as BOP scene `scene_id` under `split_dir`, every instance with
+/// `obj_id`.
 ///
 /// # Errors
 /// I/O or encoding errors naming the file.
@@ -81,63 +104,228 @@ pub fn write_bop_scene(
     frame: &SimFrame,
     depth_scale_mm: f64,
 ) -> Result<PathBuf, SynthError> {
-    let dir = split_dir.join(format!("{scene_id:06}"));
-    for sub in ["rgb", "depth", "depth_hc", "mask", "mask_visib", "mask_pred"] {
-        mkdir(&dir.join(sub))?;
-    }
-    let k = &frame.intrinsics;
-    let (w, h) = (k.width, k.height);
-    let im = format!("{IMAGE_ID:06}");
-    write_rgb_png(&dir.join("rgb").join(format!("{im}.png")), w, h, &frame.rgb)?;
-    for (sub, depth) in [("depth", &frame.depth_lc_m), ("depth_hc", &frame.depth_hc_m)] {
-        let img = DepthImage { width: w, height: h, depth_m: depth.clone() };
-        write_depth_png(&dir.join(sub).join(format!("{im}.png")), &img, depth_scale_mm)?;
-    }
-    let mut gt = SceneGt::new();
-    let mut info = SceneGtInfo::new();
-    let mut gts = Vec::with_capacity(frame.cam_t_obj.len());
-    let mut infos = Vec::with_capacity(frame.cam_t_obj.len());
-    for (i, pose) in frame.cam_t_obj.iter().enumerate() {
-        gts.push(GtEntryMm::from_pose(obj_id, pose));
-        let v = &frame.visibility[i];
-        infos.push(GtInfoEntry {
-            bbox_obj: v.bbox_obj,
-            bbox_visib: v.bbox_visib,
-            px_count_all: v.px_count_all,
-            px_count_valid: v.px_count_valid,
-            px_count_visib: v.px_count_visib,
-            visib_fract: if v.px_count_all > 0 {
-                v.px_count_visib as f64 / v.px_count_all as f64
-            } else {
-                0.0
-            },
-        });
-        let name = format!("{im}_{i:06}.png");
-        write_mask_png(&dir.join("mask").join(&name), w, h, &frame.full_masks[i])?;
-        let visib: Vec<bool> = frame.gt_ids.iter().map(|&id| id == i as u32).collect();
-        write_mask_png(&dir.join("mask_visib").join(&name), w, h, &visib)?;
-        let pred: Vec<bool> = frame.pred_ids.iter().map(|&id| id == i as u32).collect();
-        if pred.iter().any(|&p| p) {
-            write_mask_png(&dir.join("mask_pred").join(&name), w, h, &pred)?;
+    let mut scene = SceneWriter::create(split_dir, scene_id, depth_scale_mm)?;
+    scene.add_image(IMAGE_ID, &[obj_id], frame, false)?;
+    scene.finish()
+}
+
+/// One BOP scene folder being written, image by image (a pick sequence has several): the
+/// images' files are written by [`Self::add_image`], the scene JSON files by [`Self::finish`].
+#[derive(Debug)]
+pub struct SceneWriter {
+    dir: PathBuf,
+    depth_scale_mm: f64,
+    gt: SceneGt,
+    info: SceneGtInfo,
+    cams: SceneCamera,
+}
+
+impl SceneWriter {
+    /// Creates `{split_dir}/{scene_id:06}/` and its image folders.
+    ///
+    /// # Errors
+    /// A folder cannot be created.
+    pub fn create(
+        split_dir: &Path,
+        scene_id: u32,
+        depth_scale_mm: f64,
+    ) -> Result<Self, SynthError> {
+        let dir = split_dir.join(format!("{scene_id:06}"));
+        for sub in ["rgb", "depth", "depth_hc", "mask", "mask_visib", "mask_pred"] {
+            mkdir(&dir.join(sub))?;
         }
+        Ok(Self {
+            dir,
+            depth_scale_mm,
+            gt: SceneGt::new(),
+            info: SceneGtInfo::new(),
+            cams: SceneCamera::new(),
+        })
     }
-    gt.insert(IMAGE_ID, gts);
-    info.insert(IMAGE_ID, infos);
-    let mut cams = SceneCamera::new();
-    cams.insert(
-        IMAGE_ID,
-        CameraEntryMm {
-            cam_k: k.cam_k().to_vec(),
-            depth_scale: depth_scale_mm,
-            cam_r_w2c: None,
-            cam_t_w2c: None,
-            depth_cam_k: None,
-        },
-    );
-    write_scene_camera(&dir.join("scene_camera.json"), &cams)?;
-    write_scene_gt(&dir.join("scene_gt.json"), &gt)?;
-    write_scene_gt_info(&dir.join("scene_gt_info.json"), &info)?;
-    Ok(dir)
+
+    /// The scene folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Writes image `im_id`: RGB, LC and HC depth, masks; GT instance `i` gets object id
+    /// `part_obj_ids[frame.part_index[i]]`. With `world_pose` the camera entry also carries
+    /// `cam_R_w2c`/`cam_t_w2c` (the tote frame), so a moving camera can be followed.
+    ///
+    /// # Errors
+    /// A part index without an object id, I/O or encoding errors naming the file.
+    pub fn add_image(
+        &mut self,
+        im_id: u32,
+        part_obj_ids: &[u32],
+        frame: &SimFrame,
+        world_pose: bool,
+    ) -> Result<(), SynthError> {
+        let dir = &self.dir;
+        let k = &frame.intrinsics;
+        let (w, h) = (k.width, k.height);
+        let im = format!("{im_id:06}");
+        write_rgb_png(&dir.join("rgb").join(format!("{im}.png")), w, h, &frame.rgb)?;
+        for (sub, depth) in [("depth", &frame.depth_lc_m), ("depth_hc", &frame.depth_hc_m)] {
+            let img = DepthImage { width: w, height: h, depth_m: depth.clone() };
+            write_depth_png(&dir.join(sub).join(format!("{im}.png")), &img, self.depth_scale_mm)?;
+        }
+        let mut gts = Vec::with_capacity(frame.cam_t_obj.len());
+        let mut infos = Vec::with_capacity(frame.cam_t_obj.len());
+        for (i, pose) in frame.cam_t_obj.iter().enumerate() {
+            let part = frame.part_index.get(i).copied().unwrap_or(0);
+            let obj_id = *part_obj_ids
+                .get(part)
+                .ok_or(SynthError::ObjId { part, known: part_obj_ids.len() })?;
+            gts.push(GtEntryMm::from_pose(obj_id, pose));
+            let v = &frame.visibility[i];
+            infos.push(GtInfoEntry {
+                bbox_obj: v.bbox_obj,
+                bbox_visib: v.bbox_visib,
+                px_count_all: v.px_count_all,
+                px_count_valid: v.px_count_valid,
+                px_count_visib: v.px_count_visib,
+                visib_fract: if v.px_count_all > 0 {
+                    v.px_count_visib as f64 / v.px_count_all as f64
+                } else {
+                    0.0
+                },
+            });
+            let name = format!("{im}_{i:06}.png");
+            write_mask_png(&dir.join("mask").join(&name), w, h, &frame.full_masks[i])?;
+            let visib: Vec<bool> = frame.gt_ids.iter().map(|&id| id == i as u32).collect();
+            write_mask_png(&dir.join("mask_visib").join(&name), w, h, &visib)?;
+            let pred: Vec<bool> = frame.pred_ids.iter().map(|&id| id == i as u32).collect();
+            if pred.iter().any(|&p| p) {
+                write_mask_png(&dir.join("mask_pred").join(&name), w, h, &pred)?;
+            }
+        }
+        self.gt.insert(im_id, gts);
+        self.info.insert(im_id, infos);
+        let (cam_r_w2c, cam_t_w2c) = if world_pose {
+            let (r, t) = pose_to_mm(&frame.cam_t_world);
+            (Some(r), Some(t))
+        } else {
+            (None, None)
+        };
+        self.cams.insert(
+            im_id,
+            CameraEntryMm {
+                cam_k: k.cam_k().to_vec(),
+                depth_scale: self.depth_scale_mm,
+                cam_r_w2c,
+                cam_t_w2c,
+                depth_cam_k: None,
+            },
+        );
+        Ok(())
+    }
+
+    /// Writes `scene_camera.json`, `scene_gt.json` and `scene_gt_info.json`; returns the
+    /// scene folder.
+    ///
+    /// # Errors
+    /// I/O or encoding errors naming the file.
+    pub fn finish(self) -> Result<PathBuf, SynthError> {
+        write_scene_camera(&self.dir.join("scene_camera.json"), &self.cams)?;
+        write_scene_gt(&self.dir.join("scene_gt.json"), &self.gt)?;
+        write_scene_gt_info(&self.dir.join("scene_gt_info.json"), &self.info)?;
+        Ok(self.dir)
+    }
+}
+
+/// Steps per millimetre and per degree of the values in `pick_sequence.json` (1 nm, 1 µ°):
+/// `k / 10⁶` prints as a short decimal that reads back to exactly the value written.
+const SIDECAR_STEPS_PER_UNIT: f64 = 1e6;
+
+fn rounded(x: f64) -> f64 {
+    (x * SIDECAR_STEPS_PER_UNIT).round() / SIDECAR_STEPS_PER_UNIT
+}
+
+/// Where and how a scene is written.
+#[derive(Debug, Clone, Copy)]
+pub struct SceneTarget<'a> {
+    /// The split folder (`{root}/test`).
+    pub split_dir: &'a Path,
+    /// The scene id.
+    pub scene_id: u32,
+    /// Object id of each part type (as in [`SceneWriter::add_image`]).
+    pub part_obj_ids: &'a [u32],
+    /// BOP depth scale of the depth PNGs, mm per unit.
+    pub depth_scale_mm: f64,
+    /// Where to write preview contact sheets, if anywhere.
+    pub preview_dir: Option<&'a Path>,
+}
+
+/// Simulates and writes one pick sequence ([`PickSequenceRun`]) as a BOP scene: images
+/// 0..=`seq.picks` in pick order, `pick_sequence.json` beside the BOP files, and with a
+/// preview folder one contact sheet per image (`{scene:06}_{im:06}.png`). Returns the sidecar.
+///
+/// # Errors
+/// The simulation (drop, too few parts, re-settle, imaging) or writing failed.
+pub fn write_pick_sequence_scene(
+    target: &SceneTarget<'_>,
+    generator: &mut SceneGenerator,
+    params: &SceneParams,
+    seq: &SequenceParams,
+    seed: u64,
+) -> Result<PickSequenceFile, SynthError> {
+    let (scene_id, part_obj_ids) = (target.scene_id, target.part_obj_ids);
+    let mut run = PickSequenceRun::start(generator, params, seq, seed)?;
+    let mut scene = SceneWriter::create(target.split_dir, scene_id, target.depth_scale_mm)?;
+    let world_pose = seq.camera != SequenceCamera::Fixed;
+    let mut frames = Vec::with_capacity(seq.picks + 1);
+    let mut pick = None;
+    for im_id in 0..=seq.picks as u32 {
+        if im_id > 0 {
+            let step = run.pick()?;
+            let r = &step.resettle;
+            let removed_obj_id =
+                *part_obj_ids.get(step.removed_part_index).ok_or(SynthError::ObjId {
+                    part: step.removed_part_index,
+                    known: part_obj_ids.len(),
+                })?;
+            pick = Some(PickRecord {
+                removed_inst_id: step.removed_inst_id,
+                removed_gt_index: r.removed_index,
+                removed_obj_id,
+                settle_steps: r.report.steps,
+                at_rest: r.report.at_rest,
+                max_mesh_penetration_mm: rounded(r.report.max_mesh_penetration_m * MM_PER_M),
+                motion: run
+                    .inst_ids()
+                    .iter()
+                    .zip(&r.motion)
+                    .map(|(&inst_id, m)| InstanceMotionMm {
+                        inst_id,
+                        translation_mm: rounded(m.translation_m * MM_PER_M),
+                        rotation_deg: rounded(m.rotation_rad.to_degrees()),
+                    })
+                    .collect(),
+            });
+        }
+        let frame = run.frame(generator, params)?;
+        scene.add_image(im_id, part_obj_ids, &frame, world_pose)?;
+        if let Some(dir) = target.preview_dir {
+            write_preview(&dir.join(format!("{scene_id:06}_{im_id:06}.png")), &frame)?;
+        }
+        frames.push(PickSequenceFrame {
+            im_id,
+            inst_ids: run.inst_ids().to_vec(),
+            pick: pick.take(),
+        });
+    }
+    let dir = scene.finish()?;
+    let file = PickSequenceFile {
+        format: PICK_SEQUENCE_FORMAT.to_string(),
+        version: PICK_SEQUENCE_VERSION,
+        seed,
+        pick_order: seq.order.name().to_string(),
+        camera: seq.camera.name().to_string(),
+        frames,
+    };
+    write_pick_sequence(&dir.join(PICK_SEQUENCE_FILE), &file)?;
+    Ok(file)
 }
 
 fn depth_tile(depth_m: &[f32], w: u32, h: u32) -> RgbImage {

@@ -78,7 +78,7 @@ fn sim_pick_removes_the_nearest_instance_and_resettles() {
         .iter()
         .map(|(a, b)| (a.translation.vector - b.translation.vector).norm())
         .fold(0.0, f64::max);
-    assert_eq!(moved, out.settle.max_displacement_m);
+    assert!((moved - out.settle.max_displacement_m).abs() < 1e-12, "{moved}");
     let next = cam.next_frame(Duration::from_secs(60)).unwrap().unwrap();
     assert_ne!(next.rgb, before.rgb, "the next frame shows the tote after the pick");
     assert_eq!(next.frame_counter, 2);

@@ -613,3 +613,42 @@ mod tests {
         assert!(matches!(drop_instances(&part, &bad, 0), Err(DropError::Param { .. })));
     }
 }
+
+#[cfg(test)]
+mod mixed_tests {
+    use super::tests::box_mesh;
+    use super::*;
+
+    #[test]
+    fn part_types_are_split_evenly_and_seeded() {
+        assert_eq!(assign_part_types(5, 1, 9), vec![0; 5]);
+        let a = assign_part_types(11, 3, 4);
+        for k in 0..3 {
+            let n = a.iter().filter(|&&t| t == k).count();
+            assert!((3..=4).contains(&n), "type {k}: {n} of 11");
+        }
+        assert_eq!(a, assign_part_types(11, 3, 4));
+        assert_ne!(a, assign_part_types(11, 3, 5), "another seed, another order");
+    }
+
+    #[test]
+    fn mixed_drop_keeps_part_types_through_picks() {
+        let d = DecompositionParams::default();
+        let long = PartModel::new(&box_mesh(0.03, 0.008, 0.006), &d).unwrap();
+        let cube = PartModel::new(&box_mesh(0.012, 0.012, 0.012), &d).unwrap();
+        let params =
+            DropParams { instance_count_min: 6, instance_count_max: 6, ..Default::default() };
+        let mut state = drop_mixed(&[long.clone(), cube], &params, 3).unwrap();
+        let scene = state.scene().clone();
+        assert_eq!(scene.part_index.iter().filter(|&&k| k == 1).count(), 3);
+        assert!(scene.report.at_rest && scene.report.max_mesh_penetration_m <= 1e-3);
+        let removed = scene.part_index[0];
+        settle_after_pick(&mut state, 0).unwrap();
+        assert_eq!(state.scene().part_index, scene.part_index[1..].to_vec(), "{removed}");
+        // One part type: exactly the single-part drop.
+        let one = drop_mixed(std::slice::from_ref(&long), &params, 3).unwrap().into_scene();
+        let single = drop_instances(&long, &params, 3).unwrap().into_scene();
+        assert_eq!(one, single);
+        assert!(drop_mixed(&[], &params, 3).is_err());
+    }
+}
