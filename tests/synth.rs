@@ -50,6 +50,25 @@ fn files(root: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// Precision and recall of the dataset's GT used as estimates (100 / 100 when GT, models and
+/// obj_ids agree).
+fn gt_as_estimates(ds: &BopDataset) -> (f64, f64) {
+    let gt = ds.gt_instances("test").unwrap();
+    let est: Vec<Estimate> = gt
+        .iter()
+        .map(|g| Estimate {
+            scene_id: g.scene_id,
+            im_id: g.im_id,
+            obj_id: g.obj_id,
+            score: 1.0,
+            cam_t_obj: g.cam_t_obj,
+            time_s: -1.0,
+        })
+        .collect();
+    let report = evaluate_dataset(ds, None, &est, &MatchParams::default()).unwrap();
+    (report.overall.precision, report.overall.recall)
+}
+
 #[test]
 fn e2e_synth_writes_a_bop_scene_that_reads_back_and_evaluates() {
     let tmp = tempfile::tempdir().unwrap();
@@ -69,20 +88,7 @@ fn e2e_synth_writes_a_bop_scene_that_reads_back_and_evaluates() {
         read_depth_png(&scene.depth_path("depth_hc", 0), scene.camera[&0].depth_scale).unwrap();
     assert!(hc.depth_m.iter().all(|&d| d > 0.0), "HC depth is dense");
     // GT as estimates → 100 / 100.
-    let gt = ds.gt_instances("test").unwrap();
-    let est: Vec<Estimate> = gt
-        .iter()
-        .map(|g| Estimate {
-            scene_id: g.scene_id,
-            im_id: g.im_id,
-            obj_id: g.obj_id,
-            score: 1.0,
-            cam_t_obj: g.cam_t_obj,
-            time_s: -1.0,
-        })
-        .collect();
-    let report = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap();
-    assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
+    assert_eq!(gt_as_estimates(&ds), (100.0, 100.0));
     assert!(scene.mask_path("mask_visib", 0, n - 1).is_file());
     assert!(scene.rgb_path(0).is_some());
 }
@@ -216,20 +222,7 @@ fn e2e_mixed_tote_carries_each_instance_obj_id() {
     for (g, entry) in ds.load_scene("test", 0).unwrap().gt[&0].iter().enumerate() {
         assert_eq!(entry.obj_id, obj_ids[frame.part_index[g]]);
     }
-    let gt = ds.gt_instances("test").unwrap();
-    let est: Vec<Estimate> = gt
-        .iter()
-        .map(|g| Estimate {
-            scene_id: g.scene_id,
-            im_id: g.im_id,
-            obj_id: g.obj_id,
-            score: 1.0,
-            cam_t_obj: g.cam_t_obj,
-            time_s: -1.0,
-        })
-        .collect();
-    let report = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap();
-    assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
+    assert_eq!(gt_as_estimates(&ds), (100.0, 100.0));
 }
 
 /// `--parts a` (the mixed-tote path with one part) writes exactly the bytes of the one-part

@@ -88,10 +88,7 @@ pub fn tube_fitting(p: &TubeFittingParams) -> Result<Part, PartsError> {
     ] {
         c.positive(f, v)?;
     }
-    c.count("segments", p.segments, 12, 720)?;
-    if !p.segments.is_multiple_of(6) {
-        return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
-    }
+    c.hex_segments(p.segments)?;
     let flat = 0.5 * p.hex_across_flats_m;
     c.below("threaded_radius_m", p.threaded_radius_m, flat, "half the hex width across flats")?;
     c.below("tube_radius_m", p.tube_radius_m, flat, "half the hex width across flats")?;

@@ -57,6 +57,43 @@ impl Default for ScrewParams {
     }
 }
 
+/// The threaded shank of a headed fastener (cap screw, hex bolt): axis z, tip down, model
+/// origin at the middle of shank + head.
+struct HeadedShank {
+    radius_m: f64,
+    length_m: f64,
+    head_height_m: f64,
+    thread_length_m: f64,
+    pitch_m: f64,
+    depth_m: f64,
+    chamfer_m: f64,
+}
+
+impl HeadedShank {
+    /// Checks the thread against the shank; returns the heights of the head's underside and
+    /// top and the (z, r) profile of the shank from its tip.
+    fn profile(&self, c: &Check) -> Result<(f64, f64, Vec<(f64, f64)>), PartsError> {
+        c.below(
+            "thread_depth_m",
+            self.depth_m.max(self.chamfer_m),
+            self.radius_m,
+            "shank_radius_m",
+        )?;
+        c.below("thread_length_m", self.thread_length_m, self.length_m, "shank_length_m")?;
+        let total = self.length_m + self.head_height_m;
+        let z0 = -0.5 * total;
+        let rz = threaded_shank(
+            z0,
+            self.radius_m,
+            self.chamfer_m,
+            self.thread_length_m,
+            self.pitch_m,
+            self.depth_m,
+        );
+        Ok((z0 + self.length_m, z0 + total, rz))
+    }
+}
+
 /// Half the 118° drill-point angle: the socket's bottom cone makes this angle with the axis.
 const DRILL_HALF_ANGLE_RAD: f64 = 59.0 * std::f64::consts::PI / 180.0;
 
@@ -80,10 +117,7 @@ pub fn screw(p: &ScrewParams) -> Result<Part, PartsError> {
     ] {
         c.positive(f, v)?;
     }
-    c.count("segments", p.segments, 12, 720)?;
-    if !p.segments.is_multiple_of(6) {
-        return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
-    }
+    c.hex_segments(p.segments)?;
     let socket_corner = p.socket_across_flats_m / 3f64.sqrt();
     let cone = socket_corner / DRILL_HALF_ANGLE_RAD.tan();
     c.below("shank_radius_m", p.shank_radius_m, p.head_radius_m, "head_radius_m")?;
@@ -94,24 +128,16 @@ pub fn screw(p: &ScrewParams) -> Result<Part, PartsError> {
         "head_radius_m",
     )?;
     c.below("socket_depth_m", p.socket_depth_m + cone, p.head_height_m, "head_height_m")?;
-    c.below(
-        "thread_depth_m",
-        p.thread_depth_m.max(p.chamfer_m),
-        p.shank_radius_m,
-        "shank_radius_m",
-    )?;
-    c.below("thread_length_m", p.thread_length_m, p.shank_length_m, "shank_length_m")?;
-    let total = p.shank_length_m + p.head_height_m;
-    let z0 = -0.5 * total;
-    let (zh, ztop) = (z0 + p.shank_length_m, z0 + total);
-    let mut rz = threaded_shank(
-        z0,
-        p.shank_radius_m,
-        p.chamfer_m,
-        p.thread_length_m,
-        p.thread_pitch_m,
-        p.thread_depth_m,
-    );
+    let (zh, ztop, mut rz) = HeadedShank {
+        radius_m: p.shank_radius_m,
+        length_m: p.shank_length_m,
+        head_height_m: p.head_height_m,
+        thread_length_m: p.thread_length_m,
+        pitch_m: p.thread_pitch_m,
+        depth_m: p.thread_depth_m,
+        chamfer_m: p.chamfer_m,
+    }
+    .profile(&c)?;
     rz.extend([
         (zh, p.shank_radius_m),
         (zh, p.head_radius_m),
@@ -175,10 +201,7 @@ pub fn hex_nut(p: &HexNutParams) -> Result<Part, PartsError> {
     ] {
         c.positive(f, v)?;
     }
-    c.count("segments", p.segments, 12, 720)?;
-    if !p.segments.is_multiple_of(6) {
-        return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
-    }
+    c.hex_segments(p.segments)?;
     let corner = p.across_flats_m / 3f64.sqrt();
     c.below("chamfer_radius_m", p.chamfer_radius_m, corner, "the corner radius")?;
     c.below(
@@ -504,10 +527,7 @@ pub fn hex_bolt(p: &HexBoltParams) -> Result<Part, PartsError> {
     ] {
         c.positive(f, v)?;
     }
-    c.count("segments", p.segments, 12, 720)?;
-    if !p.segments.is_multiple_of(6) {
-        return Err(c.bad("segments", format!("{} must be a multiple of 6", p.segments)));
-    }
+    c.hex_segments(p.segments)?;
     let flats = 0.5 * p.head_across_flats_m;
     c.below("shank_radius_m", p.shank_radius_m, flats, "half the head's width across flats")?;
     if p.head_chamfer_radius_m <= flats {
@@ -523,24 +543,16 @@ pub fn hex_bolt(p: &HexBoltParams) -> Result<Part, PartsError> {
     c.below("head_chamfer_radius_m", p.head_chamfer_radius_m, corner, "the corner radius")?;
     let ch = hex_chamfer_height(p.head_across_flats_m, p.head_chamfer_radius_m);
     c.below("head_chamfer_radius_m", 2.0 * ch, p.head_height_m, "head_height_m")?;
-    c.below(
-        "thread_depth_m",
-        p.thread_depth_m.max(p.chamfer_m),
-        p.shank_radius_m,
-        "shank_radius_m",
-    )?;
-    c.below("thread_length_m", p.thread_length_m, p.shank_length_m, "shank_length_m")?;
-    let total = p.shank_length_m + p.head_height_m;
-    let z0 = -0.5 * total;
-    let (zh, ztop) = (z0 + p.shank_length_m, z0 + total);
-    let rz = threaded_shank(
-        z0,
-        p.shank_radius_m,
-        p.chamfer_m,
-        p.thread_length_m,
-        p.thread_pitch_m,
-        p.thread_depth_m,
-    );
+    let (zh, ztop, rz) = HeadedShank {
+        radius_m: p.shank_radius_m,
+        length_m: p.shank_length_m,
+        head_height_m: p.head_height_m,
+        thread_length_m: p.thread_length_m,
+        pitch_m: p.thread_pitch_m,
+        depth_m: p.thread_depth_m,
+        chamfer_m: p.chamfer_m,
+    }
+    .profile(&c)?;
     let mut profile: Vec<ProfilePoint<'_>> =
         rz.iter().map(|&(z, r)| ProfilePoint::circle(z, r)).collect();
     profile.push(ProfilePoint::circle(zh, p.shank_radius_m));

@@ -299,6 +299,16 @@ impl Check {
         }
     }
 
+    /// A ring resolution `segments` of a part with hexagonal features: 12..=720 and a
+    /// multiple of 6 (hex corners on samples).
+    fn hex_segments(&self, segments: usize) -> Result<(), PartsError> {
+        self.count("segments", segments, 12, 720)?;
+        if !segments.is_multiple_of(6) {
+            return Err(self.bad("segments", format!("{segments} must be a multiple of 6")));
+        }
+        Ok(())
+    }
+
     fn bad(&self, field: &'static str, problem: String) -> PartsError {
         PartsError::BadParam { part: self.0, field, problem }
     }
