@@ -13,11 +13,12 @@ use axum::http::{header, Method, Request, StatusCode};
 use axum::Router;
 use futures_util::StreamExt;
 use glint::camera::Frame;
+use glint::results::{ObjectPose, PoseResults, PoseSource};
 use glint::server::{
-    app, AppState, FrameCapture, HttpSettings, LiveView, MemoryRepository, NewScene, ObjectPose,
-    PickPage, PickRecord, PoseResults, PoseSource, RepoError, SceneId, ScenePage, SceneRepository,
-    SceneSummary, OPENAPI_JSON, ROUTES,
+    app, AppState, FrameCapture, HttpSettings, LiveView, MemoryRepository, PickPage, RepoError,
+    ScenePage, SceneRepository, SceneSummary, OPENAPI_JSON, ROUTES,
 };
+use glint::store::{NewScene, Pick, SceneId, StoreError};
 use serde_json::Value;
 use tower::ServiceExt;
 
@@ -107,22 +108,16 @@ pub fn authed(method: Method, uri: &str, token: Option<&str>, body: Body) -> Req
     b.body(body).unwrap()
 }
 
-pub async fn capture(f: &Fixture) -> SceneId {
+/// Captures through the API; the new scene's id as the JSON carries it.
+pub async fn capture(f: &Fixture) -> u64 {
     let r = send(&f.app, authed(Method::POST, "/api/v1/capture", Some(TOKEN), Body::empty())).await;
     assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
     r.json()["id"].as_u64().unwrap()
 }
 
 fn pose(obj_id: u32, score: f64) -> ObjectPose {
-    ObjectPose {
-        obj_id,
-        cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        cam_t_obj_m: [0.0, 0.0, 0.6],
-        score,
-        symmetric: false,
-        visib_fract: None,
-        source: PoseSource::External,
-    }
+    let cam_t_obj = nalgebra::Isometry3::translation(0.0, 0.0, 0.6);
+    ObjectPose::new(obj_id, &cam_t_obj, score, PoseSource::External)
 }
 
 /// The next chunk of an event stream as text (at most 5 s away).
@@ -167,7 +162,7 @@ async fn capture_stores_the_latest_frame_and_broadcasts() {
     assert_eq!(scene["note"], "bin 3");
     assert_eq!((scene["width"].as_u64(), scene["height"].as_u64()), (Some(32), Some(24)));
     let id = scene["id"].as_u64().unwrap();
-    assert_eq!(f.repo.frame(id).unwrap().unwrap().rgb, frame(32, 24).rgb);
+    assert_eq!(f.repo.frame(SceneId(id)).unwrap().unwrap().rgb, frame(32, 24).rgb);
     let ev = events.try_recv().unwrap();
     assert_eq!(serde_json::to_value(&ev).unwrap()["scene"]["id"], id);
 }
@@ -326,12 +321,12 @@ async fn pose_seam_answers_409_until_results_exist() {
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
 
     let results = PoseResults::new(vec![pose(1, 0.4), pose(2, 0.9), pose(3, f64::NAN)]);
-    assert!(f.repo.set_pose_results(id, results).unwrap());
-    assert!(!f.repo.set_pose_results(999, PoseResults::new(Vec::new())).unwrap());
+    assert!(f.repo.set_pose_results(SceneId(id), results).unwrap());
+    assert!(!f.repo.set_pose_results(SceneId(999), PoseResults::new(Vec::new())).unwrap());
     let p = get(&f.app, &format!("/api/v1/scenes/{id}/poses")).await;
     assert_eq!(p.status, StatusCode::OK);
     assert_eq!(p.json()["objects"].as_array().unwrap().len(), 3);
-    assert_eq!(p.json()["schema_version"], glint::server::POSE_RESULTS_SCHEMA);
+    assert_eq!(p.json()["schema_version"], glint::results::POSE_RESULTS_SCHEMA);
     let one = get(&f.app, &format!("/api/v1/scenes/{id}/poses/1")).await.json();
     assert_eq!(
         (one["pose"]["obj_id"].as_u64(), one["pose"]["source"].as_str()),
@@ -442,7 +437,10 @@ struct BrokenRepo;
 const SECRET: &str = "/var/lib/glint/store/conf: permission denied (os error 13)";
 
 fn broken() -> RepoError {
-    RepoError::Backend { context: "reading".into(), message: SECRET.into() }
+    RepoError::Backend {
+        context: "reading",
+        source: StoreError::Corrupt { path: SECRET.into(), problem: SECRET.into() },
+    }
 }
 
 impl SceneRepository for BrokenRepo {
@@ -473,7 +471,7 @@ impl SceneRepository for BrokenRepo {
     fn set_pose_results(&self, _: SceneId, _: PoseResults) -> Result<bool, RepoError> {
         Err(broken())
     }
-    fn add_pick(&self, _: PickRecord) -> Result<bool, RepoError> {
+    fn add_pick(&self, _: Pick) -> Result<bool, RepoError> {
         Err(broken())
     }
     fn picks(&self, _: usize, _: usize) -> Result<PickPage, RepoError> {

@@ -1,6 +1,7 @@
 //! Scene store: round trips, retention (count and bytes, oldest first), schema-version
-//! refusal, concurrent commits, and crash safety against a SIGKILLed writer process
-//! (`src/bin/glint-store-writer.rs`).
+//! refusal, records written by the previous glint (untyped schema-1 results, picks without a
+//! scene id), concurrent commits, and crash safety against a SIGKILLed writer process
+//! (`src/bin/glint-store-writer.rs`, feature `test-support`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
 
@@ -9,11 +10,15 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
+use glint::results::{ObjectPose, PoseResults, PoseSource, POSE_RESULTS_SCHEMA};
+use glint::server::sled_repo::SledRepository;
+use glint::server::SceneRepository;
 use glint::store::synthetic::{seed_of, synthetic_scene, SyntheticSceneParams};
 use glint::store::{
     FlushPolicy, Pick, SceneId, SceneRecord, Store, StoreConfig, StoreError, SCHEMA_KEY,
     STORE_SCHEMA_VERSION,
 };
+use nalgebra::Isometry3;
 
 /// Half a depth quantum at the default 0.1 mm scale, plus f32 rounding, m.
 const DEPTH_TOL_M: f32 = 0.5e-4 + 2e-6;
@@ -75,24 +80,25 @@ fn roundtrip_scene_frames_results_picks() {
     assert!(store.list_scenes(3, 5).unwrap().is_empty());
     // Results and picks.
     assert_eq!(store.results(ids[0]).unwrap(), None);
-    let results = serde_json::json!({"poses": [{"obj": 1, "t": [0.1, 0.2, 0.3]}]});
+    let cam_t_obj = Isometry3::translation(0.1, 0.2, 0.3);
+    let results = PoseResults::new(vec![ObjectPose::new(1, &cam_t_obj, 0.7, PoseSource::Mopr)]);
     store.put_results(ids[0], &results).unwrap();
     assert_eq!(store.results(ids[0]).unwrap(), Some(results));
-    let picks = [Pick::feedback(2, false, 10), Pick::feedback(2, true, 20)];
+    let picks = [Pick::feedback(ids[0], 2, false, 10), Pick::feedback(ids[0], 2, true, 20)];
     for p in &picks {
-        store.add_pick(ids[0], p.clone()).unwrap();
+        store.add_pick(p).unwrap();
     }
     assert_eq!(store.picks(ids[0]).unwrap(), picks);
     assert!(store.picks(ids[1]).unwrap().is_empty());
     // All picks, newest first, paged.
-    store.add_pick(ids[1], Pick::feedback(0, true, 30)).unwrap();
+    store.add_pick(&Pick::feedback(ids[1], 0, true, 30)).unwrap();
     let (page, total) = store.all_picks(0, 10).unwrap();
     assert_eq!(total, 3);
-    let times: Vec<u64> = page.iter().map(|(_, p)| p.time_unix_ms).collect();
+    let times: Vec<u64> = page.iter().map(|p| p.time_unix_ms).collect();
     assert_eq!(times, [30, 20, 10]);
-    assert_eq!(page[0].0, ids[1]);
+    assert_eq!(page[0].scene_id, ids[1]);
     let (page, _) = store.all_picks(1, 1).unwrap();
-    assert_eq!(page, [(ids[0], picks[1].clone())]);
+    assert_eq!(page, [picks[1].clone()]);
     // Errors name what is missing.
     let missing = SceneId(999);
     assert!(matches!(store.scene(missing), Err(StoreError::SceneNotFound(SceneId(999)))));
@@ -114,8 +120,8 @@ fn retention_by_count_removes_oldest_with_results_and_picks() {
     let cfg = StoreConfig { max_scenes: Some(3), ..StoreConfig::default() };
     let store = Store::open(dir.path(), &cfg).unwrap();
     let first = store.commit_scene(synthetic_scene(0, &small())).unwrap();
-    store.put_results(first, &serde_json::json!([1])).unwrap();
-    store.add_pick(first, Pick::feedback(0, true, 1)).unwrap();
+    store.put_results(first, &PoseResults::new(Vec::new())).unwrap();
+    store.add_pick(&Pick::feedback(first, 0, true, 1)).unwrap();
     let mut ids = vec![first];
     for s in 1..5 {
         ids.push(store.commit_scene(synthetic_scene(s, &small())).unwrap());
@@ -189,6 +195,85 @@ fn other_schema_versions_are_refused_naming_both() {
     set_schema_version(dir.path(), STORE_SCHEMA_VERSION);
     let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
     verify_scene(&store, &store.scene(id).unwrap(), &small());
+}
+
+/// The results slot exactly as the previous glint wrote it: `server::repo::PoseResults`
+/// (schema 1) through `serde_json::to_value` (keys sorted) and `Store::put_results`.
+const PREVIOUS_RESULTS: &str = concat!(
+    r#"{"objects":[{"cam_r_obj":[0.0,-1.0,0.0,1.0,0.0,0.0,0.0,0.0,1.0],"#,
+    r#""cam_t_obj_m":[0.01,-0.02,0.6],"obj_id":3,"score":0.8,"source":"mopr","#,
+    r#""symmetric":true,"visib_fract":0.9},{"cam_r_obj":[1.0,0.0,0.0,0.0,1.0,0.0,0.0,0.0,1.0],"#,
+    r#""cam_t_obj_m":[0.1,0.0,0.7],"obj_id":3,"score":0.5,"source":"external","#,
+    r#""symmetric":false,"visib_fract":null}],"schema_version":1}"#
+);
+/// A pick list as the previous glint stored it: no `scene_id`, `next_scene` for the next id.
+const PREVIOUS_PICKS: &str = concat!(
+    r#"[{"instance":1,"cam_t_obj_m":[0.1,0.0,0.7],"success":true,"time_unix_ms":42,"#,
+    r#""next_scene":8,"outcome":null}]"#
+);
+
+/// Writes `value` into `tree[id]` of a closed store the way the previous glint's
+/// `Store::update_scene_blob` did (value and the scene's logical size together).
+fn write_as_previous_version(path: &Path, tree: &str, id: SceneId, value: &str) {
+    let db = sled::open(path).unwrap();
+    let key = id.0.to_be_bytes();
+    db.open_tree(tree).unwrap().insert(key, value.as_bytes()).unwrap();
+    let sizes = db.open_tree("sizes").unwrap();
+    let size = u64::from_be_bytes(sizes.get(key).unwrap().unwrap().as_ref().try_into().unwrap());
+    let size = size + (key.len() + value.len()) as u64;
+    sizes.insert(key, &size.to_be_bytes()).unwrap();
+    db.flush().unwrap();
+}
+
+#[test]
+fn a_store_written_by_the_previous_version_reads_typed() {
+    let dir = tempfile::tempdir().unwrap();
+    let id = {
+        let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+        store.commit_scene(synthetic_scene(3, &small())).unwrap()
+    };
+    write_as_previous_version(dir.path(), "results", id, PREVIOUS_RESULTS);
+    write_as_previous_version(dir.path(), "picks", id, PREVIOUS_PICKS);
+
+    let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+    let r = store.results(id).unwrap().unwrap();
+    assert_eq!(r.schema_version, POSE_RESULTS_SCHEMA);
+    assert_eq!(r.objects.len(), 2);
+    let (a, b) = (&r.objects[0], &r.objects[1]);
+    assert_eq!((a.obj_id, a.score, a.symmetric, a.visib_fract), (3, 0.8, true, Some(0.9)));
+    assert_eq!((a.source, b.source, b.visib_fract), (PoseSource::Mopr, PoseSource::External, None));
+    assert!(a.uncertainty.is_none() && a.candidates.is_empty() && r.unposed.is_empty());
+    let x = a.cam_t_obj() * nalgebra::Point3::new(1.0, 0.0, 0.0);
+    assert!((x - nalgebra::Point3::new(0.01, 0.98, 0.6)).norm() < 1e-12, "{x}");
+    let picks = store.picks(id).unwrap();
+    assert_eq!(picks.len(), 1);
+    let p = &picks[0];
+    assert_eq!((p.scene_id, p.next_scene_id, p.instance), (id, Some(SceneId(8)), Some(1)));
+    assert!(p.success && p.outcome.is_none() && p.time_unix_ms == 42);
+    assert_eq!(store.check().unwrap().bad_size_entries, 0);
+
+    // The server reads the same records typed, and new ones are written in schema 2.
+    let repo = SledRepository::new(store.clone());
+    assert_eq!(repo.pose_results(id).unwrap(), Some(r.clone()));
+    assert!(repo.get(id).unwrap().unwrap().has_poses);
+    assert_eq!(repo.picks(0, 10).unwrap().picks, picks);
+    let more = PoseResults::new(vec![ObjectPose::new(
+        5,
+        &Isometry3::translation(0.0, 0.0, 0.5),
+        0.9,
+        PoseSource::Line2dIcp,
+    )]);
+    store.put_results(id, &more).unwrap();
+    assert_eq!(store.results(id).unwrap(), Some(more));
+    store.add_pick(&Pick::feedback(id, 0, false, 43)).unwrap();
+    assert_eq!(store.picks(id).unwrap()[0], picks[0]);
+    let stats = store.stats().unwrap();
+    drop((repo, store));
+    let db = sled::open(dir.path()).unwrap();
+    let raw = db.open_tree("results").unwrap().get(id.0.to_be_bytes()).unwrap().unwrap();
+    let raw: serde_json::Value = serde_json::from_slice(&raw).unwrap();
+    assert_eq!(raw["schema_version"], POSE_RESULTS_SCHEMA);
+    assert!(stats.bytes > 0);
 }
 
 #[test]

@@ -12,9 +12,9 @@
 use serde_json::json;
 
 use super::images::{depth_u16_png, export_depth, rgb_png, ImageError};
-use super::repo::PoseResults;
 use crate::camera::Frame;
 use crate::geometry::models_info::MM_PER_M;
+use crate::results::PoseResults;
 
 /// Depth unit of the exported depth PNG, mm per PNG value (BOP's most common choice).
 pub const EXPORT_DEPTH_SCALE_MM: f64 = 1.0;
@@ -174,15 +174,13 @@ mod tests {
     #[test]
     fn estimates_are_added_in_mm() {
         let f = super::super::images::tests::frame(4, 4);
-        let poses = PoseResults::new(vec![super::super::repo::ObjectPose {
-            obj_id: 3,
-            cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            cam_t_obj_m: [0.0, 0.1, 0.5],
-            score: 0.9,
-            symmetric: false,
-            visib_fract: None,
-            source: super::super::repo::PoseSource::External,
-        }]);
+        let cam_t_obj = nalgebra::Isometry3::translation(0.0, 0.1, 0.5);
+        let poses = PoseResults::new(vec![crate::results::ObjectPose::new(
+            3,
+            &cam_t_obj,
+            0.9,
+            crate::results::PoseSource::External,
+        )]);
         let files = untar(&bop_tar(&f, Some(&poses), 0).unwrap());
         assert_eq!(files[3].0, "scene_pose_est.json");
         let v: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();

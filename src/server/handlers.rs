@@ -19,8 +19,9 @@ use super::export::bop_tar;
 use super::images::{depth_colormap_png, rgb_png};
 use super::live::LiveStatus;
 use super::metrics::StoreFigures;
-use super::repo::{CaptureError, CaptureRequest, SceneId, SceneRepository};
+use super::repo::{CaptureError, CaptureRequest, SceneRepository};
 use super::{ApiError, AppState, SceneEvent, OPENAPI_JSON};
+use crate::store::SceneId;
 
 /// Default page size of `GET scenes`.
 pub const DEFAULT_PAGE_LIMIT: usize = 50;

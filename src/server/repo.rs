@@ -1,7 +1,8 @@
 //! What the server needs from scene storage ([`SceneRepository`]) and from the capture
 //! path ([`CaptureTrigger`]), with in-memory implementations for tests and for running
-//! without a store. The sled store (DESIGN.md §7) implements [`SceneRepository`] in the
-//! integration; the server never sees its types.
+//! without a store. The records are the store's ([`NewScene`], [`Pick`], [`SceneId`]) and
+//! the results are [`PoseResults`]; the sled store (DESIGN.md §7) implements
+//! [`SceneRepository`] in [`super::sled_repo`].
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -9,32 +10,36 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::Frame;
-
-/// Identifier of a stored scene (monotonic, never reused).
-pub type SceneId = u64;
+use crate::results::PoseResults;
+use crate::store::{note_of, now_unix_ms, NewScene, Pick, SceneId, StoreError};
 
 /// Errors of a repository. The server maps every variant to a 500 without details.
 #[derive(Debug, thiserror::Error)]
 pub enum RepoError {
     /// The backing store failed.
-    #[error("scene store failed while {context}: {message}")]
+    #[error("scene store failed while {context}")]
     Backend {
         /// What was being done.
-        context: String,
-        /// The backend's message (logged, never sent to clients).
-        message: String,
+        context: &'static str,
+        /// The store's error (logged, never sent to clients).
+        #[source]
+        source: StoreError,
     },
 }
 
-/// A scene to store: one capture.
-#[derive(Debug, Clone)]
-pub struct NewScene {
-    /// The captured frame.
-    pub frame: Frame,
-    /// Capture wall-clock time, ms since the Unix epoch.
-    pub captured_at_unix_ms: u64,
-    /// Free-text note from the capture request.
-    pub note: Option<String>,
+impl RepoError {
+    /// A `map_err` adapter: the store's error while doing `context`.
+    pub fn backend(context: &'static str) -> impl Fn(StoreError) -> Self {
+        move |source| Self::Backend { context, source }
+    }
+}
+
+/// Camera name recorded for scenes captured through the server.
+pub const CAPTURE_CAMERA_NAME: &str = "glint-serve";
+
+/// The scene of one capture through the server: `frame` taken now, with the request's note.
+pub fn captured_scene(frame: Frame, note: Option<String>) -> NewScene {
+    NewScene::capture(frame, now_unix_ms(), CAPTURE_CAMERA_NAME, note)
 }
 
 /// What the API lists about a scene.
@@ -65,86 +70,11 @@ pub struct ScenePage {
     pub total: usize,
 }
 
-/// Version of the [`PoseResults`] schema written into each results slot.
-pub const POSE_RESULTS_SCHEMA: u32 = 1;
-
-/// Who produced a pose.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseSource {
-    /// MoPR (the paper's multi-view pose reasoning).
-    Mopr,
-    /// LINE-2D + ICP, no reasoning (baseline).
-    Line2dIcp,
-    /// Ground truth of a simulated scene (evaluation only).
-    GroundTruth,
-    /// Written by another system through the repository.
-    External,
-}
-
-/// One estimated object pose (filled by MoPR later; the server never invents one).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ObjectPose {
-    /// BOP object id.
-    pub obj_id: u32,
-    /// Rotation model → camera, row-major 3×3.
-    pub cam_r_obj: [f64; 9],
-    /// Translation model → camera, metres.
-    pub cam_t_obj_m: [f64; 3],
-    /// Confidence in `[0, 1]` (higher is better).
-    pub score: f64,
-    /// The part has symmetries: `cam_r_obj` is one representative of its equivalence class
-    /// (compare with ADD-S; a grasp must be valid for every representative).
-    #[serde(default)]
-    pub symmetric: bool,
-    /// Estimated visible fraction of the object in `[0, 1]`, when the estimator gives one
-    /// (occluded parts are poor picks).
-    #[serde(default)]
-    pub visib_fract: Option<f64>,
-    /// Who produced the pose.
-    pub source: PoseSource,
-}
-
-/// The pose-results slot of a scene.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PoseResults {
-    /// [`POSE_RESULTS_SCHEMA`] at write time.
-    pub schema_version: u32,
-    /// Estimated poses; the index is the instance number picks refer to.
-    pub objects: Vec<ObjectPose>,
-}
-
-impl PoseResults {
-    /// Results of the current schema.
-    pub fn new(objects: Vec<ObjectPose>) -> Self {
-        Self { schema_version: POSE_RESULTS_SCHEMA, objects }
-    }
-}
-
-/// A recorded pick (`POST /api/v1/picks`, `GET /api/v1/picks`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PickRecord {
-    /// The scene the pick was planned on.
-    pub scene_id: SceneId,
-    /// When it was reported, ms since the Unix epoch.
-    pub time_unix_ms: u64,
-    /// Whether the grasp succeeded.
-    pub success: bool,
-    /// Instance of the scene's pose results (robot pick) or of the sim ground truth.
-    pub instance: Option<u32>,
-    /// Picked object origin in the camera frame, metres (when reported as a position).
-    pub cam_t_obj_m: Option<[f64; 3]>,
-    /// The scene captured after the pick.
-    pub next_scene_id: Option<SceneId>,
-    /// What a simulating camera did; `None` when the camera only observes.
-    pub outcome: Option<crate::camera::PickOutcome>,
-}
-
 /// One page of picks, newest first.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PickPage {
     /// The picks of this page.
-    pub picks: Vec<PickRecord>,
+    pub picks: Vec<Pick>,
     /// All recorded picks.
     pub total: usize,
 }
@@ -201,7 +131,7 @@ pub trait SceneRepository: Send + Sync {
     ///
     /// # Errors
     /// Backend failure.
-    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError>;
+    fn add_pick(&self, pick: Pick) -> Result<bool, RepoError>;
     /// Picks newest first, skipping `offset`, at most `limit`.
     ///
     /// # Errors
@@ -242,14 +172,16 @@ pub trait CaptureTrigger: Send + Sync {
 #[derive(Debug, Clone)]
 struct StoredScene {
     summary: SceneSummary,
-    frame: Frame,
+    /// The first frame of the scene (what the API serves), `None` for a scene without one.
+    frame: Option<Frame>,
     poses: Option<PoseResults>,
-    picks: Vec<PickRecord>,
+    picks: Vec<Pick>,
 }
 
 #[derive(Debug, Default)]
 struct MemoryInner {
-    next_id: SceneId,
+    /// The last id handed out (ids start at 1).
+    next_id: u64,
     scenes: BTreeMap<SceneId, StoredScene>,
 }
 
@@ -281,25 +213,23 @@ impl SceneRepository for MemoryRepository {
     fn insert(&self, scene: NewScene) -> Result<SceneSummary, RepoError> {
         let mut inner = self.lock();
         inner.next_id += 1;
-        let id = inner.next_id;
-        let k = &scene.frame.color_intrinsics.pinhole;
+        let id = SceneId(inner.next_id);
+        let (width, height) = scene.frames.first().map_or((0, 0), |f| {
+            (f.color_intrinsics.pinhole.width, f.color_intrinsics.pinhole.height)
+        });
         let summary = SceneSummary {
             id,
-            captured_at_unix_ms: scene.captured_at_unix_ms,
-            width: k.width,
-            height: k.height,
+            captured_at_unix_ms: scene.created_unix_ms.unwrap_or_else(now_unix_ms),
+            width,
+            height,
             has_poses: false,
-            stored_bytes: frame_bytes(&scene.frame),
-            note: scene.note,
+            stored_bytes: scene.frames.iter().map(frame_bytes).sum(),
+            note: note_of(&scene.tags).map(str::to_string),
         };
+        let frame = scene.frames.into_iter().next();
         inner.scenes.insert(
             id,
-            StoredScene {
-                summary: summary.clone(),
-                frame: scene.frame,
-                poses: None,
-                picks: Vec::new(),
-            },
+            StoredScene { summary: summary.clone(), frame, poses: None, picks: Vec::new() },
         );
         Ok(summary)
     }
@@ -316,7 +246,7 @@ impl SceneRepository for MemoryRepository {
     }
 
     fn frame(&self, id: SceneId) -> Result<Option<Frame>, RepoError> {
-        Ok(self.lock().scenes.get(&id).map(|s| s.frame.clone()))
+        Ok(self.lock().scenes.get(&id).and_then(|s| s.frame.clone()))
     }
 
     fn delete(&self, id: SceneId) -> Result<bool, RepoError> {
@@ -347,7 +277,7 @@ impl SceneRepository for MemoryRepository {
         })
     }
 
-    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError> {
+    fn add_pick(&self, pick: Pick) -> Result<bool, RepoError> {
         let mut inner = self.lock();
         Ok(match inner.scenes.get_mut(&pick.scene_id) {
             Some(s) => {
@@ -364,13 +294,6 @@ impl SceneRepository for MemoryRepository {
         let total = inner.scenes.values().map(|s| s.picks.len()).sum();
         Ok(PickPage { picks: all.skip(offset).take(limit).cloned().collect(), total })
     }
-}
-
-/// Wall-clock now, ms since the Unix epoch (0 if the clock is before 1970).
-pub fn unix_ms_now() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// A [`CaptureTrigger`] that stores whatever frame `source` returns (the daemon passes its
@@ -396,10 +319,6 @@ where
 {
     fn capture(&self, request: CaptureRequest) -> Result<SceneSummary, CaptureError> {
         let frame = (self.source)().ok_or(CaptureError::NoFrame)?;
-        Ok(self.repo.insert(NewScene {
-            frame,
-            captured_at_unix_ms: unix_ms_now(),
-            note: request.note,
-        })?)
+        Ok(self.repo.insert(captured_scene(frame, request.note))?)
     }
 }

@@ -1,28 +1,29 @@
 //! The server's [`SceneRepository`] on the sled scene store ([`crate::store::Store`]): the
 //! appliance's production storage. Data flows store → server; the store knows nothing of
-//! HTTP.
+//! HTTP. The records pass through as they are (one set of types, [`crate::store`]'s).
 
 use crate::camera::Frame;
-use crate::store::{self, SceneRecord, Store, StoreError};
+use crate::results::PoseResults;
+use crate::store::{note_of, NewScene, Pick, SceneId, SceneRecord, Store, StoreError};
 
-use super::repo::{
-    NewScene, PickPage, PickRecord, PoseResults, RepoError, SceneId, ScenePage, SceneRepository,
-    SceneSummary,
-};
-
-/// Camera name recorded for scenes captured through the server.
-const CAPTURE_CAMERA_NAME: &str = "glint-serve";
-/// Tag prefix that carries the capture note.
-const NOTE_TAG_PREFIX: &str = "note:";
-
-fn backend(context: &str, e: StoreError) -> RepoError {
-    RepoError::Backend { context: context.to_string(), message: e.to_string() }
-}
+use super::repo::{PickPage, RepoError, ScenePage, SceneRepository, SceneSummary};
 
 /// [`SceneRepository`] over a sled [`Store`].
 #[derive(Debug, Clone)]
 pub struct SledRepository {
     store: Store,
+}
+
+/// `Ok(None)` for a scene that does not exist (or vanished meanwhile), the error otherwise.
+fn unless_missing<T>(
+    r: Result<T, StoreError>,
+    context: &'static str,
+) -> Result<Option<T>, RepoError> {
+    match r {
+        Ok(v) => Ok(Some(v)),
+        Err(StoreError::SceneNotFound(_)) => Ok(None),
+        Err(e) => Err(RepoError::backend(context)(e)),
+    }
 }
 
 impl SledRepository {
@@ -38,7 +39,7 @@ impl SledRepository {
 
     fn summary(&self, rec: &SceneRecord) -> Result<SceneSummary, RepoError> {
         let has_poses =
-            self.store.results(rec.id).map_err(|e| backend("reading results", e))?.is_some();
+            self.store.has_results(rec.id).map_err(RepoError::backend("reading results"))?;
         let (width, height) = rec
             .frames
             .first()
@@ -53,51 +54,36 @@ impl SledRepository {
                     + f.depth_aligned_png.as_ref().map_or(0, |b| b.bytes)
             })
             .sum();
-        let note =
-            rec.tags.iter().find_map(|t| t.strip_prefix(NOTE_TAG_PREFIX)).map(str::to_string);
         Ok(SceneSummary {
-            id: rec.id.0,
+            id: rec.id,
             captured_at_unix_ms: rec.created_unix_ms,
             width,
             height,
             has_poses,
             stored_bytes,
-            note,
+            note: note_of(&rec.tags).map(str::to_string),
         })
     }
 
     fn record(&self, id: SceneId) -> Result<Option<SceneRecord>, RepoError> {
-        match self.store.scene(store::SceneId(id)) {
-            Ok(r) => Ok(Some(r)),
-            Err(StoreError::SceneNotFound { .. }) => Ok(None),
-            Err(e) => Err(backend("reading a scene", e)),
-        }
+        unless_missing(self.store.scene(id), "reading a scene")
     }
 }
 
 impl SceneRepository for SledRepository {
     fn insert(&self, scene: NewScene) -> Result<SceneSummary, RepoError> {
-        let tags = scene.note.map(|n| vec![format!("{NOTE_TAG_PREFIX}{n}")]).unwrap_or_default();
-        let id = self
-            .store
-            .commit_scene(store::NewScene {
-                created_unix_ms: Some(scene.captured_at_unix_ms),
-                camera_name: CAPTURE_CAMERA_NAME.to_string(),
-                camera_serial: String::new(),
-                tags,
-                frames: vec![scene.frame],
-            })
-            .map_err(|e| backend("committing a scene", e))?;
-        let rec = self.store.scene(id).map_err(|e| backend("reading the new scene", e))?;
+        let id =
+            self.store.commit_scene(scene).map_err(RepoError::backend("committing a scene"))?;
+        let rec = self.store.scene(id).map_err(RepoError::backend("reading the new scene"))?;
         self.summary(&rec)
     }
 
     fn list(&self, offset: usize, limit: usize) -> Result<ScenePage, RepoError> {
-        let ids = self.store.scene_ids().map_err(|e| backend("listing scenes", e))?;
+        let ids = self.store.scene_ids().map_err(RepoError::backend("listing scenes"))?;
         let total = ids.len();
         let mut scenes = Vec::with_capacity(limit.min(total));
         for id in ids.iter().rev().skip(offset).take(limit) {
-            let rec = self.store.scene(*id).map_err(|e| backend("reading a scene", e))?;
+            let rec = self.store.scene(*id).map_err(RepoError::backend("reading a scene"))?;
             scenes.push(self.summary(&rec)?);
         }
         Ok(ScenePage { scenes, total })
@@ -110,11 +96,10 @@ impl SceneRepository for SledRepository {
     fn frame(&self, id: SceneId) -> Result<Option<Frame>, RepoError> {
         let Some(rec) = self.record(id)? else { return Ok(None) };
         let Some(fr) = rec.frames.first() else { return Ok(None) };
-        let sid = store::SceneId(id);
-        let rgb = self.store.frame_rgb(sid, 0).map_err(|e| backend("decoding a frame", e))?;
-        let depth = self.store.frame_depth(sid, 0).map_err(|e| backend("decoding a frame", e))?;
-        let aligned =
-            self.store.frame_depth_aligned(sid, 0).map_err(|e| backend("decoding a frame", e))?;
+        let decoding = RepoError::backend("decoding a frame");
+        let rgb = self.store.frame_rgb(id, 0).map_err(&decoding)?;
+        let depth = self.store.frame_depth(id, 0).map_err(&decoding)?;
+        let aligned = self.store.frame_depth_aligned(id, 0).map_err(&decoding)?;
         Ok(Some(Frame {
             rgb: rgb.into_raw(),
             depth_m: depth.depth_m,
@@ -127,75 +112,32 @@ impl SceneRepository for SledRepository {
     }
 
     fn delete(&self, id: SceneId) -> Result<bool, RepoError> {
-        if self.record(id)?.is_none() {
-            return Ok(false);
-        }
-        self.store.delete_scene(store::SceneId(id)).map_err(|e| backend("deleting a scene", e))?;
-        Ok(true)
+        Ok(unless_missing(self.store.delete_scene(id), "deleting a scene")?.is_some())
     }
 
     fn pose_results(&self, id: SceneId) -> Result<Option<PoseResults>, RepoError> {
-        match self.store.results(store::SceneId(id)) {
-            Ok(Some(v)) => serde_json::from_value(v).map(Some).map_err(|e| RepoError::Backend {
-                context: "decoding pose results".into(),
-                message: e.to_string(),
-            }),
-            Ok(None) | Err(StoreError::SceneNotFound { .. }) => Ok(None),
-            Err(e) => Err(backend("reading results", e)),
-        }
+        Ok(unless_missing(self.store.results(id), "reading results")?.flatten())
     }
 
     fn latest_id(&self) -> Result<Option<SceneId>, RepoError> {
-        Ok(self.store.scene_ids().map_err(|e| backend("listing scenes", e))?.last().map(|i| i.0))
+        Ok(self.store.scene_ids().map_err(RepoError::backend("listing scenes"))?.last().copied())
     }
 
     fn size_bytes(&self) -> Result<u64, RepoError> {
-        Ok(self.store.stats().map_err(|e| backend("reading store stats", e))?.bytes)
+        Ok(self.store.stats().map_err(RepoError::backend("reading store stats"))?.bytes)
     }
 
     fn set_pose_results(&self, id: SceneId, results: PoseResults) -> Result<bool, RepoError> {
-        let value = serde_json::to_value(&results).map_err(|e| RepoError::Backend {
-            context: "encoding pose results".into(),
-            message: e.to_string(),
-        })?;
-        match self.store.put_results(store::SceneId(id), &value) {
-            Ok(()) => Ok(true),
-            Err(StoreError::SceneNotFound(_)) => Ok(false),
-            Err(e) => Err(backend("writing results", e)),
-        }
+        Ok(unless_missing(self.store.put_results(id, &results), "writing results")?.is_some())
     }
 
-    fn add_pick(&self, pick: PickRecord) -> Result<bool, RepoError> {
-        let record = store::Pick {
-            instance: pick.instance,
-            cam_t_obj_m: pick.cam_t_obj_m,
-            success: pick.success,
-            time_unix_ms: pick.time_unix_ms,
-            next_scene: pick.next_scene_id,
-            outcome: pick.outcome,
-        };
-        match self.store.add_pick(store::SceneId(pick.scene_id), record) {
-            Ok(()) => Ok(true),
-            Err(StoreError::SceneNotFound(_)) => Ok(false),
-            Err(e) => Err(backend("recording a pick", e)),
-        }
+    fn add_pick(&self, pick: Pick) -> Result<bool, RepoError> {
+        Ok(unless_missing(self.store.add_pick(&pick), "recording a pick")?.is_some())
     }
 
     fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError> {
-        let (page, total) =
-            self.store.all_picks(offset, limit).map_err(|e| backend("listing picks", e))?;
-        let picks = page
-            .into_iter()
-            .map(|(id, p)| PickRecord {
-                scene_id: id.0,
-                time_unix_ms: p.time_unix_ms,
-                success: p.success,
-                instance: p.instance,
-                cam_t_obj_m: p.cam_t_obj_m,
-                next_scene_id: p.next_scene,
-                outcome: p.outcome,
-            })
-            .collect();
+        let (picks, total) =
+            self.store.all_picks(offset, limit).map_err(RepoError::backend("listing picks"))?;
         Ok(PickPage { picks, total })
     }
 }

@@ -5,7 +5,8 @@
 //! - `meta`: the scene-id counter;
 //! - `scenes`: [`SceneId`] → [`SceneRecord`] (JSON);
 //! - `frames`: (scene, frame, kind) → PNG (RGB 8-bit, depth 16-bit, optional aligned depth);
-//! - `results`: scene → opaque JSON blob (MoPR poses later);
+//! - `results`: scene → [`crate::results::PoseResults`] JSON (its own schema version; every
+//!   readable schema is upgraded on read, see [`crate::results`]);
 //! - `picks`: scene → JSON list of [`Pick`];
 //! - `sizes`: scene → logical bytes of everything the scene owns (retention by bytes).
 //!
@@ -19,6 +20,7 @@
 mod codec;
 mod mutate;
 mod record;
+#[cfg(any(test, feature = "test-support"))]
 pub mod synthetic;
 
 use std::path::{Path, PathBuf};
@@ -29,13 +31,20 @@ use sled::transaction::{abort, ConflictableTransactionError, TransactionError, T
 use sled::{Db, Tree};
 
 pub use codec::{fnv1a64, CodecError};
-pub use record::{BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
+pub use record::{
+    note_of, BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats,
+    NOTE_TAG_PREFIX,
+};
 
 use crate::bop::images::DepthImage;
+use crate::results::ResultsError;
 use record::{frame_key, BlobKind};
 
 /// Version of the on-disk layout described in this module. Bump it on any incompatible change
-/// of keys or records; a store written with another version is refused on open.
+/// of keys or records; a store written with another version is refused on open. Records that
+/// only gain defaulted fields keep it (picks gained `scene_id`, and `next_scene` became
+/// `next_scene_id`, read under both names); the results slot carries its own schema
+/// ([`crate::results::POSE_RESULTS_SCHEMA`]), upgraded on read, so typed results kept it too.
 pub const STORE_SCHEMA_VERSION: u32 = 1;
 
 /// Default-tree key holding the schema version.
@@ -183,6 +192,16 @@ pub enum StoreError {
         /// What is wrong.
         problem: String,
     },
+    /// A scene's pose results could not be encoded, or the stored record is of no schema
+    /// this build reads.
+    #[error("scene {scene} pose results: {source}")]
+    Results {
+        /// The scene.
+        scene: SceneId,
+        /// What the results module found.
+        #[source]
+        source: ResultsError,
+    },
     /// A record failed to serialize.
     #[error("serializing {what}: {source}")]
     Json {
@@ -215,7 +234,8 @@ struct EncodedFrame {
     depth_aligned: Option<Vec<u8>>,
 }
 
-fn now_unix_ms() -> u64 {
+/// Wall-clock now, ms since the Unix epoch (0 if the clock is before 1970).
+pub fn now_unix_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
 }
 

@@ -6,6 +6,7 @@ use std::collections::HashSet;
 
 use super::record::{frame_key, BlobKind, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
 use super::{blob_ref, entry_bytes, read_u64, Store, StoreError};
+use crate::results::PoseResults;
 
 impl Store {
     /// Deletes scene `id` with its frames, results and picks, atomically.
@@ -144,26 +145,36 @@ impl Store {
         Ok(())
     }
 
-    /// Stores (replacing) the results blob of scene `id` (opaque JSON; MoPR poses later).
+    /// Stores (replacing) the pose results of scene `id`, in the current results schema
+    /// ([`PoseResults::to_json`]).
     ///
     /// # Errors
-    /// [`StoreError::SceneNotFound`], sled failures.
-    pub fn put_results(&self, id: SceneId, results: &serde_json::Value) -> Result<(), StoreError> {
-        let json = serde_json::to_vec(results)
+    /// [`StoreError::SceneNotFound`], [`StoreError::Results`] for non-finite numbers, sled
+    /// failures.
+    pub fn put_results(&self, id: SceneId, results: &PoseResults) -> Result<(), StoreError> {
+        let value =
+            results.to_json().map_err(|source| StoreError::Results { scene: id, source })?;
+        let json = serde_json::to_vec(&value)
             .map_err(|source| StoreError::Json { what: "results", source })?;
         self.update_scene_blob(id, &self.results, |_| Ok(json.clone()))
     }
 
-    /// The results blob of scene `id`, `None` if none was stored.
+    /// The pose results of scene `id` in the current schema (older schemas are upgraded on
+    /// read, [`PoseResults::from_json`]), `None` if none were stored.
     ///
     /// # Errors
-    /// [`StoreError::SceneNotFound`], corruption, sled failures.
-    pub fn results(&self, id: SceneId) -> Result<Option<serde_json::Value>, StoreError> {
+    /// [`StoreError::SceneNotFound`], [`StoreError::Results`] for a record of no readable
+    /// schema, corruption, sled failures.
+    pub fn results(&self, id: SceneId) -> Result<Option<PoseResults>, StoreError> {
         let v = self.results.get(id.key()).map_err(self.sled_err("read results"))?;
         match v {
-            Some(v) => serde_json::from_slice(&v)
-                .map(Some)
-                .map_err(|e| self.corrupt(format!("scene {id} results: {e}"))),
+            Some(v) => {
+                let value: serde_json::Value = serde_json::from_slice(&v)
+                    .map_err(|e| self.corrupt(format!("scene {id} results: {e}")))?;
+                PoseResults::from_json(&value)
+                    .map(Some)
+                    .map_err(|source| StoreError::Results { scene: id, source })
+            }
             None => {
                 self.scene(id)?;
                 Ok(None)
@@ -171,15 +182,33 @@ impl Store {
         }
     }
 
-    /// Appends a pick outcome to scene `id`.
+    /// Whether scene `id`'s results slot is filled (without decoding it).
+    ///
+    /// # Errors
+    /// sled failures.
+    pub fn has_results(&self, id: SceneId) -> Result<bool, StoreError> {
+        self.results.contains_key(id.key()).map_err(self.sled_err("read results"))
+    }
+
+    fn decode_picks(&self, id: SceneId, v: &[u8]) -> Result<Vec<Pick>, StoreError> {
+        let mut list: Vec<Pick> = serde_json::from_slice(v)
+            .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?;
+        // The key is authoritative (lists of store schema 1 carry no scene id).
+        for p in &mut list {
+            p.scene_id = id;
+        }
+        Ok(list)
+    }
+
+    /// Appends a pick outcome to scene `pick.scene_id`.
     ///
     /// # Errors
     /// [`StoreError::SceneNotFound`], corruption, sled failures.
-    pub fn add_pick(&self, id: SceneId, pick: Pick) -> Result<(), StoreError> {
+    pub fn add_pick(&self, pick: &Pick) -> Result<(), StoreError> {
+        let id = pick.scene_id;
         self.update_scene_blob(id, &self.picks, |old| {
-            let mut list: Vec<Pick> = match old {
-                Some(o) => serde_json::from_slice(o)
-                    .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?,
+            let mut list = match old {
+                Some(o) => self.decode_picks(id, o)?,
                 None => Vec::new(),
             };
             list.push(pick.clone());
@@ -193,8 +222,7 @@ impl Store {
     /// [`StoreError::SceneNotFound`], corruption, sled failures.
     pub fn picks(&self, id: SceneId) -> Result<Vec<Pick>, StoreError> {
         match self.picks.get(id.key()).map_err(self.sled_err("read picks"))? {
-            Some(v) => serde_json::from_slice(&v)
-                .map_err(|e| self.corrupt(format!("scene {id} picks: {e}"))),
+            Some(v) => self.decode_picks(id, &v),
             None => {
                 self.scene(id)?;
                 Ok(Vec::new())
@@ -202,24 +230,18 @@ impl Store {
         }
     }
 
-    /// Picks of every scene, newest first (scenes newest first, a scene's picks newest first), after
-    /// skipping `offset`, at most `limit`; also the total count.
+    /// Picks of every scene, newest first (scenes newest first, a scene's picks newest first),
+    /// after skipping `offset`, at most `limit`; also the total count.
     ///
     /// # Errors
     /// Corruption, sled failures.
-    pub fn all_picks(
-        &self,
-        offset: usize,
-        limit: usize,
-    ) -> Result<(Vec<(SceneId, Pick)>, usize), StoreError> {
+    pub fn all_picks(&self, offset: usize, limit: usize) -> Result<(Vec<Pick>, usize), StoreError> {
         let mut all = Vec::new();
         for kv in self.picks.iter().rev() {
             let (k, v) = kv.map_err(self.sled_err("read picks"))?;
             let id = SceneId::from_key(&k)
                 .ok_or_else(|| self.corrupt(format!("picks key of {} bytes", k.len())))?;
-            let list: Vec<Pick> = serde_json::from_slice(&v)
-                .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?;
-            all.extend(list.into_iter().rev().map(|p| (id, p)));
+            all.extend(self.decode_picks(id, &v)?.into_iter().rev());
         }
         let total = all.len();
         Ok((all.into_iter().skip(offset).take(limit).collect(), total))

@@ -14,8 +14,9 @@ use crate::camera::Frame;
 pub struct SceneId(pub u64);
 
 impl std::fmt::Display for SceneId {
+    /// As the number, honouring width and fill (`{id:06}` pads like a `u64`).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.0)
+        std::fmt::Display::fmt(&self.0, f)
     }
 }
 
@@ -98,6 +99,14 @@ pub struct SceneRecord {
     pub frames: Vec<FrameRef>,
 }
 
+/// Tag prefix that carries a capture's free-text note (`"note:<text>"`).
+pub const NOTE_TAG_PREFIX: &str = "note:";
+
+/// The note of a scene's tags (the first `"note:"` tag), if any.
+pub fn note_of(tags: &[String]) -> Option<&str> {
+    tags.iter().find_map(|t| t.strip_prefix(NOTE_TAG_PREFIX))
+}
+
 /// A scene to commit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NewScene {
@@ -113,10 +122,44 @@ pub struct NewScene {
     pub frames: Vec<Frame>,
 }
 
-/// One pick reported on a scene (robot feedback, DESIGN.md §7 "pick feedback"). Fields added
-/// after schema 1 shipped default when absent, so older pick lists still decode.
+impl NewScene {
+    /// One captured frame from camera `camera_name`, with an optional note (kept as a
+    /// [`NOTE_TAG_PREFIX`] tag).
+    pub fn capture(
+        frame: Frame,
+        captured_at_unix_ms: u64,
+        camera_name: &str,
+        note: Option<String>,
+    ) -> Self {
+        Self {
+            created_unix_ms: Some(captured_at_unix_ms),
+            camera_name: camera_name.to_string(),
+            camera_serial: String::new(),
+            tags: note.map(|n| vec![format!("{NOTE_TAG_PREFIX}{n}")]).unwrap_or_default(),
+            frames: vec![frame],
+        }
+    }
+}
+
+/// The scene id of a pick decoded from a list written before picks carried one; the store
+/// replaces it with the list's key on every read.
+fn scene_of_key() -> SceneId {
+    SceneId(0)
+}
+
+/// One pick reported on a scene (robot feedback, DESIGN.md §7 "pick feedback"): the store's
+/// record and the API's (`POST picks`, `GET picks`) alike. Fields added after store schema 1
+/// shipped default when absent, so older pick lists still decode (`next_scene` is the name
+/// the first lists used for `next_scene_id`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pick {
+    /// The scene the pick was planned on (in the store: the key of its list).
+    #[serde(default = "scene_of_key")]
+    pub scene_id: SceneId,
+    /// When it was reported, ms since the Unix epoch.
+    pub time_unix_ms: u64,
+    /// Whether the grasp succeeded.
+    pub success: bool,
     /// Index of the picked instance: into the scene's pose results for a robot pick, into the
     /// simulation's ground truth for an explicit sim pick; `None` when only a position was
     /// reported.
@@ -125,13 +168,9 @@ pub struct Pick {
     /// Reported position of the picked object's origin in the camera frame, metres.
     #[serde(default)]
     pub cam_t_obj_m: Option<[f64; 3]>,
-    /// Whether the grasp succeeded.
-    pub success: bool,
-    /// When, ms since the Unix epoch.
-    pub time_unix_ms: u64,
     /// The scene captured after the pick (the next step of the incremental loop).
-    #[serde(default)]
-    pub next_scene: Option<u64>,
+    #[serde(default, alias = "next_scene")]
+    pub next_scene_id: Option<SceneId>,
     /// What a simulating camera did (removed instance, re-settle); `None` for a camera that
     /// only observes.
     #[serde(default)]
@@ -139,14 +178,15 @@ pub struct Pick {
 }
 
 impl Pick {
-    /// Plain robot feedback: instance `instance` of the scene's results, picked or not.
-    pub fn feedback(instance: u32, success: bool, time_unix_ms: u64) -> Self {
+    /// Plain robot feedback: instance `instance` of scene `scene_id`'s results, picked or not.
+    pub fn feedback(scene_id: SceneId, instance: u32, success: bool, time_unix_ms: u64) -> Self {
         Self {
+            scene_id,
+            time_unix_ms,
+            success,
             instance: Some(instance),
             cam_t_obj_m: None,
-            success,
-            time_unix_ms,
-            next_scene: None,
+            next_scene_id: None,
             outcome: None,
         }
     }

@@ -84,15 +84,18 @@ fn stats_bytes_track_results_and_picks() {
     let s = Store::open(dir.path(), &StoreConfig::default()).unwrap();
     let id = s.commit_scene(synthetic_scene(0, &small())).unwrap();
     let b0 = s.stats().unwrap().bytes;
-    let results = serde_json::json!({"poses": [1, 2, 3]});
+    let cam_t_obj = nalgebra::Isometry3::translation(0.0, 0.0, 0.5);
+    let pose =
+        crate::results::ObjectPose::new(1, &cam_t_obj, 0.5, crate::results::PoseSource::Mopr);
+    let results = crate::results::PoseResults::new(vec![pose]);
     s.put_results(id, &results).unwrap();
     let b1 = s.stats().unwrap().bytes;
-    let json_len = serde_json::to_vec(&results).unwrap().len() as u64;
+    let json_len = serde_json::to_vec(&results.to_json().unwrap()).unwrap().len() as u64;
     assert_eq!(b1, b0 + 8 + json_len);
     // Replacing results adjusts, not accumulates.
     s.put_results(id, &results).unwrap();
     assert_eq!(s.stats().unwrap().bytes, b1);
-    s.add_pick(id, Pick::feedback(0, true, 5)).unwrap();
+    s.add_pick(&Pick::feedback(id, 0, true, 5)).unwrap();
     assert!(s.stats().unwrap().bytes > b1);
     s.delete_scene(id).unwrap();
     assert_eq!(s.stats().unwrap().bytes, 0);
