@@ -11,6 +11,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use serde::Deserialize;
 
 use crate::camera::pick::DEFAULT_PICK_TOLERANCE_M;
+use crate::picking::PickPolicy;
 
 /// Default listen address: all interfaces, port 8080 (the appliance sits on a cell network).
 pub const DEFAULT_LISTEN: &str = "0.0.0.0:8080";
@@ -59,13 +60,9 @@ pub const MAX_GRASP_OFFSET_M: f64 = 1.0;
 /// Largest deviation of `R·Rᵀ` from the identity (and of `det R` from 1) accepted for a
 /// configured rotation (row-major 3×3; 6 printed decimals are enough).
 pub const ROTATION_ORTHONORMAL_TOL: f64 = 1e-5;
-/// Default distance of the pre-pick pose behind the grasp along the gripper's approach axis
-/// (grasp frame +z), metres.
-pub const DEFAULT_APPROACH_DISTANCE_M: f64 = 0.10;
-/// Default lowest pose score a next pick may have.
-pub const DEFAULT_MIN_PICK_SCORE: f64 = 0.0;
-/// Default lowest visible fraction of a next pick (when the results give one).
-pub const DEFAULT_MIN_VISIBLE_FRACTION: f64 = 0.5;
+pub use crate::picking::{
+    DEFAULT_APPROACH_DISTANCE_M, DEFAULT_MIN_PICK_SCORE, DEFAULT_MIN_VISIBLE_FRACTION,
+};
 /// Default wait for the first frame after a pick, ms (a sim re-settle and render included).
 /// `POST picks` waits twice this for the camera thread, which must stay below
 /// `server.request_timeout_s` (checked), or a pick could be acted out but not recorded.
@@ -236,24 +233,14 @@ pub struct StoreConfig {
 }
 
 /// Validated pick settings (DESIGN.md §7 "next pick … via a configured hand-eye transform,
-/// grasp point from the part's pick points, pre-pick approach").
+/// grasp point from the part's pick points, pre-pick approach"): the pick policy and the
+/// camera side of a pick.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PickConfig {
-    /// Hand-eye calibration `base_T_cam` (camera → robot base), metres. Default identity:
-    /// poses come out in the camera frame until the cell is calibrated.
-    pub base_t_cam: Isometry3<f64>,
-    /// Grasp pose in the object frame `obj_T_grasp` for parts without an override; the
-    /// gripper approaches along the grasp frame's +z. Default identity: grasp at the model
-    /// origin with the object's axes.
-    pub default_obj_t_grasp: Isometry3<f64>,
-    /// Per-part `obj_T_grasp` overrides, by BOP object id.
-    pub obj_t_grasp_by_obj: Vec<(u32, Isometry3<f64>)>,
-    /// Pre-pick distance behind the grasp along the approach axis, metres.
-    pub approach_distance_m: f64,
-    /// Lowest score a next pick may have.
-    pub min_score: f64,
-    /// Lowest visible fraction a next pick may have (results that give one).
-    pub min_visible_fraction: f64,
+    /// Hand-eye transform, grasp offsets, approach and the next-pick rule (`base_t_cam`,
+    /// `obj_t_grasp`, `[[pick.part]]`, `approach_distance_m`, `min_score`,
+    /// `min_visible_fraction`).
+    pub policy: PickPolicy,
     /// Largest distance between a reported pick position and a simulated instance, metres.
     pub match_tolerance_m: f64,
     /// Wait for the first frame after a pick.
@@ -263,25 +250,10 @@ pub struct PickConfig {
 impl Default for PickConfig {
     fn default() -> Self {
         Self {
-            base_t_cam: Isometry3::identity(),
-            default_obj_t_grasp: Isometry3::identity(),
-            obj_t_grasp_by_obj: Vec::new(),
-            approach_distance_m: DEFAULT_APPROACH_DISTANCE_M,
-            min_score: DEFAULT_MIN_PICK_SCORE,
-            min_visible_fraction: DEFAULT_MIN_VISIBLE_FRACTION,
+            policy: PickPolicy::default(),
             match_tolerance_m: DEFAULT_PICK_TOLERANCE_M,
             frame_timeout: Duration::from_millis(DEFAULT_PICK_FRAME_TIMEOUT_MS),
         }
-    }
-}
-
-impl PickConfig {
-    /// `obj_T_grasp` of object `obj_id` (its override, else the default).
-    pub fn obj_t_grasp(&self, obj_id: u32) -> Isometry3<f64> {
-        self.obj_t_grasp_by_obj
-            .iter()
-            .find(|(id, _)| *id == obj_id)
-            .map_or(self.default_obj_t_grasp, |(_, t)| *t)
     }
 }
 
@@ -450,6 +422,7 @@ impl RawPick {
     /// [`ConfigError::Invalid`] naming the first bad key.
     pub fn validate(self) -> Result<PickConfig, ConfigError> {
         let d = PickConfig::default();
+        let dp = &d.policy;
         let mut by_obj = Vec::with_capacity(self.part.len());
         for p in &self.part {
             if by_obj.iter().any(|(id, _)| *id == p.obj_id) {
@@ -461,7 +434,7 @@ impl RawPick {
             let t = transform("pick.part.obj_t_grasp", Some(&p.obj_t_grasp), MAX_GRASP_OFFSET_M)?;
             by_obj.push((p.obj_id, t));
         }
-        Ok(PickConfig {
+        let policy = PickPolicy {
             base_t_cam: transform(
                 "pick.base_t_cam",
                 self.base_t_cam.as_ref(),
@@ -476,14 +449,17 @@ impl RawPick {
             approach_distance_m: metres(
                 "pick.approach_distance_m",
                 self.approach_distance_m,
-                d.approach_distance_m,
+                dp.approach_distance_m,
             )?,
-            min_score: fraction("pick.min_score", self.min_score, d.min_score)?,
+            min_score: fraction("pick.min_score", self.min_score, dp.min_score)?,
             min_visible_fraction: fraction(
                 "pick.min_visible_fraction",
                 self.min_visible_fraction,
-                d.min_visible_fraction,
+                dp.min_visible_fraction,
             )?,
+        };
+        Ok(PickConfig {
+            policy,
             match_tolerance_m: metres(
                 "pick.match_tolerance_m",
                 self.match_tolerance_m,
@@ -637,16 +613,16 @@ mod tests {
     fn pick_transforms_are_validated() {
         let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
         let c = Config::from_toml_str(&base).unwrap();
-        assert_eq!(c.pick.base_t_cam, Isometry3::identity());
-        assert_eq!(c.pick.obj_t_grasp(7), Isometry3::identity());
+        assert_eq!(c.pick.policy.base_t_cam, Isometry3::identity());
+        assert_eq!(c.pick.policy.obj_t_grasp(7), Isometry3::identity());
         let ok = format!(
             "{base}[pick]\nbase_t_cam = {{ r = [0, -1, 0, 1, 0, 0, 0, 0, 1], t_m = [0.5, 0, 0.8] }}\n\
              [[pick.part]]\nobj_id = 3\nobj_t_grasp = {{ t_m = [0, 0, 0.01] }}\n"
         );
         let c = Config::from_toml_str(&ok).unwrap();
-        let p = c.pick.base_t_cam * nalgebra::Point3::new(1.0, 0.0, 0.0);
+        let p = c.pick.policy.base_t_cam * nalgebra::Point3::new(1.0, 0.0, 0.0);
         assert!((p - nalgebra::Point3::new(0.5, 1.0, 0.8)).norm() < 1e-12, "{p}");
-        assert_eq!(c.pick.obj_t_grasp(3).translation.vector.z, 0.01);
+        assert_eq!(c.pick.policy.obj_t_grasp(3).translation.vector.z, 0.01);
         for (pick, key) in [
             ("base_t_cam = { r = [1, 0, 0, 0, 2, 0, 0, 0, 1] }", "pick.base_t_cam"),
             ("base_t_cam = { r = [-1, 0, 0, 0, 1, 0, 0, 0, 1] }", "pick.base_t_cam"),

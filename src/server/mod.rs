@@ -4,6 +4,9 @@
 //! which is also checked against `web/openapi.json` by the tests. The router depends only
 //! on traits: [`SceneRepository`] (storage) and [`CaptureTrigger`] (the capture path),
 //! plus the shared [`LiveView`] the capture loop updates. [`daemon::serve`] runs it.
+//! Records are the store's ([`crate::store::Pick`], [`crate::store::NewScene`],
+//! [`crate::store::SceneId`]), poses are [`crate::results::PoseResults`], and the next pick
+//! comes from [`crate::picking`]; this layer only maps them to HTTP.
 //!
 //! Every mutating route needs `Authorization: Bearer <token>`; every error is
 //! `{"error": {"code", "message"}}` ([`ApiError`]).
@@ -29,17 +32,15 @@ use tokio::sync::{broadcast, watch};
 pub use daemon::{serve, shutdown_signal, DaemonError};
 pub use error::ApiError;
 pub use live::{LiveStatus, LiveView};
-pub use picks::{
-    choose_next_pick, CameraControl, CameraControlError, CameraPick, NextPick, PickCapture,
-};
+pub use picks::{CameraControl, CameraControlError, CameraPick, PickCapture};
 pub use repo::{
-    CaptureError, CaptureRequest, CaptureTrigger, FrameCapture, MemoryRepository, NewScene,
-    ObjectPose, PickPage, PickRecord, PoseResults, PoseSource, RepoError, SceneId, ScenePage,
-    SceneRepository, SceneSummary, POSE_RESULTS_SCHEMA,
+    captured_scene, CaptureError, CaptureRequest, CaptureTrigger, FrameCapture, MemoryRepository,
+    PickPage, RepoError, ScenePage, SceneRepository, SceneSummary, CAPTURE_CAMERA_NAME,
 };
 pub use routes::{app, RouteSpec, ROUTES};
 
 use crate::config::{PickConfig, ServerConfig};
+use crate::store::{Pick, SceneId};
 
 /// The OpenAPI 3 description of every route, served at `/openapi.json`.
 pub const OPENAPI_JSON: &str = include_str!("../../web/openapi.json");
@@ -61,7 +62,7 @@ pub enum SceneEvent {
     /// A pick was recorded (SSE event `pick`).
     Picked {
         /// The record.
-        pick: PickRecord,
+        pick: Pick,
     },
 }
 

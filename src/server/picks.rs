@@ -1,9 +1,9 @@
 //! The pick loop of the API (DESIGN.md §7 "next pick", "pick feedback → incremental
 //! update"; the paper's incremental MoPR re-estimates after every pick):
 //!
-//! 1. `GET next-pick` chooses a pose of the newest scene's results ([`choose_next_pick`]) and
-//!    returns it in the robot base frame (`base_T_cam` from the config) with the part's grasp
-//!    and pre-grasp poses;
+//! 1. `GET next-pick` chooses a pose of the newest scene's results with the pick policy of
+//!    [`crate::picking`] ([`choose_next_pick`]) and returns it in the robot base frame
+//!    (`base_T_cam` from the config) with the part's grasp and pre-grasp poses;
 //! 2. the robot picks and reports it with `POST picks` (the object position it picked, or the
 //!    results instance); the server asks the camera to act the pick out (the sim camera
 //!    removes the instance and re-settles the rest; a real camera only observes), captures
@@ -16,21 +16,20 @@ use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::handlers::{
     blocking, page_bounds, path_id, read_body, scene_missing, PageParams, Paged,
 };
-use super::repo::{
-    unix_ms_now, NewScene, ObjectPose, PickRecord, PoseResults, PoseSource, SceneId, SceneSummary,
-};
+use super::repo::{captured_scene, SceneSummary};
 use super::{ApiError, AppState, SceneEvent};
 use crate::camera::{CameraError, Frame, PickOutcome, PickRefusal, PickRequest, PickTarget};
 use crate::config::PickConfig;
-
-/// Scores closer than this count as equal in [`choose_next_pick`]; the topmost wins then.
-pub const SCORE_TIE_EPS: f64 = 1e-9;
+use crate::picking::{
+    choose_next_pick, instance_cam_t_obj_m, NextPick, PickingError, PoseJson, PositionFrame,
+};
+use crate::results::{ObjectPose, PoseResults};
+use crate::store::{now_unix_ms, Pick, SceneId};
 
 /// Errors of the camera-side half of a pick.
 #[derive(Debug, thiserror::Error)]
@@ -75,110 +74,40 @@ pub trait CameraControl: Send + Sync {
     fn pick_and_capture(&self, pick: CameraPick) -> Result<PickCapture, CameraControlError>;
 }
 
-/// A rigid transform in JSON: rotation row-major 3×3 and translation in metres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PoseJson {
-    /// Rotation, row-major.
-    pub r: [f64; 9],
-    /// Translation, metres.
-    pub t_m: [f64; 3],
-}
-
-impl PoseJson {
-    fn from_iso(p: &Isometry3<f64>) -> Self {
-        let m = p.rotation.to_rotation_matrix().into_inner();
-        let mut r = [0.0; 9];
-        for (i, v) in r.iter_mut().enumerate() {
-            *v = m[(i / 3, i % 3)];
-        }
-        let t = p.translation.vector;
-        Self { r, t_m: [t.x, t.y, t.z] }
-    }
-}
-
-/// `cam_T_obj` of a stored pose (the rotation re-orthonormalised).
-pub fn cam_t_obj(p: &ObjectPose) -> Isometry3<f64> {
-    let m = Matrix3::from_row_slice(&p.cam_r_obj);
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
-    Isometry3::from_parts(Translation3::from(Vector3::from(p.cam_t_obj_m)), q)
-}
-
-/// `GET next-pick`: the chosen pose, the grasp and the approach in the robot base frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct NextPick {
+/// `GET next-pick`: the scene and the chosen pick ([`choose_next_pick`]).
+#[derive(Debug, Serialize)]
+pub(crate) struct NextPickReply {
     /// The scene the pose belongs to (report it back in `POST picks`).
-    pub scene_id: SceneId,
-    /// Index of the pose in the scene's results (report it back as `instance`).
-    pub instance: u32,
-    /// BOP object id.
-    pub obj_id: u32,
-    /// The pose's score.
-    pub score: f64,
-    /// Whether the part is symmetric (the pose is one representative).
-    pub symmetric: bool,
-    /// Who produced the pose.
-    pub source: PoseSource,
-    /// Frame of the `base_*` poses: always `"base"` (identity hand-eye = camera frame).
-    pub frame: &'static str,
-    /// The object in the robot base frame: `base_T_cam · cam_T_obj`.
-    pub base_t_obj: PoseJson,
-    /// The grasp: `base_T_obj · obj_T_grasp` (per-part offset from the config).
-    pub base_t_grasp: PoseJson,
-    /// The pre-grasp: the grasp moved back along its +z (approach axis) by
-    /// `pick.approach_distance_m`.
-    pub base_t_pregrasp: PoseJson,
-    /// The object in the camera frame, as estimated.
-    pub cam_t_obj: PoseJson,
+    scene_id: SceneId,
+    #[serde(flatten)]
+    pick: NextPick,
 }
 
-/// The next pick among `results` (documented rule): candidates have a finite score of at
-/// least `config.min_score` and, when the estimator gives one, a visible fraction of at least
-/// `config.min_visible_fraction` (occluded parts are poor picks); the highest score wins,
-/// and scores within [`SCORE_TIE_EPS`] go to the topmost object (largest base-frame z of its
-/// origin, i.e. the one nothing lies on). `None` without a candidate.
-pub fn choose_next_pick(
-    scene_id: SceneId,
-    results: &PoseResults,
-    config: &PickConfig,
-) -> Option<NextPick> {
-    let candidates = results.objects.iter().enumerate().filter(|(_, o)| {
-        o.score.is_finite()
-            && o.score >= config.min_score
-            && o.visib_fract.is_none_or(|v| v >= config.min_visible_fraction)
-    });
-    let height = |o: &ObjectPose| (config.base_t_cam * Point3::from(o.cam_t_obj_m)).z;
-    let (i, best) = candidates.max_by(|(_, a), (_, b)| {
-        if (a.score - b.score).abs() <= SCORE_TIE_EPS {
-            height(a).total_cmp(&height(b))
-        } else {
-            a.score.total_cmp(&b.score)
-        }
-    })?;
-    let cam = cam_t_obj(best);
-    let base_t_obj = config.base_t_cam * cam;
-    let base_t_grasp = base_t_obj * config.obj_t_grasp(best.obj_id);
-    let back = Translation3::new(0.0, 0.0, -config.approach_distance_m);
-    let base_t_pregrasp = base_t_grasp * Isometry3::from_parts(back, UnitQuaternion::identity());
-    Some(NextPick {
-        scene_id,
-        instance: u32::try_from(i).ok()?,
-        obj_id: best.obj_id,
-        score: best.score,
-        symmetric: best.symmetric,
-        source: best.source,
-        frame: "base",
-        base_t_obj: PoseJson::from_iso(&base_t_obj),
-        base_t_grasp: PoseJson::from_iso(&base_t_grasp),
-        base_t_pregrasp: PoseJson::from_iso(&base_t_pregrasp),
-        cam_t_obj: PoseJson::from_iso(&cam),
-    })
+/// The HTTP answer to a policy error about scene `id`.
+fn picking_error(id: SceneId, e: &PickingError) -> ApiError {
+    match *e {
+        PickingError::NoCandidate { min_score, min_visible_fraction } => ApiError::Conflict {
+            code: "no_pick_candidate",
+            message: format!(
+                "no pose of scene {id} passes the pick rule (score >= {min_score}, \
+                 visible >= {min_visible_fraction})"
+            ),
+        },
+        PickingError::UnknownInstance { instance, poses } => unprocessable(
+            "unknown_instance",
+            format!("scene {id} has {poses} poses, no instance {instance}"),
+        ),
+        PickingError::NonFinitePosition => ApiError::BadRequest { message: e.to_string() },
+    }
 }
 
 fn pick_config(state: &AppState) -> PickConfig {
     state.inner.pick.get().map(|w| w.config.clone()).unwrap_or_default()
 }
 
-pub(crate) async fn next_pick(State(state): State<AppState>) -> Result<Json<NextPick>, ApiError> {
+pub(crate) async fn next_pick(
+    State(state): State<AppState>,
+) -> Result<Json<NextPickReply>, ApiError> {
     let config = pick_config(&state);
     blocking(&state, move |r| {
         let id = r
@@ -189,13 +118,8 @@ pub(crate) async fn next_pick(State(state): State<AppState>) -> Result<Json<Next
             .pose_results(id)
             .map_err(ApiError::internal)?
             .ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        choose_next_pick(id, &poses, &config).map(Json).ok_or_else(|| ApiError::Conflict {
-            code: "no_pick_candidate",
-            message: format!(
-                "no pose of scene {id} passes the pick rule (score >= {}, visible >= {})",
-                config.min_score, config.min_visible_fraction
-            ),
-        })
+        let pick = choose_next_pick(&poses, &config.policy).map_err(|e| picking_error(id, &e))?;
+        Ok(Json(NextPickReply { scene_id: id, pick }))
     })
     .await
 }
@@ -248,21 +172,10 @@ pub(crate) async fn scene_pose(
             p.objects.get(index as usize).cloned().ok_or_else(|| ApiError::NotFound {
                 what: format!("pose {index} of scene {id}"),
             })?;
-        let base_t_obj = PoseJson::from_iso(&(config.base_t_cam * cam_t_obj(&pose)));
+        let base_t_obj = PoseJson::from_isometry(&config.policy.base_t_obj(&pose));
         Ok(Json(OnePose { scene_id: id, instance: index, pose, base_t_obj }))
     })
     .await
-}
-
-/// Frame of a reported pick position.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PositionFrame {
-    /// Robot base frame (what `next-pick` hands out).
-    #[default]
-    Base,
-    /// Camera frame.
-    Camera,
 }
 
 /// `POST picks` body. Exactly one of `instance`, `position_m`, `sim_instance`.
@@ -292,7 +205,7 @@ fn default_true() -> bool {
 /// `POST picks` reply.
 #[derive(Debug, Serialize)]
 pub(crate) struct PickReply {
-    pick: PickRecord,
+    pick: Pick,
     scene: SceneSummary,
 }
 
@@ -318,6 +231,7 @@ fn plan(
             message: "give exactly one of `instance`, `position_m` or `sim_instance`".into(),
         });
     }
+    let id = body.scene_id;
     let position = |cam: [f64; 3]| PickTarget::CameraPosition {
         cam_t_obj_m: cam,
         tolerance_m: config.match_tolerance_m,
@@ -325,30 +239,12 @@ fn plan(
     let (target, instance, cam, observe) = if let Some(i) = body.sim_instance {
         (PickTarget::SimInstance { index: i as usize }, Some(i), None, false)
     } else if let Some(i) = body.instance {
-        let results = results.ok_or(ApiError::NoPoseResults { scene_id: body.scene_id })?;
-        let pose = results.objects.get(i as usize).ok_or_else(|| {
-            unprocessable(
-                "unknown_instance",
-                format!(
-                    "scene {} has {} poses, no instance {i}",
-                    body.scene_id,
-                    results.objects.len()
-                ),
-            )
-        })?;
-        (position(pose.cam_t_obj_m), Some(i), Some(pose.cam_t_obj_m), true)
+        let results = results.ok_or(ApiError::NoPoseResults { scene_id: id })?;
+        let cam = instance_cam_t_obj_m(results, i).map_err(|e| picking_error(id, &e))?;
+        (position(cam), Some(i), Some(cam), true)
     } else {
         let p = body.position_m.unwrap_or_default();
-        if !p.iter().all(|v| v.is_finite()) {
-            return Err(ApiError::BadRequest { message: "`position_m` must be finite".into() });
-        }
-        let cam = match body.frame {
-            PositionFrame::Camera => p,
-            PositionFrame::Base => {
-                let c = config.base_t_cam.inverse() * Point3::from(p);
-                [c.x, c.y, c.z]
-            }
-        };
+        let cam = config.policy.cam_position(p, body.frame).map_err(|e| picking_error(id, &e))?;
         (position(cam), None, Some(cam), true)
     };
     let request = body.success.then_some(PickRequest { target });
@@ -401,9 +297,9 @@ pub(crate) async fn post_pick(
         .await
         .map_err(ApiError::internal)?
         .map_err(camera_error)?;
-    let record = PickRecord {
+    let record = Pick {
         scene_id: id,
-        time_unix_ms: unix_ms_now(),
+        time_unix_ms: now_unix_ms(),
         success: body.success,
         instance: planned.instance,
         cam_t_obj_m: planned.cam_t_obj_m,
@@ -412,10 +308,8 @@ pub(crate) async fn post_pick(
     };
     let note = Some(format!("after pick on scene {id}"));
     let (record, scene) = blocking(&state, move |r| {
-        let scene = r
-            .insert(NewScene { frame: capture.frame, captured_at_unix_ms: unix_ms_now(), note })
-            .map_err(ApiError::internal)?;
-        let record = PickRecord { next_scene_id: Some(scene.id), ..record };
+        let scene = r.insert(captured_scene(capture.frame, note)).map_err(ApiError::internal)?;
+        let record = Pick { next_scene_id: Some(scene.id), ..record };
         if !r.add_pick(record.clone()).map_err(ApiError::internal)? {
             return Err(unprocessable("unknown_scene", format!("scene {id} was deleted")));
         }
@@ -430,7 +324,7 @@ pub(crate) async fn post_pick(
 /// `GET picks` items.
 #[derive(Debug, Serialize)]
 pub(crate) struct Picks {
-    picks: Vec<PickRecord>,
+    picks: Vec<Pick>,
 }
 
 pub(crate) async fn list_picks(
@@ -442,44 +336,4 @@ pub(crate) async fn list_picks(
         blocking(&state, move |r| r.picks(offset, limit).map_err(ApiError::internal)).await?;
     let items = Picks { picks: page.picks };
     Ok(Json(Paged { items, total: page.total, offset, limit }))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn pose(score: f64, z_cam: f64, visib: Option<f64>) -> ObjectPose {
-        ObjectPose {
-            obj_id: 1,
-            cam_r_obj: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            cam_t_obj_m: [0.0, 0.0, z_cam],
-            score,
-            symmetric: false,
-            visib_fract: visib,
-            source: PoseSource::External,
-        }
-    }
-
-    #[test]
-    fn rule_prefers_score_then_topmost_and_skips_occluded() {
-        // Camera looking down: base z = 1 − cam z.
-        let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-        let config = PickConfig {
-            base_t_cam: Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), flip),
-            ..PickConfig::default()
-        };
-        let r = PoseResults::new(vec![
-            pose(0.8, 0.7, None),
-            pose(0.8, 0.6, Some(0.9)),
-            pose(0.95, 0.5, Some(0.2)),
-            pose(f64::NAN, 0.4, None),
-        ]);
-        let p = choose_next_pick(5, &r, &config).unwrap();
-        assert_eq!(p.instance, 1, "tie on score → topmost; 2 is occluded; 3 has no score");
-        assert!((p.base_t_obj.t_m[2] - 0.4).abs() < 1e-12);
-        // Pre-grasp 10 cm back along the grasp z, which points down in the base frame.
-        assert!((p.base_t_pregrasp.t_m[2] - 0.5).abs() < 1e-12, "{:?}", p.base_t_pregrasp);
-        let none = PoseResults::new(vec![pose(0.9, 0.5, Some(0.1))]);
-        assert!(choose_next_pick(5, &none, &config).is_none());
-    }
 }

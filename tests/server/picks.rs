@@ -11,10 +11,13 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::{Method, StatusCode};
 use glint::camera::sim::{SimCamera, SimCameraParams};
-use glint::camera::{Camera, PickRequest, PickTarget};
+use glint::camera::{Camera, PickRequest, PickTarget, PickableCamera};
 use glint::config::{CaptureConfig, PickConfig};
+use glint::picking::PickPolicy;
+use glint::results::{ObjectPose, PoseResults, PoseSource};
 use glint::server::daemon::{capture_loop, pipeline_loop, CameraCommands, FrameQueue};
-use glint::server::{ObjectPose, PickWiring, PoseResults, PoseSource, SceneRepository};
+use glint::server::{PickWiring, SceneRepository};
+use glint::store::SceneId;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde_json::{json, Value};
 
@@ -105,19 +108,7 @@ fn gt_results(gt: &[Isometry3<f64>]) -> PoseResults {
     let objects = gt
         .iter()
         .enumerate()
-        .map(|(i, p)| {
-            let m = p.rotation.to_rotation_matrix().into_inner();
-            let t = p.translation.vector;
-            ObjectPose {
-                obj_id: 1,
-                cam_r_obj: std::array::from_fn(|k| m[(k / 3, k % 3)]),
-                cam_t_obj_m: [t.x, t.y, t.z],
-                score: 0.5 + 0.1 * i as f64,
-                symmetric: false,
-                visib_fract: None,
-                source: PoseSource::GroundTruth,
-            }
-        })
+        .map(|(i, p)| ObjectPose::new(1, p, 0.5 + 0.1 * i as f64, PoseSource::GroundTruth))
         .collect();
     PoseResults::new(objects)
 }
@@ -130,9 +121,9 @@ fn vec3(v: &Value) -> Vector3<f64> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sim_pick_loop_end_to_end() {
     let grasp = Isometry3::translation(0.0, 0.0, 0.01);
-    let config =
-        PickConfig { base_t_cam: hand_eye(), default_obj_t_grasp: grasp, ..PickConfig::default() };
-    let lp = start(Box::new(sim_camera()), config);
+    let policy =
+        PickPolicy { base_t_cam: hand_eye(), default_obj_t_grasp: grasp, ..PickPolicy::default() };
+    let lp = start(Box::new(sim_camera()), PickConfig { policy, ..PickConfig::default() });
     let f = &lp.f;
     // A twin camera with the same seed sees the same tote: the test's ground truth.
     let mut twin = sim_camera();
@@ -142,7 +133,7 @@ async fn sim_pick_loop_end_to_end() {
 
     let a = capture(f).await;
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
-    assert!(f.repo.set_pose_results(a, gt_results(&gt)).unwrap());
+    assert!(f.repo.set_pose_results(SceneId(a), gt_results(&gt)).unwrap());
 
     // next-pick: the highest score (the last instance), in the base frame, with the grasp.
     let next = get(&f.app, "/api/v1/next-pick").await.json();
@@ -171,7 +162,10 @@ async fn sim_pick_loop_end_to_end() {
     let b = reply["scene"]["id"].as_u64().unwrap();
     assert_eq!(reply["pick"]["next_scene_id"], b);
     assert_ne!(b, a);
-    assert_ne!(f.repo.frame(a).unwrap().unwrap().rgb, f.repo.frame(b).unwrap().unwrap().rgb);
+    assert_ne!(
+        f.repo.frame(SceneId(a)).unwrap().unwrap().rgb,
+        f.repo.frame(SceneId(b)).unwrap().unwrap().rgb
+    );
     // Deterministic for the seed: the twin's pick re-settles identically.
     let twin_out = twin.pick(&PickRequest { target: PickTarget::SimInstance { index: k } });
     let twin_out = twin_out.unwrap();
@@ -254,7 +248,7 @@ async fn observing_camera_records_robot_picks() {
     post_pick(f, json!({"scene_id": a, "instance": 0}))
         .await
         .error(StatusCode::CONFLICT, "no_pose_results");
-    f.repo.set_pose_results(a, PoseResults::new(Vec::new())).unwrap();
+    f.repo.set_pose_results(SceneId(a), PoseResults::new(Vec::new())).unwrap();
     post_pick(f, json!({"scene_id": a, "instance": 0}))
         .await
         .error(StatusCode::UNPROCESSABLE_ENTITY, "unknown_instance");
