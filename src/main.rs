@@ -146,10 +146,18 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    cli::logging::init();
+    match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("glint: {e:#}");
+            // The one report of a fatal error: on the terminal for a user, and in the journal
+            // at ERROR when the daemon runs under systemd.
+            if cli::logging::to_journal() {
+                tracing::error!("{e:#}");
+            } else {
+                eprintln!("glint: {e:#}");
+            }
             ExitCode::FAILURE
         }
     }

@@ -12,6 +12,7 @@ use glint::geometry::model::diameter;
 use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
+pub mod logging;
 mod parts;
 mod serve;
 mod synth;

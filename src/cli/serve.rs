@@ -65,7 +65,7 @@ fn camera_from_spec(spec: &str) -> anyhow::Result<Box<dyn Camera>> {
 /// startup, naming the VID/PIDs, the sysfs and /dev nodes seen and what to check), then
 /// hands a [`RealSenseCamera`] over V4L2 to the daemon, which opens and streams it and
 /// reconnects with backoff after an unplug.
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 fn realsense_camera(serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
     use glint::camera::realsense::usb::{find_cameras, RusbEnumerator, SearchRoots};
     use glint::camera::realsense::{RealSenseCamera, RealSenseConfig, V4l2Config, V4l2Transport};
@@ -80,12 +80,12 @@ fn realsense_camera(serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
     Ok(Box::new(RealSenseCamera::new(transport, RealSenseConfig::default())))
 }
 
-/// Without the `realsense` feature there is no V4L2 backend.
-#[cfg(not(feature = "realsense"))]
+/// Without the `realsense` feature (or off Linux) there is no V4L2 backend.
+#[cfg(not(all(feature = "realsense", target_os = "linux")))]
 fn realsense_camera(_serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
     anyhow::bail!(
-        "this glint was built without the `realsense` feature (V4L2 + libusb backend); \
-         rebuild with default features, or use --camera sim or replay:DIR"
+        "this glint was built without the `realsense` feature (V4L2 + libusb backend, Linux \
+         only); rebuild with default features on Linux, or use --camera sim or replay:DIR"
     )
 }
 
@@ -117,10 +117,7 @@ pub fn serve(
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    println!(
-        "glint serving on http://{} (camera {camera_spec}; dashboard at /)",
-        config.server.listen
-    );
+    tracing::info!("glint {} starting: camera {camera_spec}", env!("CARGO_PKG_VERSION"));
     runtime.block_on(async {
         let listener = bind(config.server.listen).await?;
         run_daemon(listener, &config, camera, repo, shutdown_signal()).await

@@ -4,7 +4,7 @@
 //! camera thread (blocking Camera calls) ──► FrameQueue (bounded, drops oldest, counts)
 //!     ──► pipeline thread ──► LiveView (latest frame, fps, state) ◄── HTTP handlers
 //! POST capture ──► FrameCapture (latest frame) ──► SceneRepository ──► SSE broadcast
-//! POST picks ──► CameraCommands ──► camera thread: Camera::pick, first frame after it
+//! POST picks ──► CameraCommands ──► camera thread: act_out_pick, first frame after it
 //!     ──► new scene + pick record ──► SSE broadcast
 //! ```
 //!
@@ -39,11 +39,12 @@ use std::time::{Duration, Instant};
 
 use tokio::net::TcpListener;
 
+use super::error::ErrorChain;
 use super::live::LiveView;
 use super::picks::{CameraControl, CameraControlError, CameraPick, PickCapture};
 use super::repo::{FrameCapture, SceneRepository};
 use super::{app, AppState, HttpSettings, PickWiring};
-use crate::camera::{Camera, CameraError, CameraState, Frame};
+use crate::camera::{act_out_pick, Camera, CameraError, CameraState, Frame};
 use crate::config::{CaptureConfig, Config};
 
 /// How often sleeping loops re-check the stop flag.
@@ -103,7 +104,7 @@ pub fn run_command(
 ) {
     let mut act = || -> Result<PickCapture, CameraControlError> {
         let outcome = match cmd.pick.request {
-            Some(request) => match camera.pick(&request) {
+            Some(request) => match act_out_pick(camera, &request) {
                 Ok(o) => Some(o),
                 Err(CameraError::Unsupported(_)) if cmd.pick.observe_if_unsupported => None,
                 Err(e) => return Err(e.into()),
@@ -256,11 +257,22 @@ pub fn capture_loop(
         live.set_state(camera.state());
         if let Err(e) = step {
             live.add_error();
-            eprintln!("glint serve: camera not ready ({e}); retrying in {:?}", cfg.camera_retry);
+            tracing::warn!(
+                "camera not ready ({}); retrying in {:?}",
+                ErrorChain(&e),
+                cfg.camera_retry
+            );
             sleep_unless_stopped(stop, cfg.camera_retry);
         }
     }
     if let Ok(info) = camera.device_info() {
+        tracing::info!(
+            "camera {} (serial {}, firmware {:?}) at {}",
+            info.name,
+            info.serial,
+            info.firmware,
+            info.location
+        );
         live.set_device(format!("{} (serial {})", info.name, info.serial));
     }
     let mut last_state = camera.state();
@@ -270,28 +282,32 @@ pub fn capture_loop(
         }
         match camera.next_frame(cfg.frame_timeout) {
             Ok(Some(frame)) => {
+                tracing::trace!(frame = frame.frame_counter, "frame");
                 if queue.push(frame) {
+                    tracing::trace!("frame queue full: dropped the oldest frame");
                     live.add_dropped(1);
                 }
             }
-            Ok(None) => {}
+            Ok(None) => tracing::trace!("no frame within {:?}", cfg.frame_timeout),
             Err(e) => {
                 live.add_error();
-                if matches!(e, crate::camera::CameraError::Disconnected { .. }) {
-                    eprintln!("glint serve: {e}");
+                if matches!(e, CameraError::Disconnected { .. }) {
+                    tracing::warn!("{}; reconnecting", ErrorChain(&e));
+                } else {
+                    tracing::trace!("frame failed: {}", ErrorChain(&e));
                 }
                 sleep_unless_stopped(stop, ERROR_BACKOFF);
             }
         }
         let state = camera.state();
         if state != last_state {
-            eprintln!("glint serve: camera {last_state:?} -> {state:?}");
+            tracing::info!("camera {last_state:?} -> {state:?}");
             last_state = state;
         }
         live.set_state(state);
     }
     if let Err(e) = camera.stop() {
-        eprintln!("glint serve: stopping camera: {e}");
+        tracing::warn!("stopping the camera: {}", ErrorChain(&e));
     }
     live.set_state(camera.state());
 }
@@ -335,7 +351,7 @@ pub fn notify_socket(path: &OsStr, message: &str) -> std::io::Result<()> {
 pub fn notify_systemd(message: &str) {
     if let Some(path) = std::env::var_os("NOTIFY_SOCKET") {
         if let Err(e) = notify_socket(&path, message) {
-            eprintln!("glint serve: sd_notify {message:?}: {e}");
+            tracing::warn!("sd_notify {message:?}: {e}");
         }
     }
 }
@@ -440,6 +456,7 @@ where
         AppState::new(HttpSettings::from(&config.server), repo, Arc::new(trigger), live.clone());
     state.set_picks(PickWiring { config: config.pick.clone(), camera: Arc::new(commands) });
 
+    let addr = listener.local_addr().map_err(DaemonError::Serve)?;
     let (drain_tx, mut drain_rx) = tokio::sync::watch::channel(false);
     let server = axum::serve(listener, app(state.clone()))
         .with_graceful_shutdown(async move {
@@ -449,6 +466,7 @@ where
         .into_future();
     let mut server = tokio::spawn(server);
     notify_systemd("READY=1");
+    tracing::info!("serving http://{addr} (dashboard at /)");
     let watchdog = watchdog_interval().map(|every| {
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(every);
@@ -464,14 +482,15 @@ where
         () = shutdown => None,
     };
     notify_systemd("STOPPING=1");
+    tracing::info!("stopping: draining requests for up to {:?}", config.server.drain_timeout);
     state.begin_shutdown();
     drain_tx.send_replace(true);
     if result.is_none() {
         match tokio::time::timeout(config.server.drain_timeout, &mut server).await {
             Ok(r) => result = Some(r),
             Err(_) => {
-                eprintln!(
-                    "glint serve: connections still open after {:?}; closing them",
+                tracing::warn!(
+                    "connections still open after {:?}; closing them",
                     config.server.drain_timeout
                 );
                 server.abort();
@@ -485,6 +504,7 @@ where
     queue.close();
     join("camera", camera_thread).await?;
     join("pipeline", pipeline_thread).await?;
+    tracing::info!("stopped");
     match result {
         Some(Ok(Ok(()))) | None => Ok(()),
         Some(Ok(Err(e))) => Err(DaemonError::Serve(e)),

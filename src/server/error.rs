@@ -1,13 +1,57 @@
 //! The API's error type: every failure becomes `{"error": {"code", "message"}}` with a
-//! fixed, client-facing message. Internal causes are logged once here and never sent.
+//! fixed, client-facing message. Internal causes ([`InternalError`], with their whole
+//! `source()` chain) are logged once here, at ERROR, and never sent.
+
+use std::fmt;
 
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Serialize;
 
+use super::export::ExportError;
+use super::images::ImageError;
+use super::picks::CameraControlError;
+use super::repo::RepoError;
+use crate::store::SceneId;
+
+/// The cause of a 500: typed, with its sources; logged, never sent to the client.
+#[derive(Debug, thiserror::Error)]
+pub enum InternalError {
+    /// The scene repository failed.
+    #[error(transparent)]
+    Repo(#[from] RepoError),
+    /// A blocking task panicked or was cancelled.
+    #[error("blocking task failed")]
+    Task(#[from] tokio::task::JoinError),
+    /// Encoding an image for a response failed.
+    #[error("encoding an image")]
+    Image(#[from] ImageError),
+    /// Building a BOP export failed.
+    #[error("building a BOP export")]
+    Export(#[from] ExportError),
+    /// The camera side of a pick failed.
+    #[error("camera side of a pick")]
+    Camera(#[from] CameraControlError),
+}
+
+/// Displays an error and its `source()` chain as `outer: inner: …` (for logs).
+pub struct ErrorChain<'a>(pub &'a (dyn std::error::Error + 'static));
+
+impl fmt::Display for ErrorChain<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.0)?;
+        let mut next = self.0.source();
+        while let Some(e) = next {
+            write!(f, ": {e}")?;
+            next = e.source();
+        }
+        Ok(())
+    }
+}
+
 /// An API failure.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug)]
 pub enum ApiError {
     /// Missing or wrong bearer token (401).
     Unauthorized,
@@ -30,7 +74,7 @@ pub enum ApiError {
     /// The scene's pose-results slot is empty (409).
     NoPoseResults {
         /// The scene.
-        scene_id: u64,
+        scene_id: SceneId,
     },
     /// The request is well-formed but refers to something that does not fit (422), e.g. an
     /// unknown scene in a pick body or no instance near the reported pick.
@@ -54,11 +98,8 @@ pub enum ApiError {
     NoFrame,
     /// The request took longer than the configured timeout (408).
     Timeout,
-    /// Anything else (500). The detail is logged, the client sees a generic message.
-    Internal {
-        /// Logged detail.
-        detail: String,
-    },
+    /// Anything else (500). The cause is logged, the client sees a generic message.
+    Internal(InternalError),
 }
 
 #[derive(Serialize)]
@@ -74,8 +115,8 @@ struct Inner<'a> {
 
 impl ApiError {
     /// Wraps an internal error (logged when the response is built).
-    pub fn internal(e: impl std::fmt::Display) -> Self {
-        Self::Internal { detail: e.to_string() }
+    pub fn internal(e: impl Into<InternalError>) -> Self {
+        Self::Internal(e.into())
     }
 
     /// The HTTP status.
@@ -90,7 +131,7 @@ impl ApiError {
             Self::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::NoFrame | Self::CameraUnavailable => StatusCode::SERVICE_UNAVAILABLE,
             Self::Timeout => StatusCode::REQUEST_TIMEOUT,
-            Self::Internal { .. } => StatusCode::INTERNAL_SERVER_ERROR,
+            Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
 
@@ -108,7 +149,7 @@ impl ApiError {
             Self::CameraUnavailable => "camera_unavailable",
             Self::NoFrame => "no_frame",
             Self::Timeout => "timeout",
-            Self::Internal { .. } => "internal",
+            Self::Internal(_) => "internal",
         }
     }
 
@@ -127,16 +168,16 @@ impl ApiError {
             Self::CameraUnavailable => "this server runs without a controllable camera".into(),
             Self::NoFrame => "no camera frame available yet".into(),
             Self::Timeout => "request timed out".into(),
-            Self::Internal { .. } => "internal server error".into(),
+            Self::Internal(_) => "internal server error".into(),
         }
     }
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        if let Self::Internal { detail } = &self {
+        if let Self::Internal(cause) = &self {
             // Handled once: logged here, replaced by a generic message for the client.
-            eprintln!("glint server: internal error: {detail}");
+            tracing::error!("request failed: {}", ErrorChain(cause));
         }
         let status = self.status();
         let body = Body { error: Inner { code: self.code(), message: self.message() } };
