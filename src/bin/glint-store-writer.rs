@@ -3,7 +3,8 @@
 //! and prints `ack <scene id> <seed>` on stdout after each `commit_scene` returns.
 //!
 //! Usage: `glint-store-writer <store dir> [count] [periodic flush ms]` (default: flush on
-//! every commit).
+//! every commit). Built only with feature `test-support` (`cargo test` turns it on); never
+//! part of a shipped build.
 
 use std::io::Write;
 use std::path::PathBuf;

@@ -4,6 +4,7 @@
 use super::intrinsics::StreamIntrinsics;
 
 /// Focal length of [`Frame::test_pattern`], pixels.
+#[cfg(any(test, feature = "test-support"))]
 const TEST_PATTERN_FOCAL_PX: f64 = 500.0;
 
 /// One RGB-D capture.
@@ -37,9 +38,11 @@ impl Frame {
         self.depth_m.get(v as usize * k.width as usize + u as usize).copied()
     }
 
-    /// A `w × h` test pattern (no camera needed: tests, demos, API fixtures): a colour ramp
-    /// and depth rising 0.5…1.0 m along the rows, the top-left pixel missing; pinhole
-    /// intrinsics with 500 px focal length and the principal point at the centre.
+    /// A `w × h` test pattern (no camera needed: tests and API fixtures; feature
+    /// `test-support`): a colour ramp and depth rising 0.5…1.0 m along the rows, the top-left
+    /// pixel missing; pinhole intrinsics with 500 px focal length and the principal point at
+    /// the centre.
+    #[cfg(any(test, feature = "test-support"))]
     pub fn test_pattern(w: u32, h: u32) -> Self {
         let k = crate::geometry::pinhole::Intrinsics {
             fx: TEST_PATTERN_FOCAL_PX,

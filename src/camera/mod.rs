@@ -8,7 +8,8 @@
 //!   code tested on byte fixtures; the V4L2 I/O plugs in behind
 //!   [`realsense::UvcTransport`].
 //! - [`replay::ReplayCamera`]: serves a BOP folder's images in order.
-//! - [`sim::SimCamera`]: renders simulated totes and acts out picks ([`pick`]).
+//! - [`sim::SimCamera`]: renders simulated totes and acts out picks ([`pick`]): the only
+//!   [`PickableCamera`], reached through [`Camera::as_pickable`].
 //!
 //! A frame timeout is `Ok(None)`, never an error: the design has no timeout variant.
 
@@ -27,7 +28,9 @@ use serde::{Deserialize, Serialize};
 
 pub use frame::Frame;
 pub use intrinsics::{CameraIntrinsics, DistortionModel, Extrinsics, StreamIntrinsics};
-pub use pick::{PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget};
+pub use pick::{
+    act_out_pick, PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget, PickableCamera,
+};
 pub use reconnect::ReconnectPolicy;
 
 /// Lifecycle state of a camera, as a daemon reports it (`/api/v1/status`).
@@ -116,8 +119,7 @@ pub enum CameraError {
 
 /// The `stop` and `state` methods of a [`Camera`] whose lifecycle is a `state:
 /// CameraState` field and that has nothing to release on stop (`Streaming` → `Opened`).
-/// Use inside `impl Camera for …`.
-#[macro_export]
+/// Use inside `impl Camera for …` (crate-internal).
 macro_rules! camera_state_methods {
     () => {
         fn stop(&mut self) -> Result<(), $crate::camera::CameraError> {
@@ -130,6 +132,7 @@ macro_rules! camera_state_methods {
         }
     };
 }
+pub(crate) use camera_state_methods;
 
 /// The state after `stop` for a camera with nothing to release: `Streaming` becomes
 /// `Opened`, any other state stays.
@@ -205,18 +208,10 @@ pub trait Camera: Send {
     /// [`CameraError::InvalidState`] before `open`.
     fn depth_scale(&self) -> Result<f32, CameraError>;
 
-    /// Acts out a pick: removes the picked object from what the camera sees, so the next
-    /// frames show the cell after the pick. Only simulated cameras can; the default (every
-    /// real camera: it observes, the robot acts) refuses with
-    /// [`CameraError::Unsupported`].
-    ///
-    /// # Errors
-    /// [`CameraError::Unsupported`] for cameras that cannot simulate,
-    /// [`CameraError::PickRefused`] when the request matches no object.
-    fn pick(&mut self, request: &PickRequest) -> Result<PickOutcome, CameraError> {
-        let _ = request;
-        Err(CameraError::Unsupported(
-            "picks (this camera observes; only `sim` acts them out)".into(),
-        ))
+    /// The pick capability ([`PickableCamera`]) of a camera that acts picks out (only
+    /// simulators: a real camera observes, the robot acts); `None` by default. See
+    /// [`act_out_pick`].
+    fn as_pickable(&mut self) -> Option<&mut dyn PickableCamera> {
+        None
     }
 }

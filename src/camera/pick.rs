@@ -1,14 +1,18 @@
 //! Picks a camera can act out (DESIGN.md §7 "sim … replays picks: a picked object is removed
-//! and the rest re-settle"). A real camera only observes the cell, so its
-//! [`super::Camera::pick`] refuses with [`super::CameraError::Unsupported`]; the simulated
-//! camera removes the picked instance and lets the rest settle, so the incremental loop of
-//! the paper (re-estimate after every pick) runs end to end without a robot.
+//! and the rest re-settle"). Acting picks out is a capability, not part of every
+//! [`Camera`]: a real camera only observes the cell and has none
+//! ([`Camera::as_pickable`] is `None`, so [`act_out_pick`] refuses with
+//! [`CameraError::Unsupported`]); the simulated camera is a [`PickableCamera`] that removes
+//! the picked instance and lets the rest settle, so the incremental loop of the paper
+//! (re-estimate after every pick) runs end to end without a robot.
 //!
 //! The robot-side flow this mirrors: the robot fetches the next pick (a pose), picks, and
 //! reports the object position it picked. A simulated camera maps that position to the
 //! instance whose ground-truth origin is nearest, within a tolerance.
 
 use serde::{Deserialize, Serialize};
+
+use super::{Camera, CameraError};
 
 /// Default largest distance between a reported pick position and the ground-truth origin of
 /// the instance it is matched to, metres: well below the spacing of two resting parts'
@@ -102,4 +106,33 @@ pub struct PickOutcome {
     pub settle: PickSettle,
     /// Whether the pick emptied the tote and a fresh one was dropped in its place.
     pub refilled: bool,
+}
+
+/// A camera that can act picks out (the simulator). Reached from a `dyn Camera` through
+/// [`Camera::as_pickable`].
+pub trait PickableCamera {
+    /// Acts out a pick: removes the picked object from what the camera sees, so the next
+    /// frames show the cell after the pick.
+    ///
+    /// # Errors
+    /// [`CameraError::Unsupported`] when this configuration cannot simulate picks,
+    /// [`CameraError::PickRefused`] when the request matches no object.
+    fn pick(&mut self, request: &PickRequest) -> Result<PickOutcome, CameraError>;
+}
+
+/// Acts `request` out on `camera` if it is a [`PickableCamera`].
+///
+/// # Errors
+/// [`CameraError::Unsupported`] for a camera that only observes; otherwise as
+/// [`PickableCamera::pick`].
+pub fn act_out_pick(
+    camera: &mut dyn Camera,
+    request: &PickRequest,
+) -> Result<PickOutcome, CameraError> {
+    match camera.as_pickable() {
+        Some(p) => p.pick(request),
+        None => Err(CameraError::Unsupported(
+            "picks (this camera observes; only `sim` acts them out)".into(),
+        )),
+    }
 }

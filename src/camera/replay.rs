@@ -237,7 +237,7 @@ impl Camera for ReplayCamera {
         Ok(Some(frame))
     }
 
-    crate::camera_state_methods!();
+    crate::camera::camera_state_methods!();
 
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         self.info

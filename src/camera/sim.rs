@@ -3,7 +3,7 @@
 //! so the appliance runs end to end on any machine.
 //!
 //! With [`SimToteMode::Persistent`] (the default) the camera watches one tote: every frame
-//! shows it, and [`Camera::pick`] removes the picked instance and lets the rest re-settle
+//! shows it, and [`PickableCamera::pick`] removes the picked instance and lets the rest re-settle
 //! ([`settle_after_pick`]), so the next frames show the tote after the pick — the incremental
 //! loop of the paper (re-estimate after every pick) without a robot. One rendering is made per
 //! tote state (seeded by the tote seed and the number of picks), so the stream is
@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
 
-use super::pick::{PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget};
+use super::pick::{PickOutcome, PickRefusal, PickRequest, PickSettle, PickTarget, PickableCamera};
 use super::{
     Camera, CameraError, CameraIntrinsics, CameraState, DeviceInfo, Extrinsics, Frame,
     StreamIntrinsics,
@@ -279,7 +279,7 @@ impl Camera for SimCamera {
         Ok(Some(frame))
     }
 
-    crate::camera_state_methods!();
+    crate::camera::camera_state_methods!();
 
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         Ok(&self.info)
@@ -293,6 +293,12 @@ impl Camera for SimCamera {
         Ok(SIM_DEPTH_SCALE_M)
     }
 
+    fn as_pickable(&mut self) -> Option<&mut dyn PickableCamera> {
+        Some(self)
+    }
+}
+
+impl PickableCamera for SimCamera {
     /// Removes the instance the request names (nearest ground-truth origin within the
     /// tolerance, or the explicit index), re-settles the rest (deterministic for the seed)
     /// and invalidates the rendering, so the next frame shows the tote after the pick.

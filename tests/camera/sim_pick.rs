@@ -1,4 +1,4 @@
-//! `Camera::pick` on the simulated camera: the matched instance is removed, the rest
+//! `PickableCamera::pick` on the simulated camera: the matched instance is removed, the rest
 //! re-settle deterministically, the next frame shows the new tote; refusals are typed; and
 //! cameras that cannot simulate refuse with `Unsupported`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use glint::camera::replay::{ReplayCamera, ReplayConfig};
 use glint::camera::sim::{SimCamera, SimCameraParams, SimToteMode};
-use glint::camera::{Camera, CameraError, PickRefusal, PickRequest, PickTarget};
+use glint::camera::{
+    act_out_pick, Camera, CameraError, PickRefusal, PickRequest, PickTarget, PickableCamera,
+};
 
 const PART: &str = "zigzag";
 
@@ -115,5 +117,5 @@ fn cameras_that_cannot_simulate_refuse_picks() {
     let mut fresh = camera(1, SimToteMode::FreshEachFrame, true);
     assert!(matches!(fresh.pick(&req), Err(CameraError::Unsupported(_))));
     let mut replay = ReplayCamera::new("/nonexistent", ReplayConfig::new("test"));
-    assert!(matches!(replay.pick(&req), Err(CameraError::Unsupported(_))));
+    assert!(matches!(act_out_pick(&mut replay, &req), Err(CameraError::Unsupported(_))));
 }

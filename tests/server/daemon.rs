@@ -72,7 +72,13 @@ impl Camera for FakeCamera {
         f.frame_counter = self.counter;
         Ok(Some(f))
     }
-    glint::camera_state_methods!();
+    fn stop(&mut self) -> Result<(), CameraError> {
+        self.state = glint::camera::stopped_state(self.state);
+        Ok(())
+    }
+    fn state(&self) -> CameraState {
+        self.state
+    }
     fn device_info(&self) -> Result<&DeviceInfo, CameraError> {
         Ok(&self.info)
     }

@@ -10,9 +10,9 @@
 //! - [`device`]: [`RealSenseCamera`], the [`crate::camera::Camera`] on top of all of it.
 //! - [`modes`]: stream-mode negotiation and node roles from what V4L2 enumerates.
 //! - [`usb`]: USB (libusb) enumeration joined with sysfs; the "no camera" report.
-//! - Feature `realsense` (default): [`uvc_xu`] (`UVCIOC_CTRL_QUERY`, errno mapping),
-//!   [`v4l_stream`] (mmap streaming) and [`v4l_transport`] ([`V4l2Transport`], the Linux
-//!   [`UvcTransport`]).
+//! - Feature `realsense` (default), on Linux only: [`uvc_xu`] (`UVCIOC_CTRL_QUERY`, errno
+//!   mapping), [`v4l_stream`] (mmap streaming), [`v4l_transport`] ([`V4l2Transport`], the
+//!   Linux [`UvcTransport`]) and [`usb::RusbEnumerator`].
 
 pub mod calibration;
 pub mod device;
@@ -24,11 +24,11 @@ pub mod metadata;
 pub mod modes;
 pub mod transport;
 pub mod usb;
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 pub mod uvc_xu;
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 pub mod v4l_stream;
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 pub mod v4l_transport;
 
 pub use device::{
@@ -38,5 +38,5 @@ pub use device::{
 pub use transport::{
     RawFrame, StreamKind, StreamRequest, TransportError, UsbIdentity, UvcTransport, XuQuery,
 };
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 pub use v4l_transport::{V4l2Config, V4l2Transport};

@@ -47,11 +47,11 @@ pub trait UsbEnumerator {
 /// [`UsbEnumerator`] over libusb (`rusb::Context`; `rusb::devices()` panics without USB, a
 /// context returns an error instead). Reads cached device descriptors only: no device is
 /// opened, so no USB permissions are needed.
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RusbEnumerator;
 
-#[cfg(feature = "realsense")]
+#[cfg(all(feature = "realsense", target_os = "linux"))]
 impl UsbEnumerator for RusbEnumerator {
     fn list(&self) -> Result<Vec<UsbDeviceEntry>, UsbError> {
         use rusb::UsbContext;
