@@ -6,8 +6,23 @@
 //! with a Low-cost Camera", IEEE RA-L 2025.
 //!
 //! Data flows one way (DESIGN.md §2):
-//! [`geometry`] → [`render`] / [`vision`] → [`linemod`] / [`reasoning`] → devices, store,
-//! server. Algorithm modules know nothing of HTTP, storage or devices.
+//! [`geometry`] → [`render`] / [`vision`] → [`linemod`] / [`reasoning`] → [`results`] /
+//! [`picking`] → [`camera`] / [`store`] → [`server`] / CLI. Algorithm modules know nothing of
+//! HTTP, storage or devices.
+//!
+//! - [`results`]: typed pose results (poses, scores, uncertainty, candidate sets, unposed
+//!   reasons, diagnostics) with versioned JSON; what the store keeps and the server serves.
+//! - [`picking`]: the pick policy (next pick, grasp and pre-grasp, base-frame transforms);
+//!   pure, its own errors.
+//! - [`camera`]: the [`camera::Camera`] trait and its devices; only the simulator is a
+//!   [`camera::PickableCamera`].
+//! - [`store`]: the sled scene store and its records ([`store::SceneId`],
+//!   [`store::NewScene`], [`store::Pick`]), the one set the server uses.
+//! - [`server`]: HTTP API, daemon and dashboard: maps the layers below to HTTP; logs through
+//!   `tracing` (the binary installs the subscriber).
+//!
+//! Feature `test-support` (on for `cargo test` only) adds test fixtures to the API:
+//! `store::synthetic`, `camera::Frame::test_pattern` and the `glint-store-writer` binary.
 
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]
@@ -19,6 +34,7 @@ pub mod eval;
 pub mod geometry;
 pub mod linemod;
 pub mod parts;
+pub mod picking;
 pub mod reasoning;
 pub mod render;
 pub mod results;
