@@ -94,3 +94,47 @@ fn e2e_synth_same_seed_gives_byte_identical_files() {
     }
     assert!(fa.iter().any(|(k, v)| fc.get(k) != Some(v)), "another seed gives another scene");
 }
+
+/// FNV-1a of each buffer of a frame: rgb, LC depth, HC depth, GT ids, predicted ids.
+fn frame_hashes(frame: &glint::sim::scene::SimFrame) -> [u64; 5] {
+    use glint::store::fnv1a64;
+    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let u32s = |v: &[u32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    [
+        fnv1a64(&frame.rgb),
+        fnv1a64(&f32s(&frame.depth_lc_m)),
+        fnv1a64(&f32s(&frame.depth_hc_m)),
+        fnv1a64(&u32s(&frame.gt_ids)),
+        fnv1a64(&u32s(&frame.pred_ids)),
+    ]
+}
+
+/// Buffer hashes of the zigzag tote of seed 5 ([`frame_hashes`] order), recorded from the
+/// simulator before the `realistic` LC model existed (commit 2011486).
+const RECORDED_SEED5: [u64; 5] = [
+    0x4831_a5b8_bbe5_3888,
+    0xd12a_b6a2_0e8c_1266,
+    0xd807_7252_28f4_053f,
+    0x7342_8956_802b_13ba,
+    0x5654_0205_1a4c_090d,
+];
+
+/// The `holes` LC model (the simulator before the wrong-depth effects) reproduces, for a
+/// fixed seed, the frame recorded from that code: old datasets regenerate byte for byte.
+#[test]
+fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
+    let part = by_name("zigzag").unwrap();
+    let params = SceneParams::default();
+    let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
+    let frame = generator.generate(&params, 5).unwrap();
+    let got = frame_hashes(&frame);
+    assert_eq!(got, RECORDED_SEED5);
+    // Merges exercised: a merge-happy segmenter on the same tote.
+    let mut merging = params.clone();
+    merging.segmentation.merge_prob = 0.5;
+    let frame = generator.generate(&merging, 5).unwrap();
+    let got = frame_hashes(&frame);
+    let mut expected = RECORDED_SEED5;
+    expected[4] = 0x5812_146e_84c1_859c;
+    assert_eq!(got, expected);
+}
