@@ -9,6 +9,7 @@ use glint::bop::models::{write_bop_models, ModelToWrite};
 use glint::bop::BopDataset;
 use glint::eval::{Estimate, MatchParams};
 use glint::parts::by_name;
+use glint::sim::depth_model::LcModel;
 use glint::sim::scene::{SceneGenerator, SceneParams};
 use glint::sim::synth::{write_bop_scene, write_preview, DEFAULT_DEPTH_SCALE_MM};
 
@@ -124,7 +125,7 @@ const RECORDED_SEED5: [u64; 5] = [
 #[test]
 fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
     let part = by_name("zigzag").unwrap();
-    let params = SceneParams::default();
+    let params = SceneParams::with_lc_model(LcModel::Holes);
     let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
     let frame = generator.generate(&params, 5).unwrap();
     let got = frame_hashes(&frame);

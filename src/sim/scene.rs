@@ -6,7 +6,8 @@ use nalgebra::Isometry3;
 
 use super::camera::{place_camera, CameraParams, SimCamera as PlacedCamera};
 use super::depth_model::{
-    hc_depth, lc_depth, DepthInputs, DepthModelError, HcDepthParams, LcDepthParams, SurfaceClass,
+    hc_depth, lc_depth, DepthInputs, DepthModelError, HcDepthParams, LcDepthParams, LcModel,
+    SurfaceClass,
 };
 use super::drop::{
     drop_instances, DecompositionParams, DropError, DropParams, DropScene, DropState, PartModel,
@@ -55,7 +56,9 @@ pub enum SceneError {
     Segmentation(#[from] SegmentationError),
 }
 
-/// All parameters of a simulated frame, with documented defaults per stage.
+/// All parameters of a simulated frame, with documented defaults per stage. The defaults are
+/// the [`LcModel::Realistic`] setting; [`SceneParams::set_lc_model`] switches depth and
+/// segmentation together.
 #[derive(Debug, Clone, Default)]
 pub struct SceneParams {
     /// Physics drop.
@@ -74,6 +77,27 @@ pub struct SceneParams {
     pub hc: HcDepthParams,
     /// Segmentation degradation.
     pub segmentation: SegmentationParams,
+}
+
+impl SceneParams {
+    /// The defaults with the LC model `model` ([`LcModel::Holes`] reproduces the simulator
+    /// before the wrong-depth effects byte for byte).
+    pub fn with_lc_model(model: LcModel) -> Self {
+        let mut p = Self::default();
+        p.set_lc_model(model);
+        p
+    }
+
+    /// Switches the LC depth model and the segmenter degradation that goes with it.
+    pub fn set_lc_model(&mut self, model: LcModel) {
+        self.lc.model = model;
+        self.segmentation.set_lc_model(model);
+    }
+
+    /// The LC model in use.
+    pub fn lc_model(&self) -> LcModel {
+        self.lc.model
+    }
 }
 
 /// The metal of a scene's parts (default steel).
@@ -257,6 +281,7 @@ impl SceneGenerator {
         let rgb = shade(&shading_inputs, &params.shading, s(SEED_SHADING))?.rgb;
         let pred = degrade_segmentation(
             &gt_ids,
+            Some(&depth_m),
             k.width,
             k.height,
             &params.segmentation,

@@ -4,7 +4,20 @@
 //! Stages, in order (probabilities are fields of [`SegmentationParams`]):
 //! 1. **Merge**: each pair of touching instances (sharing ≥ `min_shared_boundary_px` 4-adjacent
 //!    pixel pairs) is merged with probability `merge_prob` (the larger id is relabelled to the
-//!    smaller; an instance takes part in at most one merge or split).
+//!    smaller; an instance takes part in at most one merge or split). With
+//!    `merge_depth_scale_m` = Some(σ) and the ideal depth given, the probability is
+//!    `merge_prob` · exp(−½ (Δz/σ)²), Δz the mean depth step across the pair's shared boundary:
+//!    two identical parts lying side by side at one height show no edge a segmenter can rely
+//!    on, one resting on the other shows a shading and occlusion edge.
+//!
+//! Two settings, chosen with the LC model ([`SegmentationParams::for_lc_model`]):
+//! * `holes` (the simulator before issue #12, byte-identical): `merge_prob` 0.05, no depth
+//!   preference.
+//! * `realistic` (the default): `merge_prob` 0.25 at equal depth, σ = 8 mm. A Mask R-CNN-class
+//!   segmenter trained without labels (the paper's SAM + copy-paste + synthetic pipeline, §III-A)
+//!   on piles of identical, texture-less, mirror-like parts under-segments touching neighbours
+//!   far more often than 1 in 20 (the paper post-processes SAM precisely by merging masks of
+//!   one connected component); 0.25 is our stress setting, not a measured rate.
 //! 2. **Split**: each instance of ≥ `min_split_px` pixels is cut in two along a random line
 //!    through its centroid with probability `split_prob`; one side gets a fresh id.
 //! 3. **Boundary jitter**: `boundary_jitter_px` synchronous passes; in pass k a background
@@ -22,6 +35,7 @@ use std::collections::BTreeMap;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::depth_model::LcModel;
 use super::noise::CoherentField;
 use super::{check_len, BufferError, NO_INSTANCE};
 
@@ -43,11 +57,15 @@ pub enum SegmentationError {
     },
 }
 
-/// Degradation settings. Defaults mimic a decent Mask R-CNN-class segmenter on cluttered totes.
+/// Degradation settings. Defaults (the `realistic` setting, module docs) mimic a Mask
+/// R-CNN-class segmenter on cluttered totes of identical shiny parts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentationParams {
-    /// Probability that a touching pair of instances is merged.
+    /// Probability that a touching pair of instances is merged (at equal depth when
+    /// `merge_depth_scale_m` is set).
     pub merge_prob: f64,
+    /// σ of the depth preference of merges, metres (`None`: every touching pair alike).
+    pub merge_depth_scale_m: Option<f64>,
     /// Shared boundary (4-adjacent pixel pairs) for two instances to count as touching.
     pub min_shared_boundary_px: usize,
     /// Probability that an instance is split in two.
@@ -70,10 +88,35 @@ pub struct SegmentationParams {
     pub min_instance_px: usize,
 }
 
+/// Merge probability of the `holes` setting (the simulator before issue #12).
+pub const HOLES_MERGE_PROB: f64 = 0.05;
+/// Merge probability at equal depth of the `realistic` setting (module docs).
+pub const REALISTIC_MERGE_PROB: f64 = 0.25;
+/// σ of the depth preference of merges in the `realistic` setting, metres.
+pub const REALISTIC_MERGE_DEPTH_SCALE_M: f64 = 0.008;
+
+impl SegmentationParams {
+    /// The degradation that goes with an LC model (module docs): only the merge fields differ.
+    pub fn for_lc_model(model: LcModel) -> Self {
+        let mut p = Self::default();
+        p.set_lc_model(model);
+        p
+    }
+
+    /// Sets the merge fields to those of `model`'s setting, keeping the others.
+    pub fn set_lc_model(&mut self, model: LcModel) {
+        (self.merge_prob, self.merge_depth_scale_m) = match model {
+            LcModel::Holes => (HOLES_MERGE_PROB, None),
+            LcModel::Realistic => (REALISTIC_MERGE_PROB, Some(REALISTIC_MERGE_DEPTH_SCALE_M)),
+        };
+    }
+}
+
 impl Default for SegmentationParams {
     fn default() -> Self {
         Self {
-            merge_prob: 0.05,
+            merge_prob: REALISTIC_MERGE_PROB,
+            merge_depth_scale_m: Some(REALISTIC_MERGE_DEPTH_SCALE_M),
             min_shared_boundary_px: 15,
             split_prob: 0.03,
             min_split_px: 600,
@@ -97,6 +140,15 @@ impl SegmentationParams {
         ] {
             if !(0.0..=1.0).contains(&value) {
                 return Err(SegmentationError::Param { field, value, reason: "expected 0..=1" });
+            }
+        }
+        if let Some(scale) = self.merge_depth_scale_m {
+            if !(scale.is_finite() && scale > 0.0) {
+                return Err(SegmentationError::Param {
+                    field: "merge_depth_scale_m",
+                    value: scale,
+                    reason: "expected > 0",
+                });
             }
         }
         if !(self.jitter_cell_px.is_finite() && self.jitter_cell_px > 0.0) {
@@ -164,12 +216,14 @@ pub struct DegradedSegmentation {
     pub missed_instances: Vec<u32>,
 }
 
-/// Degrades a ground-truth instance map (row-major, [`NO_INSTANCE`] = background).
+/// Degrades a ground-truth instance map (row-major, [`NO_INSTANCE`] = background). `depth_m`
+/// is the ideal depth of the frame, needed when `merge_depth_scale_m` is set.
 ///
 /// # Errors
-/// A map of the wrong length or invalid parameters.
+/// A map of the wrong length, invalid parameters, or a depth preference without depth.
 pub fn degrade_segmentation(
     gt_ids: &[u32],
+    depth_m: Option<&[f32]>,
     width: u32,
     height: u32,
     params: &SegmentationParams,
@@ -177,13 +231,28 @@ pub fn degrade_segmentation(
 ) -> Result<DegradedSegmentation, SegmentationError> {
     check_len("gt_ids", gt_ids, width, height)?;
     params.validate()?;
+    if let Some(d) = depth_m {
+        check_len("depth_m", d, width, height)?;
+    }
+    let depth_preference = match (params.merge_depth_scale_m, depth_m) {
+        (Some(scale), Some(d)) => Some((scale, d)),
+        (None, _) => None,
+        (Some(scale), None) => {
+            return Err(SegmentationError::Param {
+                field: "merge_depth_scale_m",
+                value: scale,
+                reason: "a depth preference needs the frame's depth",
+            })
+        }
+    };
     let (w, h) = (width as usize, height as usize);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut ids = gt_ids.to_vec();
     let mut touched: Vec<u32> = Vec::new();
 
     // 1. Merges over touching pairs, in id order.
-    let mut shared: BTreeMap<(u32, u32), usize> = BTreeMap::new();
+    // Per touching pair: shared boundary pixel pairs and the sum of their depth steps.
+    let mut shared: BTreeMap<(u32, u32), (usize, f64)> = BTreeMap::new();
     for v in 0..h {
         for u in 0..w {
             let a = ids[v * w + u];
@@ -191,20 +260,32 @@ pub fn degrade_segmentation(
                 if u + du >= w || v + dv >= h {
                     continue;
                 }
-                let b = ids[(v + dv) * w + u + du];
+                let j = (v + dv) * w + u + du;
+                let b = ids[j];
                 if a != b && a != NO_INSTANCE && b != NO_INSTANCE {
-                    *shared.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+                    let e = shared.entry((a.min(b), a.max(b))).or_insert((0, 0.0));
+                    e.0 += 1;
+                    if let Some((_, d)) = depth_preference {
+                        e.1 += f64::from((d[v * w + u] - d[j]).abs());
+                    }
                 }
             }
         }
     }
     let mut merges = Vec::new();
-    for (&(a, b), &count) in &shared {
+    for (&(a, b), &(count, step_sum)) in &shared {
         let draw = rng.random::<f64>();
         if count < params.min_shared_boundary_px || touched.contains(&a) || touched.contains(&b) {
             continue;
         }
-        if draw < params.merge_prob {
+        let p = match depth_preference {
+            Some((scale, _)) => {
+                let dz = step_sum / count as f64 / scale;
+                params.merge_prob * (-0.5 * dz * dz).exp()
+            }
+            None => params.merge_prob,
+        };
+        if draw < p {
             ids.iter_mut().filter(|x| **x == b).for_each(|x| *x = a);
             merges.push(MergeEvent { kept: a, absorbed: b });
             touched.extend([a, b]);
@@ -377,6 +458,7 @@ mod tests {
     fn none() -> SegmentationParams {
         SegmentationParams {
             merge_prob: 0.0,
+            merge_depth_scale_m: None,
             split_prob: 0.0,
             boundary_jitter_px: 0,
             min_fragment_px: 0,
@@ -401,7 +483,7 @@ mod tests {
     #[test]
     fn no_degradation_is_identity() {
         let g = gt();
-        let out = degrade_segmentation(&g, W, H, &none(), 1).unwrap();
+        let out = degrade_segmentation(&g, None, W, H, &none(), 1).unwrap();
         assert_eq!(out.ids, g);
     }
 
@@ -409,7 +491,7 @@ mod tests {
     fn boundary_jitter_moves_boundaries_only_nearby() {
         let g = gt();
         let p = SegmentationParams { boundary_jitter_px: 2, jitter_threshold: 0.3, ..none() };
-        let out = degrade_segmentation(&g, W, H, &p, 4).unwrap();
+        let out = degrade_segmentation(&g, None, W, H, &p, 4).unwrap();
         let changed: Vec<usize> = (0..g.len()).filter(|&i| g[i] != out.ids[i]).collect();
         assert!(changed.len() > 40, "changed {}", changed.len());
         // Every changed pixel is within 2 px (Chebyshev suffices for 4-steps ≤ 2) of a GT
@@ -436,7 +518,7 @@ mod tests {
         rect(&mut g, 2, 2, 70, 6, 74); // 16 px detached piece of instance 2
         rect(&mut g, 3, 100, 2, 104, 6); // 16 px instance on its own
         let p = SegmentationParams { min_fragment_px: 60, min_instance_px: 40, ..none() };
-        let out = degrade_segmentation(&g, W, H, &p, 0).unwrap();
+        let out = degrade_segmentation(&g, None, W, H, &p, 0).unwrap();
         assert_eq!(count(&out.ids, 2), 25 * 25);
         assert_eq!(count(&out.ids, 3), 0);
         assert_eq!(out.missed_instances, vec![3]);
@@ -448,7 +530,7 @@ mod tests {
     fn touching_instances_merge() {
         let g = gt();
         let p = SegmentationParams { merge_prob: 1.0, ..none() };
-        let out = degrade_segmentation(&g, W, H, &p, 0).unwrap();
+        let out = degrade_segmentation(&g, None, W, H, &p, 0).unwrap();
         assert_eq!(out.merges, vec![MergeEvent { kept: 0, absorbed: 1 }]);
         assert_eq!(count(&out.ids, 0), 40 * 40 + 30 * 30);
         assert_eq!(count(&out.ids, 1), 0);
@@ -459,7 +541,7 @@ mod tests {
     fn large_instances_split_in_two() {
         let g = gt();
         let p = SegmentationParams { split_prob: 1.0, min_split_px: 1000, ..none() };
-        let out = degrade_segmentation(&g, W, H, &p, 6).unwrap();
+        let out = degrade_segmentation(&g, None, W, H, &p, 6).unwrap();
         assert_eq!(out.splits, vec![SplitEvent { original: 0, new_id: 3 }]);
         let (a, b) = (count(&out.ids, 0), count(&out.ids, 3));
         assert_eq!(a + b, 1600);
@@ -471,14 +553,68 @@ mod tests {
     fn defaults_are_seeded_and_mostly_faithful() {
         let g = gt();
         let p = SegmentationParams::default();
-        let a = degrade_segmentation(&g, W, H, &p, 3).unwrap();
-        let b = degrade_segmentation(&g, W, H, &p, 3).unwrap();
+        let flat = vec![0.7f32; g.len()];
+        let a = degrade_segmentation(&g, Some(&flat), W, H, &p, 3).unwrap();
+        let b = degrade_segmentation(&g, Some(&flat), W, H, &p, 3).unwrap();
         assert_eq!(a, b);
         let agree = g.iter().zip(&a.ids).filter(|(x, y)| x == y).count();
         assert!(agree as f64 > 0.9 * g.len() as f64);
         assert!(matches!(
-            degrade_segmentation(&g[1..], W, H, &p, 3),
+            degrade_segmentation(&g[1..], None, W, H, &p, 3),
             Err(SegmentationError::Buffer(_))
         ));
+        // The default's depth preference needs the depth.
+        assert!(matches!(
+            degrade_segmentation(&g, None, W, H, &p, 3),
+            Err(SegmentationError::Param { field: "merge_depth_scale_m", .. })
+        ));
+    }
+
+    #[test]
+    fn merges_prefer_touching_instances_of_similar_depth() {
+        // Pair (0, 1) side by side at one height; pair (2, 3) with a 3 cm step between them.
+        let mut g = gt();
+        rect(&mut g, 3, 90, 30, 115, 50); // touches 2 along v = 50
+        let mut depth = vec![0.75f32; g.len()];
+        for (d, &id) in depth.iter_mut().zip(&g) {
+            match id {
+                0 | 1 | 3 => *d = 0.70,
+                2 => *d = 0.73,
+                _ => {}
+            }
+        }
+        let p = SegmentationParams {
+            merge_prob: 1.0,
+            merge_depth_scale_m: Some(REALISTIC_MERGE_DEPTH_SCALE_M),
+            ..none()
+        };
+        let (mut level, mut stepped) = (0, 0);
+        for seed in 0..40 {
+            let out = degrade_segmentation(&g, Some(&depth), W, H, &p, seed).unwrap();
+            level += out.merges.iter().filter(|m| (m.kept, m.absorbed) == (0, 1)).count();
+            stepped += out.merges.iter().filter(|m| (m.kept, m.absorbed) == (2, 3)).count();
+        }
+        // exp(−½ (30/8)²) ≈ 0.001: the stepped pair essentially never merges.
+        assert_eq!(level, 40);
+        assert!(stepped <= 1, "stepped pair merged {stepped} times of 40");
+        // Without the preference both always merge.
+        let q = SegmentationParams { merge_depth_scale_m: None, ..p };
+        let out = degrade_segmentation(&g, Some(&depth), W, H, &q, 0).unwrap();
+        assert_eq!(out.merges.len(), 2);
+    }
+
+    #[test]
+    fn lc_model_settings_differ_only_in_the_merge_fields() {
+        let holes = SegmentationParams::for_lc_model(LcModel::Holes);
+        let real = SegmentationParams::for_lc_model(LcModel::Realistic);
+        assert_eq!(real, SegmentationParams::default());
+        assert_eq!((holes.merge_prob, holes.merge_depth_scale_m), (HOLES_MERGE_PROB, None));
+        assert!(real.merge_prob > 4.0 * holes.merge_prob);
+        let aligned = SegmentationParams {
+            merge_prob: real.merge_prob,
+            merge_depth_scale_m: real.merge_depth_scale_m,
+            ..holes
+        };
+        assert_eq!(aligned, real);
     }
 }

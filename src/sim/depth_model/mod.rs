@@ -41,11 +41,52 @@
 //! Simplifications: the reference imager is taken to be the colour camera (the real colour
 //! sensor sits ~15 mm from the left IR imager), fx of the colour intrinsics is used for
 //! disparity, and projector shadows are ignored (passive texture fills them on a real sensor).
+//!
+//! # Two LC models: the switch [`LcModel`]
+//!
+//! The steps above only *remove* depth: what survives is accurate up to small noise, and a plain
+//! LINE-2D + ICP pipeline looks as good as reasoning. A real D415 on shiny metal also returns
+//! *wrong* depth. [`LcModel::Holes`] is the model above alone, exactly as it was before the
+//! wrong-depth effects existed (the same seed gives the same bytes; a fixture test pins it).
+//! [`LcModel::Realistic`] (the default) adds, between steps 2 and 3, on the pixels that
+//! survived the shadows and holes (each effect in its own stream, so holes, noise and dropouts
+//! are the same draws as in `Holes`):
+//!
+//! * **R1 Smoothing of fine structure** ([`block_matching`]): the depth becomes the mean
+//!   disparity of the valid pixels of the (2·`match_window_half_px` + 1)² matching window within
+//!   `smoothing_max_step_m` of the centre: relief narrower than the window is rounded and
+//!   pulled towards its surroundings.
+//! * **R2 Foreground bleeding** ([`block_matching`]): a valid pixel whose window holds a valid
+//!   pixel more than `depth_jump_m` nearer takes that nearest depth (the foreground wins the
+//!   window), with probability `bleed_prob` drawn from a coherent field (blobs of
+//!   `artifact_cell_px`: the fattened band varies along an edge as the texture does).
+//! * **R3 Virtual images of mirror reflections** ([`specular`]): on a valid metal pixel the view
+//!   ray is reflected about the normal and marched in screen space over the rendered depth
+//!   (from `mirror_min_path_m` up to `mirror_max_path_m`, steps of `mirror_step_px`, hit
+//!   tolerance `mirror_hit_thickness_m`). If it hits a surface Q, the pixel reports the virtual
+//!   image's depth z + |PQ|·z/|CP| with probability
+//!   p = `mirror_prob` · (1 − roughness)² · |n_Q · r| — growing with smoothness (a rough
+//!   surface blurs the reflected texture below what the matcher can lock onto; the same
+//!   (1 − roughness)² as the specular peak) and with how squarely the reflected surface faces the
+//!   ray (a grazing hit shows a smeared, dim pattern). Drawn from a coherent field: reflections
+//!   come in patches. Rays that leave the image or hit nothing keep the pixel's depth.
+//! * **R4 Disparity bias on highlights** ([`specular`]): a valid metal pixel whose highlight
+//!   weight (1 − roughness)² · exp(−θ_h²/(2w²)) (θ_h and w as in step 2) is at least
+//!   `highlight_min_weight` and that is not a mirror pixel has its disparity reduced by
+//!   `highlight_disparity_bias_px` (positive = too far): z' = fx·b / (fx·b/z − δ), an error
+//!   ∝ z² (≈ 2.9 mm at 0.7 m for 0.3 px with the D415's fx·b ≈ 50 px·m).
+//!
+//! Steps 3–6 (flying pixels, noise, dropouts, range) then act on this wrong depth. Which pixels
+//! were made wrong, and how, is in [`LcDepth::artifacts`]. `Realistic` also selects the harder
+//! segmenter degradation ([`crate::sim::segmentation::SegmentationParams::for_lc_model`]).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson};
 use rayon::prelude::*;
+
+mod block_matching;
+mod specular;
 
 use super::noise::{normal, CoherentField};
 use super::{check_ids, check_len, BufferError, NO_INSTANCE};
@@ -68,6 +109,12 @@ pub enum DepthModelError {
         width: u32,
         /// Buffer height.
         height: u32,
+    },
+    /// An LC model name that is neither `holes` nor `realistic`.
+    #[error("unknown LC model {name:?}: expected `holes` or `realistic`")]
+    UnknownModel {
+        /// The name given.
+        name: String,
     },
     /// A parameter is out of range.
     #[error("depth model parameter `{field}` = {value} is invalid: {reason}")]
@@ -165,6 +212,20 @@ pub enum PixelStatus {
     OutOfRange,
 }
 
+/// Which wrong-depth effect of [`LcModel::Realistic`] set a valid pixel's depth (smoothing, R1,
+/// touches nearly every pixel a little and is not tagged).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DepthArtifact {
+    /// None (always so under [`LcModel::Holes`]).
+    None,
+    /// R2: took the depth of a nearer surface in its matching window.
+    Bleeding,
+    /// R3: the virtual image of a mirror reflection.
+    Mirror,
+    /// R4: disparity bias on a highlight.
+    HighlightBias,
+}
+
 /// Output of the LC model: the depth and the cause of each missing pixel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LcDepth {
@@ -172,6 +233,48 @@ pub struct LcDepth {
     pub depth: DepthMap,
     /// Per-pixel status.
     pub status: Vec<PixelStatus>,
+    /// Per-pixel wrong-depth effect (all [`DepthArtifact::None`] under [`LcModel::Holes`]).
+    pub artifacts: Vec<DepthArtifact>,
+}
+
+/// The LC model's switch (module docs, "Two LC models").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LcModel {
+    /// Depth only removed (holes, shadows, dropouts) plus noise: the simulator before the
+    /// wrong-depth effects, reproduced byte for byte for the same seed.
+    Holes,
+    /// Also wrong depth (smoothing, bleeding, mirror images, highlight bias) and the harder
+    /// segmenter degradation: the default for new datasets.
+    #[default]
+    Realistic,
+}
+
+impl LcModel {
+    /// The name used on the command line and in dataset metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Holes => "holes",
+            Self::Realistic => "realistic",
+        }
+    }
+}
+
+impl std::fmt::Display for LcModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for LcModel {
+    type Err = DepthModelError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "holes" => Ok(Self::Holes),
+            "realistic" => Ok(Self::Realistic),
+            _ => Err(DepthModelError::UnknownModel { name: s.to_string() }),
+        }
+    }
 }
 
 /// Parameters of the HC (dense, accurate) model.
@@ -218,6 +321,8 @@ pub fn hc_depth(
 /// All parameters of the LC (D415-like) model; see the module documentation for the formulas.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LcDepthParams {
+    /// Which model: [`LcModel::Holes`] ignores the fields of steps R1–R4 below.
+    pub model: LcModel,
     /// Stereo baseline, metres (D415: 55 mm).
     pub baseline_m: f64,
     /// Disparity RMS error, pixels (Intel's D415 subpixel figure 0.08).
@@ -262,11 +367,35 @@ pub struct LcDepthParams {
     pub dropout_radius_min_px: f64,
     /// Largest dropout radius, pixels.
     pub dropout_radius_max_px: f64,
+    /// R1/R2: half-size of the block-matching window, pixels (3: a 7 × 7 window, our reading
+    /// of the D4 ASIC's census window at 1280×720).
+    pub match_window_half_px: usize,
+    /// R1: neighbours within this depth of the centre are averaged, metres (beyond: bleeding).
+    pub smoothing_max_step_m: f64,
+    /// R2: probability that a background pixel in a foreground window takes its depth.
+    pub bleed_prob: f64,
+    /// R2/R3: blob size of the coherent fields of bleeding and mirror images, pixels.
+    pub artifact_cell_px: f64,
+    /// R3: probability of a virtual mirror image at roughness 0 on a squarely hit surface.
+    pub mirror_prob: f64,
+    /// R3: path skipped before the first ray sample, metres.
+    pub mirror_min_path_m: f64,
+    /// R3: longest reflected path considered, metres (about a tote's width).
+    pub mirror_max_path_m: f64,
+    /// R3: ray-marching step, pixels at the sample's depth.
+    pub mirror_step_px: f64,
+    /// R3: a sample at most this far behind the visible surface is a hit, metres.
+    pub mirror_hit_thickness_m: f64,
+    /// R4: disparity bias on highlights, pixels (positive: disparity too small, depth too far).
+    pub highlight_disparity_bias_px: f64,
+    /// R4: smallest highlight weight (1 − roughness)² · exp(−θ_h²/(2w²)) that is biased.
+    pub highlight_min_weight: f64,
 }
 
 impl Default for LcDepthParams {
     fn default() -> Self {
         Self {
+            model: LcModel::default(),
             baseline_m: 0.055,
             subpixel_px: 0.08,
             correlated_noise_fraction: 0.5,
@@ -289,6 +418,17 @@ impl Default for LcDepthParams {
             dropouts_per_mpx: 6.0,
             dropout_radius_min_px: 3.0,
             dropout_radius_max_px: 14.0,
+            match_window_half_px: 3,
+            smoothing_max_step_m: 0.01,
+            bleed_prob: 0.8,
+            artifact_cell_px: 6.0,
+            mirror_prob: 0.6,
+            mirror_min_path_m: 0.004,
+            mirror_max_path_m: 0.3,
+            mirror_step_px: 1.0,
+            mirror_hit_thickness_m: 0.015,
+            highlight_disparity_bias_px: 0.3,
+            highlight_min_weight: 0.25,
         }
     }
 }
@@ -301,6 +441,9 @@ impl LcDepthParams {
             ("metal_base_hole_prob", self.metal_base_hole_prob),
             ("grazing_hole_prob", self.grazing_hole_prob),
             ("flying_pixel_prob", self.flying_pixel_prob),
+            ("bleed_prob", self.bleed_prob),
+            ("mirror_prob", self.mirror_prob),
+            ("highlight_min_weight", self.highlight_min_weight),
         ];
         for (field, value) in probs {
             if !(0.0..=1.0).contains(&value) {
@@ -315,6 +458,9 @@ impl LcDepthParams {
             ("max_depth_m", self.max_depth_m),
             ("depth_jump_m", self.depth_jump_m),
             ("dropout_radius_max_px", self.dropout_radius_max_px),
+            ("artifact_cell_px", self.artifact_cell_px),
+            ("mirror_step_px", self.mirror_step_px),
+            ("mirror_hit_thickness_m", self.mirror_hit_thickness_m),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -329,6 +475,10 @@ impl LcDepthParams {
             ("metal_grazing_offset_deg", self.metal_grazing_offset_deg),
             ("dropouts_per_mpx", self.dropouts_per_mpx),
             ("dropout_radius_min_px", self.dropout_radius_min_px),
+            ("smoothing_max_step_m", self.smoothing_max_step_m),
+            ("mirror_min_path_m", self.mirror_min_path_m),
+            ("mirror_max_path_m", self.mirror_max_path_m),
+            ("highlight_disparity_bias_px", self.highlight_disparity_bias_px),
         ];
         for (field, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -340,6 +490,13 @@ impl LcDepthParams {
                 field: "grazing_full_deg",
                 value: self.grazing_full_deg,
                 reason: "expected grazing_start_deg < grazing_full_deg <= 90",
+            });
+        }
+        if self.match_window_half_px > MAX_WINDOW_HALF_PX {
+            return Err(DepthModelError::Param {
+                field: "match_window_half_px",
+                value: self.match_window_half_px as f64,
+                reason: "expected at most 16",
             });
         }
         let l = self.main_light_dir_cam;
@@ -354,10 +511,15 @@ impl LcDepthParams {
     }
 }
 
+/// Largest accepted matching-window half-size, pixels.
+const MAX_WINDOW_HALF_PX: usize = 16;
+
 /// RNG streams of the per-row generators (one per stage so stages stay independent).
 const STREAM_HC: u64 = 1;
 const STREAM_FLYING: u64 = 2;
 const STREAM_NOISE: u64 = 3;
+/// Stream of the coherent fields of the wrong-depth effects (R2, R3).
+const STREAM_ARTIFACTS: u64 = 4;
 /// Rows per stream block (streams are `stage * ROW_STREAMS + row`).
 const ROW_STREAMS: u64 = 1 << 20;
 
@@ -404,16 +566,125 @@ fn hole_probability(
     if !metal {
         return p_graze;
     }
-    let lobe = params.specular_lobe_rad + params.specular_lobe_per_roughness_rad * roughness;
-    let half_light = normalize([light[0] + view[0], light[1] + view[1], light[2] + view[2]]);
-    // The projector sits at the camera: its half-vector is the view direction itself.
-    let theta_h = cos_v.clamp(-1.0, 1.0).acos().min(dot(n, half_light).clamp(-1.0, 1.0).acos());
+    let lobe = specular_lobe_rad(params, roughness);
+    let theta_h = half_angle_rad(n, cos_v, view, light);
     // A rougher surface spreads the highlight (wider lobe) and lowers its peak (GGX peak
     // ∝ 1/α²), so fewer pixels saturate.
     let peak = params.specular_hole_prob * (1.0 - roughness) * (1.0 - roughness);
     let p_spec = peak * (-(theta_h * theta_h) / (2.0 * lobe * lobe)).exp();
     let p_base = params.metal_base_hole_prob * (1.0 - roughness);
     1.0 - (1.0 - p_spec) * (1.0 - p_base) * (1.0 - p_graze)
+}
+
+/// Width w of the specular lobe at `roughness`, radians (step 2 of the module doc).
+fn specular_lobe_rad(params: &LcDepthParams, roughness: f64) -> f64 {
+    params.specular_lobe_rad + params.specular_lobe_per_roughness_rad * roughness
+}
+
+/// θ_h: the smaller angle between the unit normal `n` and the half-vectors of (projector, view)
+/// and (main light, view); `cos_v` = n · view.
+fn half_angle_rad(n: [f64; 3], cos_v: f64, view: [f64; 3], light: [f64; 3]) -> f64 {
+    let half_light = normalize([light[0] + view[0], light[1] + view[1], light[2] + view[2]]);
+    // The projector sits at the camera: its half-vector is the view direction itself.
+    cos_v.clamp(-1.0, 1.0).acos().min(dot(n, half_light).clamp(-1.0, 1.0).acos())
+}
+
+/// Highlight weight (1 − roughness)² · exp(−θ_h²/(2w²)) of a metal pixel (step R4).
+fn highlight_weight(
+    params: &LcDepthParams,
+    normal: [f64; 3],
+    view: [f64; 3],
+    light: [f64; 3],
+    roughness: f64,
+) -> f64 {
+    let n = normalize(normal);
+    let theta_h = half_angle_rad(n, dot(n, view).clamp(-1.0, 1.0), view, light);
+    let lobe = specular_lobe_rad(params, roughness);
+    (1.0 - roughness) * (1.0 - roughness) * (-(theta_h * theta_h) / (2.0 * lobe * lobe)).exp()
+}
+
+/// Steps R1–R4 of [`LcModel::Realistic`] (module docs): the depth the matcher reports on the
+/// valid pixels of `status` (others keep the ideal depth), and which effect set it.
+fn wrong_depth(
+    inputs: &DepthInputs<'_>,
+    params: &LcDepthParams,
+    status: &[PixelStatus],
+    light: [f64; 3],
+    seed: u64,
+) -> (Vec<f32>, Vec<DepthArtifact>) {
+    let (w, k) = (inputs.width as usize, inputs.intrinsics);
+    let ideal = inputs.depth_m;
+    let half = params.match_window_half_px;
+    let mut rng = row_rng(seed, STREAM_ARTIFACTS, 0);
+    let bleed_field =
+        CoherentField::new(inputs.width, inputs.height, params.artifact_cell_px, &mut rng);
+    let mirror_field =
+        CoherentField::new(inputs.width, inputs.height, params.artifact_cell_px, &mut rng);
+    // R1, then R2 from the ideal depth's window minimum.
+    let mut depth_m =
+        block_matching::smooth_fine_structure(ideal, status, w, half, params.smoothing_max_step_m);
+    let window_min = block_matching::window_min_depth(ideal, status, w, half);
+    let mut artifacts = vec![DepthArtifact::None; ideal.len()];
+    let screen = specular::ScreenSpace { depth_m: ideal, intrinsics: k };
+    let march = specular::MarchParams {
+        min_path_m: params.mirror_min_path_m,
+        max_path_m: params.mirror_max_path_m,
+        step_px: params.mirror_step_px,
+        thickness_m: params.mirror_hit_thickness_m,
+    };
+    let fxb = k.fx * params.baseline_m;
+    depth_m.par_chunks_mut(w).zip(artifacts.par_chunks_mut(w)).enumerate().for_each(
+        |(v, (row, tags))| {
+            for u in 0..w {
+                let i = v * w + u;
+                if status[i] != PixelStatus::Valid {
+                    continue;
+                }
+                if let Some(z_fg) =
+                    block_matching::bleed_foreground(ideal, &window_min, i, params.depth_jump_m)
+                {
+                    if bleed_field.uniform_at(u, v) < params.bleed_prob {
+                        row[u] = z_fg;
+                        tags[u] = DepthArtifact::Bleeding;
+                    }
+                }
+                if inputs.surface[i] != SurfaceClass::Metal {
+                    continue;
+                }
+                let r = inputs.roughness_at(i);
+                let p = k.deproject(u as f64, v as f64, f64::from(ideal[i]));
+                let p = [p.x, p.y, p.z];
+                let view_in = normalize(p);
+                let n = normalize(inputs.normals_cam[i].map(f64::from));
+                // R3: one uniform per pixel; march only where the bound on p can be met.
+                let p_max = params.mirror_prob * (1.0 - r) * (1.0 - r);
+                let x = mirror_field.uniform_at(u, v);
+                if x < p_max {
+                    let ray = specular::reflect(view_in, n);
+                    if let Some(hit) = specular::mirror_hit(&screen, p, ray, &march) {
+                        let n_q = normalize(inputs.normals_cam[hit.pixel].map(f64::from));
+                        if x < p_max * dot(n_q, ray).abs() {
+                            row[u] = specular::virtual_depth_m(p, hit.path_m) as f32;
+                            tags[u] = DepthArtifact::Mirror;
+                            continue;
+                        }
+                    }
+                }
+                // R4.
+                let view = [-view_in[0], -view_in[1], -view_in[2]];
+                if highlight_weight(params, n, view, light, r) >= params.highlight_min_weight {
+                    let z = f64::from(row[u]);
+                    if let Some(zb) =
+                        specular::biased_depth_m(z, fxb, params.highlight_disparity_bias_px)
+                    {
+                        row[u] = zb as f32;
+                        tags[u] = DepthArtifact::HighlightBias;
+                    }
+                }
+            }
+        },
+    );
+    (depth_m, artifacts)
 }
 
 /// Marks pixels occluded in the second imager (step 1 of the module doc).
@@ -486,8 +757,18 @@ pub fn lc_depth(
         }
     });
 
-    // Step 3: flying pixels from the ideal depth.
-    let mut depth_m = ideal.to_vec();
+    // Steps R1–R4 (realistic model only).
+    let (matched, artifacts) = match params.model {
+        LcModel::Holes => (None, vec![DepthArtifact::None; w * h]),
+        LcModel::Realistic => {
+            let (d, a) = wrong_depth(inputs, params, &status, light, seed);
+            (Some(d), a)
+        }
+    };
+    let base: &[f32] = matched.as_deref().unwrap_or(ideal);
+
+    // Step 3: flying pixels from the ideal (holes) or matched (realistic) depth.
+    let mut depth_m = base.to_vec();
     depth_m.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
         let mut rng = row_rng(seed, STREAM_FLYING, v);
         for (u, out) in row.iter_mut().enumerate() {
@@ -495,7 +776,7 @@ pub fn lc_depth(
             if status[i] != PixelStatus::Valid {
                 continue;
             }
-            let z = ideal[i];
+            let z = base[i];
             let neighbours = [
                 (u > 0).then(|| i - 1),
                 (u + 1 < w).then(|| i + 1),
@@ -505,7 +786,7 @@ pub fn lc_depth(
             let jump = neighbours
                 .into_iter()
                 .flatten()
-                .map(|j| ideal[j])
+                .map(|j| base[j])
                 .filter(|&zj| zj > 0.0 && f64::from((zj - z).abs()) > params.depth_jump_m)
                 .max_by(|a, b| (a - z).abs().total_cmp(&(b - z).abs()));
             if let Some(zj) = jump {
@@ -580,7 +861,11 @@ pub fn lc_depth(
             *z = 0.0;
         }
     }
-    Ok(LcDepth { depth: DepthMap { width: inputs.width, height: inputs.height, depth_m }, status })
+    Ok(LcDepth {
+        depth: DepthMap { width: inputs.width, height: inputs.height, depth_m },
+        status,
+        artifacts,
+    })
 }
 
 /// Cap on dropout blobs (guards absurd rates).

@@ -227,3 +227,184 @@ fn dropouts_are_clustered_blobs() {
     let lc0 = lc_depth(&inputs(&s, &[]), &none, 12).unwrap();
     assert!(!lc0.status.contains(&PixelStatus::Dropout));
 }
+
+/// Realistic-model parameters with noise, holes, dropouts and flying pixels off, so one
+/// wrong-depth effect can be seen alone; all R-effects off too (enable per test).
+fn isolated() -> LcDepthParams {
+    LcDepthParams {
+        model: LcModel::Realistic,
+        subpixel_px: 0.0,
+        depth_unit_m: 0.0,
+        dropouts_per_mpx: 0.0,
+        flying_pixel_prob: 0.0,
+        specular_hole_prob: 0.0,
+        metal_base_hole_prob: 0.0,
+        grazing_hole_prob: 0.0,
+        bleed_prob: 0.0,
+        mirror_prob: 0.0,
+        highlight_disparity_bias_px: 0.0,
+        ..Default::default()
+    }
+}
+
+/// Every valid LC pixel has exactly the ideal depth.
+fn exact_where_valid(lc: &LcDepth, s: &Scene) -> bool {
+    lc.depth.depth_m.iter().zip(&s.depth_m).all(|(&a, &b)| a == 0.0 || a == b)
+}
+
+fn holes_of(p: &LcDepthParams) -> LcDepthParams {
+    LcDepthParams { model: LcModel::Holes, ..p.clone() }
+}
+
+#[test]
+fn bleeding_fattens_a_foreground_plate_by_the_window_half_size() {
+    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    let plate = test_scene::tilted_rect([0.0, 0.0, 0.6], 0.0, 0.0, 0.04, 0.04);
+    let s = test_scene::render(&k, 0.8, &[plate]);
+    let p = LcDepthParams { bleed_prob: 1.0, ..isolated() };
+    let lc = lc_depth(&inputs(&s, &[1.0]), &p, 1).unwrap();
+    let w = s.width as usize;
+    let (row, col) = ((k.cy.round() as usize) * w, k.cx.round() as usize);
+    let near = |i: usize| lc.depth.depth_m[i] > 0.0 && lc.depth.depth_m[i] < 0.7;
+    let plate_cols = (0..w).filter(|&u| s.depth_m[row + u] < 0.7).count();
+    let lc_cols = (0..w).filter(|&u| near(row + u)).count();
+    // Right edge: 3 px (the window half-size); left edge: stereo shadow, nothing to bleed.
+    assert_eq!(lc_cols, plate_cols + 3);
+    let first_plate = (0..w).find(|&u| s.depth_m[row + u] < 0.7).unwrap();
+    assert!(!near(row + first_plate - 1));
+    let last_plate = (0..w).rev().find(|&u| s.depth_m[row + u] < 0.7).unwrap();
+    assert!((1..=3).all(|d| near(row + last_plate + d)) && !near(row + last_plate + 4));
+    assert_eq!(lc.artifacts[row + last_plate + 2], DepthArtifact::Bleeding);
+    assert!((lc.depth.depth_m[row + last_plate + 2] - 0.6).abs() < 1e-6);
+    // Above and below too: 3 px each.
+    let plate_rows = (0..s.height as usize).filter(|&v| s.depth_m[v * w + col] < 0.7).count();
+    let lc_rows = (0..s.height as usize).filter(|&v| near(v * w + col)).count();
+    assert_eq!(lc_rows, plate_rows + 6);
+    // The holes model keeps the edge where it is.
+    let old = lc_depth(&inputs(&s, &[1.0]), &holes_of(&p), 1).unwrap();
+    assert_eq!(
+        (0..w)
+            .filter(|&u| old.depth.depth_m[row + u] > 0.0 && old.depth.depth_m[row + u] < 0.7)
+            .count(),
+        plate_cols
+    );
+    assert!(old.artifacts.iter().all(|&a| a == DepthArtifact::None));
+}
+
+#[test]
+fn a_tilted_mirror_reports_the_virtual_image_of_the_floor() {
+    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    let tilt = 60f64.to_radians();
+    let mirror = test_scene::tilted_rect([0.0, -0.05, 0.6], tilt, 0.0, 0.03, 0.02);
+    let floor_m = 0.7;
+    let s = test_scene::render(&k, floor_m, &[mirror]);
+    let p = LcDepthParams { mirror_prob: 1.0, ..isolated() };
+    let lc = lc_depth(&inputs(&s, &[0.0]), &p, 3).unwrap();
+    let plate: Vec<usize> = (0..s.depth_m.len()).filter(|&i| s.instance_ids[i] == 0).collect();
+    let mirrored: Vec<usize> =
+        plate.iter().copied().filter(|&i| lc.artifacts[i] == DepthArtifact::Mirror).collect();
+    // p = 1 · (1 − 0)² · |n_floor · r| = cos 60° = 0.5 of the plate, drawn in patches.
+    let frac = mirrored.len() as f64 / plate.len() as f64;
+    assert!((0.25..=0.75).contains(&frac), "mirrored fraction {frac}");
+    let w = s.width as usize;
+    for &i in &mirrored {
+        let (u, v) = ((i % w) as f64, (i / w) as f64);
+        let pt = k.deproject(u, v, f64::from(s.depth_m[i]));
+        let pt = [pt.x, pt.y, pt.z];
+        let d = normalize(pt);
+        let n = normalize(s.normals_cam[i].map(f64::from));
+        let r = specular::reflect(d, n);
+        let path = (floor_m - pt[2]) / r[2];
+        let expected = pt[2] + path * pt[2] / dot(pt, pt).sqrt();
+        let got = f64::from(lc.depth.depth_m[i]);
+        assert!((got - expected).abs() < 0.001, "pixel {i}: {got} vs {expected}");
+        // Too far by about a tenth of a metre: well behind the floor itself.
+        assert!(got > floor_m + 0.05);
+    }
+    let old = lc_depth(&inputs(&s, &[0.0]), &holes_of(&p), 3).unwrap();
+    assert!(exact_where_valid(&old, &s), "the holes model has no mirror images");
+}
+
+#[test]
+fn smoothing_lowers_a_thin_ridge() {
+    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    // 3 mm wide (≈ 2 px) and 4 mm proud of the floor.
+    let ridge = test_scene::tilted_rect([0.0, 0.0, 0.696], 0.0, 0.0, 0.03, 0.0015);
+    let s = test_scene::render(&k, 0.7, &[ridge]);
+    let p = isolated();
+    let lc = lc_depth(&inputs(&s, &[1.0]), &p, 0).unwrap();
+    let ridge_px: Vec<usize> = (0..s.depth_m.len()).filter(|&i| s.instance_ids[i] == 0).collect();
+    assert!(ridge_px.len() > 50);
+    let mean =
+        |d: &[f32]| ridge_px.iter().map(|&i| f64::from(d[i])).sum::<f64>() / ridge_px.len() as f64;
+    let (ideal, got) = (mean(&s.depth_m), mean(&lc.depth.depth_m));
+    assert!(got > ideal + 0.002 && got < 0.7, "ridge {got} vs ideal {ideal}");
+    let old = lc_depth(&inputs(&s, &[1.0]), &holes_of(&p), 0).unwrap();
+    assert!(exact_where_valid(&old, &s), "the holes model does not smooth");
+}
+
+#[test]
+fn highlights_are_biased_too_far_by_z_squared() {
+    let k = Intrinsics::d415_color_1280x720().scaled(0.5);
+    let plate = test_scene::tilted_rect([0.0, 0.0, 0.6], 0.0, 0.0, 0.03, 0.03);
+    let s = test_scene::render(&k, 0.8, &[plate]);
+    let p = LcDepthParams { highlight_disparity_bias_px: 0.3, ..isolated() };
+    let fxb = k.fx * p.baseline_m;
+    let expected = fxb / (fxb / 0.6 - 0.3);
+    // ≈ z² δ / (fx b) = 1.3 mm at 0.6 m with the half-resolution fx.
+    assert!((expected - 0.6 - 0.36 * 0.3 / fxb).abs() < 1e-4);
+    let shiny = lc_depth(&inputs(&s, &[0.0]), &p, 2).unwrap();
+    let plate_px: Vec<usize> = (0..s.depth_m.len()).filter(|&i| s.instance_ids[i] == 0).collect();
+    for &i in &plate_px {
+        assert_eq!(shiny.artifacts[i], DepthArtifact::HighlightBias);
+        let got = f64::from(shiny.depth.depth_m[i]);
+        assert!((got - expected).abs() < 1e-5, "{got} vs {expected}");
+    }
+    // A rough part has no highlight; the floor never has one.
+    let rough = lc_depth(&inputs(&s, &[0.9]), &p, 2).unwrap();
+    assert!(plate_px.iter().all(|&i| rough.depth.depth_m[i] == s.depth_m[i]));
+    assert!(!shiny
+        .artifacts
+        .iter()
+        .enumerate()
+        .any(|(i, &a)| { s.instance_ids[i] == NO_INSTANCE && a == DepthArtifact::HighlightBias }));
+}
+
+/// Fraction of valid part pixels whose depth is off by more than 5 mm (MoPR's depth
+/// threshold).
+fn wrong_fraction(s: &Scene, lc: &LcDepth) -> f64 {
+    let part: Vec<usize> = (0..s.depth_m.len())
+        .filter(|&i| s.instance_ids[i] != NO_INSTANCE && lc.depth.depth_m[i] > 0.0)
+        .collect();
+    let wrong =
+        part.iter().filter(|&&i| (lc.depth.depth_m[i] - s.depth_m[i]).abs() > 0.005).count();
+    wrong as f64 / part.len() as f64
+}
+
+#[test]
+fn realistic_model_returns_wrong_depth_where_holes_only_removes_it() {
+    let s = test_scene::standard();
+    let real = LcDepthParams::default();
+    assert_eq!(real.model, LcModel::Realistic);
+    let holes = holes_of(&real);
+    let (mut fr, mut fh) = (0.0, 0.0);
+    for seed in 0..3 {
+        let a = lc_depth(&inputs(&s, &ROUGHNESS), &real, seed).unwrap();
+        let b = lc_depth(&inputs(&s, &ROUGHNESS), &holes, seed).unwrap();
+        // Same holes: validity is decided before the wrong-depth effects.
+        assert_eq!(a.status, b.status);
+        fr += wrong_fraction(&s, &a) / 3.0;
+        fh += wrong_fraction(&s, &b) / 3.0;
+    }
+    eprintln!("part pixels off by > 5 mm: realistic {fr:.3}, holes {fh:.3}");
+    assert!(fh < 0.08, "holes {fh}");
+    assert!(fr > fh + 0.05, "realistic {fr} vs holes {fh}");
+}
+
+#[test]
+fn lc_model_names_round_trip() {
+    for m in [LcModel::Holes, LcModel::Realistic] {
+        assert_eq!(m.name().parse::<LcModel>().unwrap(), m);
+    }
+    assert!(matches!("mirror".parse::<LcModel>(), Err(DepthModelError::UnknownModel { .. })));
+}
