@@ -45,9 +45,10 @@ enum Command {
     },
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
-        /// A part of the embedded library (see `glint parts list`).
-        #[arg(long, conflicts_with = "models")]
-        parts: Option<String>,
+        /// Parts of the embedded library, comma-separated, or `all` (see `glint parts list`);
+        /// `--scenes` scenes each, with consecutive scene ids.
+        #[arg(long, value_delimiter = ',', conflicts_with = "models")]
+        parts: Vec<String>,
         /// A BOP models folder instead (with --obj-id).
         #[arg(long, requires = "obj_id")]
         models: Option<PathBuf>,
@@ -66,6 +67,13 @@ enum Command {
         /// Also write preview contact sheets (RGB, LC/HC depth, masks, GT overlay).
         #[arg(long)]
         preview: bool,
+        /// Id of the first scene: append to an existing dataset (e.g. dense piles after
+        /// sparse ones; its models are kept). Scene `id` uses seed `seed + id`.
+        #[arg(long, default_value_t = 0)]
+        first_scene_id: u32,
+        /// Pile size, density and LC model.
+        #[command(flatten)]
+        scene: cli::SceneArgs,
     },
     /// Load a mesh file (PLY/OBJ/STL) and print what it is (or what is wrong with it).
     Mesh {
@@ -89,6 +97,12 @@ enum Command {
         /// Use ADD for non-symmetric parts instead of ADD-S for all (BOP "ad").
         #[arg(long)]
         add_for_asymmetric: bool,
+        /// Recall over GT instances at least this visible (`visib_fract` of
+        /// scene_gt_info.json); recall over those ≥ 0.1 (the BOP targets) is shown too, and
+        /// estimates matched to instances under 0.1 visible count neither way. 0: every
+        /// instance counts, and scenes without scene_gt_info.json are accepted.
+        #[arg(long, default_value_t = glint::eval::matching::DEFAULT_MIN_VISIB)]
+        min_visib: f64,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -127,18 +141,38 @@ fn run(args: Args) -> anyhow::Result<()> {
         Command::Serve { config, camera, store } => {
             cli::serve(config.as_deref(), &camera, store.as_deref())
         }
-        Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
-            let source = match (parts, models, obj_id) {
-                (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },
-                (Some(name), None, _) => cli::PartSource::Library(name),
-                (None, None, _) => cli::PartSource::Library(cli::DEFAULT_SYNTH_PART.to_string()),
-                (_, Some(_), None) => anyhow::bail!("--models needs --obj-id"),
+        Command::Synth {
+            parts,
+            models,
+            obj_id,
+            scenes,
+            seed,
+            out,
+            preview,
+            first_scene_id,
+            scene,
+        } => {
+            let sources = match (models, obj_id) {
+                (Some(dir), Some(obj_id)) => vec![cli::PartSource::Models { dir, obj_id }],
+                (Some(_), None) => anyhow::bail!("--models needs --obj-id"),
+                (None, _) => cli::library_sources(&parts)?,
             };
-            cli::synth(&source, scenes, seed, &out, preview)
+            let params = scene.scene_params()?;
+            cli::synth(&cli::SynthJob {
+                sources,
+                scenes,
+                seed,
+                out,
+                preview,
+                first_scene_id,
+                params,
+            })
         }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
-        Command::Eval { dataset, results, split, add_for_asymmetric, json } => {
-            cli::eval(&dataset, &results, split.as_deref(), add_for_asymmetric, json)
+        Command::Eval { dataset, results, split, add_for_asymmetric, min_visib, json } => {
+            let opts =
+                cli::EvalOptions { split: split.as_deref(), add_for_asymmetric, min_visib, json };
+            cli::eval(&dataset, &results, &opts)
                 .with_context(|| format!("evaluating {}", results.display()))
         }
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),

@@ -11,7 +11,10 @@ use glint::eval::{Estimate, MatchParams};
 use glint::parts::by_name;
 use glint::sim::depth_model::LcModel;
 use glint::sim::scene::{SceneGenerator, SceneParams};
-use glint::sim::synth::{write_bop_scene, write_preview, DEFAULT_DEPTH_SCALE_MM};
+use glint::sim::synth::{
+    write_bop_scene, write_depth_error_preview, write_preview, write_scene_sim_info, SceneSimInfo,
+    DEFAULT_DEPTH_SCALE_MM, SCENE_SIM_INFO,
+};
 
 fn write_dataset(root: &std::path::Path, seed: u64) {
     let part = by_name("zigzag").unwrap();
@@ -23,8 +26,20 @@ fn write_dataset(root: &std::path::Path, seed: u64) {
     let params = SceneParams::default();
     let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
     let frame = generator.generate(&params, seed).unwrap();
-    write_bop_scene(&root.join("test"), 0, part.obj_id, &frame, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    let dir = write_bop_scene(&root.join("test"), 0, part.obj_id, &frame, DEFAULT_DEPTH_SCALE_MM)
+        .unwrap();
+    let sim = SceneSimInfo {
+        part: part.name.to_string(),
+        obj_id: part.obj_id,
+        seed,
+        lc_model: params.lc_model().name().to_string(),
+        instances: frame.cam_t_obj.len(),
+        instance_range: [params.drop.instance_count_min, params.drop.instance_count_max],
+        spawn_region_fraction: params.drop.spawn_region_fraction,
+    };
+    write_scene_sim_info(&dir, &sim).unwrap();
     write_preview(&root.join("preview.png"), &frame).unwrap();
+    write_depth_error_preview(&root.join("depth_error.png"), &frame).unwrap();
 }
 
 fn files(root: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
@@ -79,6 +94,37 @@ fn e2e_synth_writes_a_bop_scene_that_reads_back_and_evaluates() {
     assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
     assert!(scene.mask_path("mask_visib", 0, n - 1).is_file());
     assert!(scene.rgb_path(0).is_some());
+
+    // The visibility rule: visib_fract is visible / unoccluded pixels, and recall at 0.5 is
+    // over the instances at least half visible.
+    for e in &info[&0] {
+        assert!((0.0..=1.0).contains(&e.visib_fract));
+        assert!((e.visib_fract - e.px_count_visib as f64 / e.px_count_all as f64).abs() < 1e-12);
+    }
+    let half = gt.iter().filter(|g| g.visib_fract.unwrap() >= 0.5).count();
+    let targets = gt.iter().filter(|g| g.visib_fract.unwrap() >= 0.1).count();
+    assert_eq!((report.overall.n_gt, report.overall.n_gt_targets), (half, targets));
+    let visible_only: Vec<Estimate> = est
+        .iter()
+        .zip(&gt)
+        .filter(|(_, g)| g.visib_fract.unwrap() >= 0.5)
+        .map(|(e, _)| e.clone())
+        .collect();
+    let r = evaluate_dataset(&ds, None, &visible_only, &MatchParams::default()).unwrap();
+    assert_eq!((r.overall.precision, r.overall.recall), (100.0, 100.0));
+    assert_eq!(r.overall.n_found_targets, half);
+    // Without scene_gt_info.json: an error naming it, unless every instance is to count.
+    std::fs::remove_file(scene.dir.join("scene_gt_info.json")).unwrap();
+    let e = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap_err();
+    assert!(e.to_string().contains("000000/scene_gt_info.json"), "{e}");
+    let all = MatchParams { min_visib: 0.0, ..MatchParams::default() };
+    let r = evaluate_dataset(&ds, None, &est, &all).unwrap();
+    assert_eq!((r.overall.n_gt, r.overall.recall), (n, 100.0));
+    // glint's own record of how the scene was made.
+    let sim: SceneSimInfo =
+        serde_json::from_str(&std::fs::read_to_string(scene.dir.join(SCENE_SIM_INFO)).unwrap())
+            .unwrap();
+    assert_eq!((sim.seed, sim.lc_model.as_str(), sim.instances), (11, "realistic", n));
 }
 
 #[test]
@@ -138,4 +184,9 @@ fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
     let mut expected = RECORDED_SEED5;
     expected[4] = 0x5812_146e_84c1_859c;
     assert_eq!(got, expected);
+    // The realistic model changes only the LC depth (and maybe the masks) of the same tote.
+    let realistic = SceneParams::default();
+    let got = frame_hashes(&generator.generate(&realistic, 5).unwrap());
+    assert_eq!([got[0], got[2], got[3]], [RECORDED_SEED5[0], RECORDED_SEED5[2], RECORDED_SEED5[3]]);
+    assert_ne!(got[1], RECORDED_SEED5[1], "realistic LC depth differs");
 }

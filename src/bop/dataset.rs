@@ -45,6 +45,20 @@ pub enum BopError {
     /// `models_info.json` is malformed.
     #[error(transparent)]
     ModelsInfo(#[from] ModelsInfoError),
+    /// `scene_gt_info.json` lists another number of instances than `scene_gt.json`.
+    #[error(
+        "{path}: image {im_id} has {gt} instances in {SCENE_GT} but {info} in {SCENE_GT_INFO}"
+    )]
+    GtInfoMismatch {
+        /// The scene folder.
+        path: PathBuf,
+        /// The image id.
+        im_id: u32,
+        /// Instances in `scene_gt.json`.
+        gt: usize,
+        /// Entries in `scene_gt_info.json`.
+        info: usize,
+    },
     /// `scene_gt.json` and `scene_camera.json` disagree.
     #[error("{path}: image {im_id} has ground truth but no camera entry in {SCENE_CAMERA}")]
     Inconsistent {
@@ -224,15 +238,32 @@ impl BopDataset {
         Ok(BopScene { dir, scene_id, camera, gt, gt_info })
     }
 
-    /// All GT instances of a split, in metres, for evaluation.
+    /// All GT instances of a split, in metres, for evaluation, with their `visib_fract` from
+    /// `scene_gt_info.json` (`None` when the scene has no such file).
     ///
     /// # Errors
-    /// As [`BopDataset::load_scene`].
+    /// As [`BopDataset::load_scene`], or a `scene_gt_info.json` that does not list the same
+    /// instances.
     pub fn gt_instances(&self, split: &str) -> Result<Vec<GtInstance>, BopError> {
         let mut out = Vec::new();
         for scene_id in self.scene_ids(split)? {
             let scene = self.load_scene(split, scene_id)?;
             for (&im_id, list) in &scene.gt {
+                let info = match &scene.gt_info {
+                    Some(info) => {
+                        let entries = info.get(&im_id).map_or(&[][..], Vec::as_slice);
+                        if entries.len() != list.len() {
+                            return Err(BopError::GtInfoMismatch {
+                                path: scene.dir.clone(),
+                                im_id,
+                                gt: list.len(),
+                                info: entries.len(),
+                            });
+                        }
+                        Some(entries)
+                    }
+                    None => None,
+                };
                 for (gt_index, g) in list.iter().enumerate() {
                     // Poses were validated on read.
                     let cam_t_obj = g.pose().map_err(|problem| {
@@ -243,7 +274,14 @@ impl BopDataset {
                             problem,
                         })
                     })?;
-                    out.push(GtInstance { scene_id, im_id, obj_id: g.obj_id, gt_index, cam_t_obj });
+                    out.push(GtInstance {
+                        scene_id,
+                        im_id,
+                        obj_id: g.obj_id,
+                        gt_index,
+                        cam_t_obj,
+                        visib_fract: info.map(|e| e[gt_index].visib_fract),
+                    });
                 }
             }
         }
@@ -266,7 +304,10 @@ impl BopDataset {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bop::scene::{write_scene_camera, write_scene_gt, CameraEntryMm, GtEntryMm};
+    use crate::bop::scene::{
+        write_scene_camera, write_scene_gt, write_scene_gt_info, CameraEntryMm, GtEntryMm,
+        GtInfoEntry,
+    };
     use nalgebra::Isometry3;
 
     fn make(root: &Path) {
@@ -305,6 +346,36 @@ mod tests {
         assert_eq!(ds.gt_instances("test").unwrap().len(), 4);
         assert_eq!(ds.object_counts("test").unwrap()[&2], 4);
         assert!(s.mask_path("mask_visib", 1, 2).ends_with("mask_visib/000001_000002.png"));
+    }
+
+    #[test]
+    fn visibility_comes_from_scene_gt_info_and_must_match_the_gt() {
+        let tmp = tempfile::tempdir().unwrap();
+        make(tmp.path());
+        let ds = BopDataset::open(tmp.path()).unwrap();
+        assert!(ds.gt_instances("test").unwrap().iter().all(|g| g.visib_fract.is_none()));
+        let entry = |v: f64| GtInfoEntry {
+            bbox_obj: [0, 0, 1, 1],
+            bbox_visib: [0, 0, 1, 1],
+            px_count_all: 100,
+            px_count_valid: 50,
+            px_count_visib: (100.0 * v) as u64,
+            visib_fract: v,
+        };
+        let mut info = SceneGtInfo::new();
+        info.insert(0, vec![entry(1.0), entry(0.05), entry(0.3)]);
+        info.insert(1, vec![entry(0.6)]);
+        let path = ds.scene_dir("test", 1).join(SCENE_GT_INFO);
+        write_scene_gt_info(&path, &info).unwrap();
+        let v: Vec<Option<f64>> =
+            ds.gt_instances("test").unwrap().iter().map(|g| g.visib_fract).collect();
+        assert_eq!(v, vec![Some(1.0), Some(0.05), Some(0.3), Some(0.6)]);
+        info.get_mut(&0).unwrap().pop();
+        write_scene_gt_info(&path, &info).unwrap();
+        assert!(matches!(
+            ds.gt_instances("test"),
+            Err(BopError::GtInfoMismatch { im_id: 0, gt: 3, info: 2, .. })
+        ));
     }
 
     #[test]

@@ -1,10 +1,18 @@
 //! Evaluation of a BOP results CSV against a BOP dataset's ground truth (`glint eval`):
 //! loads each object's model points (the mesh vertices, as the BOP toolkit uses), its
-//! diameter and symmetry flag from `models_info.json`, and runs [`crate::eval::evaluate`].
+//! diameter and symmetry flag from `models_info.json`, and runs [`crate::eval::evaluate`] with
+//! the visibility rule (`visib_fract` from each scene's `scene_gt_info.json`).
+//!
+//! A scene without `scene_gt_info.json` is an error, naming the file, unless the minimum
+//! visible fraction is 0: then its instances, of unknown visibility, all count (as targets and
+//! in recall, and estimates matched to them are never ignored). Scenes with the file keep the
+//! rule's 0.1 floor for ignored estimates.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
 
-use super::dataset::{BopDataset, BopError};
+use super::dataset::{BopDataset, BopError, SCENE_GT_INFO};
+use crate::eval::matching::MatchingError;
 use crate::eval::{evaluate, AddsEvaluator, Estimate, EvalReport, MatchParams, ObjectEval};
 use crate::geometry::mesh_io::{load_bop_model, MeshIoError};
 use crate::geometry::models_info::MM_PER_M;
@@ -28,6 +36,21 @@ pub enum DatasetEvalError {
         /// The models_info.json path.
         models_info: String,
     },
+    /// The visibility rule needs `visib_fract` but a scene has no `scene_gt_info.json`.
+    #[error(
+        "{path} is missing: the visibility rule (min visible fraction {min_visib}) needs each \
+         instance's visib_fract; regenerate the scene or evaluate with min visible fraction 0 \
+         (`--min-visib 0`) to count every instance"
+    )]
+    NoVisibility {
+        /// The missing file.
+        path: PathBuf,
+        /// The threshold asked for.
+        min_visib: f64,
+    },
+    /// Invalid matching parameters.
+    #[error(transparent)]
+    Params(MatchingError),
     /// Building the evaluator or matching failed.
     #[error("obj_id {obj_id}: {problem}")]
     Eval {
@@ -54,7 +77,17 @@ pub fn evaluate_dataset(
     };
     let mut gt = Vec::new();
     for s in &splits {
-        gt.extend(dataset.gt_instances(s)?);
+        let split_gt = dataset.gt_instances(s)?;
+        // Without visibility every instance counts: only asked for with min_visib 0.
+        if params.min_visib > 0.0 {
+            if let Some(g) = split_gt.iter().find(|g| g.visib_fract.is_none()) {
+                return Err(DatasetEvalError::NoVisibility {
+                    path: dataset.scene_dir(s, g.scene_id).join(SCENE_GT_INFO),
+                    min_visib: params.min_visib,
+                });
+            }
+        }
+        gt.extend(split_gt);
     }
     let infos = dataset.models_info()?;
     let info_path = dataset.models_dir().join("models_info.json").display().to_string();
@@ -93,8 +126,9 @@ pub fn evaluate_dataset(
         );
     }
     evaluate(estimates, &gt, &objects, params).map_err(|e| match e {
-        crate::eval::matching::MatchingError::UnknownObject(obj_id) => {
+        MatchingError::UnknownObject(obj_id) => {
             DatasetEvalError::Eval { obj_id, problem: "no evaluation model".into() }
         }
+        MatchingError::Param { .. } => DatasetEvalError::Params(e),
     })
 }

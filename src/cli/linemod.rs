@@ -14,8 +14,10 @@ use glint::eval::hypotheses::{
 use glint::linemod::templates::{TemplateSet, TemplateSetParams};
 use glint::parts::by_name;
 use glint::render::RenderMesh;
-use glint::sim::drop::{DropError, MAX_INSTANCES};
-use glint::sim::scene::{SceneError, SceneGenerator, SceneParams};
+use glint::sim::drop::DropError;
+use glint::sim::scene::{SceneError, SceneGenerator};
+
+use super::scene_args::SceneArgs;
 
 /// Step of the discretized continuous symmetries used by the hit test, degrees.
 const SYMMETRY_STEP_DEG: f64 = 2.0;
@@ -61,47 +63,15 @@ pub struct EvalHypothesesArgs {
     /// degrees (default: the library's; 0 keeps all).
     #[arg(long)]
     pub rotation_nms_deg: Option<f64>,
-    /// Instances per drop, `N` or `MIN-MAX` (default: the simulator's 8-12).
-    #[arg(long, value_parser = parse_instance_range)]
-    pub instances: Option<InstanceRange>,
-    /// Fraction of the tote's free half-size over which instances are spawned
-    /// (default: the simulator's 0.4; smaller: denser, more occluded piles).
-    #[arg(long)]
-    pub spawn_fraction: Option<f64>,
+    /// Tote density and LC model.
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Template cache folder.
     #[arg(long, default_value = "target/glint-templates")]
     pub cache: PathBuf,
     /// Also write summaries and per-instance outcomes as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
-}
-
-/// Range of instances per simulated drop (`DropParams::instance_count_min`/`max`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct InstanceRange {
-    /// Fewest instances (inclusive).
-    pub min: usize,
-    /// Most instances (inclusive).
-    pub max: usize,
-}
-
-/// Parses `N` or `MIN-MAX` (1 ≤ MIN ≤ MAX ≤ [`MAX_INSTANCES`]) for `--instances`.
-///
-/// # Errors
-/// A message naming what is wrong.
-pub fn parse_instance_range(s: &str) -> Result<InstanceRange, String> {
-    let num = |t: &str| t.trim().parse::<usize>().map_err(|e| format!("instance count {t:?}: {e}"));
-    let (min, max) = match s.split_once('-') {
-        Some((a, b)) => (num(a)?, num(b)?),
-        None => {
-            let n = num(s)?;
-            (n, n)
-        }
-    };
-    if min == 0 || min > max || max > MAX_INSTANCES {
-        return Err(format!("instance range {s:?}: expected 1 <= MIN <= MAX <= {MAX_INSTANCES}"));
-    }
-    Ok(InstanceRange { min, max })
 }
 
 fn pct(c: &RecallCounts, rank: usize, depth: bool) -> String {
@@ -178,18 +148,7 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
         params.hypothesis.rotation_nms_rad = (a > 0.0).then(|| a.to_radians());
     }
     params.validate()?;
-    let mut scene_params = SceneParams::default();
-    if let Some(r) = args.instances {
-        scene_params.drop.instance_count_min = r.min;
-        scene_params.drop.instance_count_max = r.max;
-    }
-    if let Some(f) = args.spawn_fraction {
-        anyhow::ensure!(
-            f.is_finite() && f > 0.0 && f <= 1.0,
-            "--spawn-fraction {f}: expected a fraction in (0, 1]"
-        );
-        scene_params.drop.spawn_region_fraction = f;
-    }
+    let scene_params = args.scene.scene_params()?;
     let bar = ProgressBar::new(u64::from(args.scenes) * args.parts.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -263,7 +222,8 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
     );
     println!(
         "columns: hit rate % at rank 1 / 10 / K in LINE-2D order, then at 1 / 10 after depth \
-         re-ranking (d@)"
+         re-ranking (d@); LC model {}",
+        scene_params.lc_model()
     );
     let mut groups: Vec<(String, &HypothesisEvalSummary)> =
         summaries.iter().map(|(n, s)| (n.clone(), s)).collect();
@@ -319,6 +279,7 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
                 scene_params.drop.instance_count_max
             ],
             "spawn_region_fraction": scene_params.drop.spawn_region_fraction,
+            "lc_model": scene_params.lc_model().name(),
             "templates": stats,
             "overall": overall,
             "per_part": per,
@@ -329,18 +290,4 @@ pub fn eval_hypotheses(args: &EvalHypothesesArgs) -> anyhow::Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn instance_ranges_parse_and_bad_ones_are_rejected() {
-        assert_eq!(parse_instance_range("25-30"), Ok(InstanceRange { min: 25, max: 30 }));
-        assert_eq!(parse_instance_range("7"), Ok(InstanceRange { min: 7, max: 7 }));
-        for bad in ["0-3", "5-4", "1-65", "x", "3-", ""] {
-            assert!(parse_instance_range(bad).is_err(), "{bad:?}");
-        }
-    }
 }

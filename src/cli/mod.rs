@@ -13,13 +13,15 @@ use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
 mod parts;
+mod scene_args;
 mod serve;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
+pub use scene_args::SceneArgs;
 pub use serve::serve;
-pub use synth::{synth, PartSource};
+pub use synth::{library_sources, synth, PartSource, SynthJob};
 
 /// `glint mesh FILE`.
 pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {
@@ -55,37 +57,77 @@ pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {
 
 fn row(name: &str, c: &Counts) -> String {
     format!(
-        "{name:>8} {:>6} {:>6} {:>9} {:>10.2} {:>8.2}",
-        c.n_gt, c.n_est, c.n_correct, c.precision, c.recall
+        "{name:>8} {:>6} {:>6} {:>9} {:>10.2} {:>8.2} | {:>6} {:>8.2} | {:>7}",
+        c.n_gt,
+        c.n_est,
+        c.n_correct,
+        c.precision,
+        c.recall,
+        c.n_gt_targets,
+        c.recall_targets,
+        c.n_ignored
     )
 }
 
+/// Options of `glint eval` besides the dataset and results.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalOptions<'a> {
+    /// Only this split.
+    pub split: Option<&'a str>,
+    /// ADD for asymmetric parts.
+    pub add_for_asymmetric: bool,
+    /// Recall over instances at least this visible.
+    pub min_visib: f64,
+    /// One JSON object instead of a table.
+    pub json: bool,
+}
+
 /// `glint eval`.
-pub fn eval(
-    dataset: &Path,
-    results: &Path,
-    split: Option<&str>,
-    add_for_asymmetric: bool,
-    json: bool,
-) -> anyhow::Result<()> {
+pub fn eval(dataset: &Path, results: &Path, opts: &EvalOptions<'_>) -> anyhow::Result<()> {
     let ds = BopDataset::open(dataset)?;
     let estimates = read_results_csv(results)?;
-    let params = MatchParams { adds_for_all: !add_for_asymmetric, ..MatchParams::default() };
-    let report = evaluate_dataset(&ds, split, &estimates, &params)?;
-    if json {
+    let params = MatchParams {
+        adds_for_all: !opts.add_for_asymmetric,
+        min_visib: opts.min_visib,
+        ..MatchParams::default()
+    };
+    params.validate()?;
+    let report = evaluate_dataset(&ds, opts.split, &estimates, &params)?;
+    let metric = if opts.add_for_asymmetric { "ADD(-S)" } else { "ADD-S" };
+    if opts.json {
         let per_object: serde_json::Map<String, serde_json::Value> = report
             .per_object
             .iter()
             .map(|(k, v)| Ok((k.to_string(), serde_json::to_value(v)?)))
             .collect::<Result<_, serde_json::Error>>()?;
-        let obj = serde_json::json!({ "overall": report.overall, "per_object": per_object });
+        let obj = serde_json::json!({
+            "metric": metric,
+            "correct_fraction_of_diameter": params.correct_fraction,
+            "min_visib": params.min_visib,
+            "ignore_below_visib": params.ignore_below_visib,
+            "overall": report.overall,
+            "per_object": per_object,
+        });
         println!("{}", serde_json::to_string_pretty(&obj)?);
     } else {
-        let metric = if add_for_asymmetric { "ADD(-S)" } else { "ADD-S" };
         println!("{metric} < {:.2}·diameter", params.correct_fraction);
         println!(
-            "{:>8} {:>6} {:>6} {:>9} {:>10} {:>8}",
-            "obj_id", "n_gt", "n_est", "n_correct", "precision%", "recall%"
+            "n_gt and recall: instances ≥ {:.2} visible; n_gt≥{1:.2}, recall≥{1:.2}: the BOP \
+             targets; ignored: estimates matched to instances < {1:.2} visible (counted \
+             neither way)",
+            params.min_visib, params.ignore_below_visib
+        );
+        println!(
+            "{:>8} {:>6} {:>6} {:>9} {:>10} {:>8} | {:>6} {:>8} | {:>7}",
+            "obj_id",
+            "n_gt",
+            "n_est",
+            "n_correct",
+            "precision%",
+            "recall%",
+            format!("n_gt≥{:.1}", params.ignore_below_visib),
+            format!("recall≥{:.1}", params.ignore_below_visib),
+            "ignored"
         );
         for (id, c) in &report.per_object {
             println!("{}", row(&id.to_string(), c));

@@ -11,6 +11,7 @@ use glint::geometry::pinhole::Intrinsics;
 use glint::parts::{library, Part};
 use glint::render::viz::{depth_image, edge_image, instance_image, normal_image, save_png};
 use glint::render::{RenderInput, RenderInstance, RenderMesh, RenderParams, Renderer};
+use glint::sim::scene::SceneParams;
 
 /// Side of one picture tile of a part's contact sheet, px.
 const TILE_PX: u32 = 256;
@@ -201,8 +202,15 @@ pub fn demo(out: &Path) -> anyhow::Result<()> {
     println!("rendering the part library:");
     parts_render(&out.join("renders"))?;
     println!("simulating totes of `{DEFAULT_SYNTH_PART}`:");
-    let source = super::PartSource::Library(DEFAULT_SYNTH_PART.to_string());
-    super::synth(&source, DEMO_SCENES, DEMO_SEED, &out.join("totes"), true)?;
+    super::synth(&super::SynthJob {
+        sources: vec![super::PartSource::Library(DEFAULT_SYNTH_PART.to_string())],
+        scenes: DEMO_SCENES,
+        seed: DEMO_SEED,
+        out: out.join("totes"),
+        preview: true,
+        first_scene_id: 0,
+        params: SceneParams::default(),
+    })?;
     println!("done: open {0}/renders/*.png and {0}/totes/preview/*.png", out.display());
     Ok(())
 }

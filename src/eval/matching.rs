@@ -4,7 +4,18 @@
 //!
 //! Matching follows the BOP toolkit: within each (scene, image, object), estimates are taken
 //! in order of decreasing score, and each is matched to the still-unmatched GT instance with
-//! the lowest error, provided that error is below the correctness threshold.
+//! the lowest error, provided that error is below the correctness threshold. Every GT
+//! instance takes part in matching, however little of it is visible.
+//!
+//! **Visibility rule** (DESIGN.md §8, issue #12): what counts depends on each GT instance's
+//! visible fraction (`visib_fract` of `scene_gt_info.json`):
+//! * recall is over the instances with `visib_fract` ≥ [`MatchParams::min_visib`] (default
+//!   0.5: the parts a robot could pick), and, reported beside it, over the instances ≥
+//!   [`MatchParams::ignore_below_visib`] (0.1: the BOP targets);
+//! * an estimate matched to an instance under `ignore_below_visib` counts neither way (it is
+//!   right, but nobody asked for it); precision is over all other estimates, so a correct
+//!   estimate of a 30 %-visible part still counts for precision at `min_visib` 0.5;
+//! * an instance of unknown visibility (`None`) counts as fully visible.
 
 use std::collections::BTreeMap;
 
@@ -20,6 +31,14 @@ pub enum MatchingError {
     /// An estimate or GT instance names an object without an evaluation model.
     #[error("no model for obj_id {0} (not in models_info.json / models dir)")]
     UnknownObject(u32),
+    /// A visibility threshold outside [0, 1].
+    #[error("matching parameter `{field}` = {value} is invalid: expected a fraction in [0, 1]")]
+    Param {
+        /// Field name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
 }
 
 /// A ground-truth instance, metres.
@@ -35,6 +54,15 @@ pub struct GtInstance {
     pub gt_index: usize,
     /// GT pose.
     pub cam_t_obj: Isometry3<f64>,
+    /// Visible fraction (`scene_gt_info.json`'s `visib_fract`); `None` = unknown, counted as
+    /// fully visible.
+    pub visib_fract: Option<f64>,
+}
+
+impl GtInstance {
+    fn visible_at_least(&self, fraction: f64) -> bool {
+        self.visib_fract.is_none_or(|v| v >= fraction)
+    }
 }
 
 /// What evaluation needs to know of one object.
@@ -55,39 +83,95 @@ pub struct MatchParams {
     pub correct_fraction: f64,
     /// Use ADD-S for every object (the paper's ADD-S(0.1d)), not only symmetric ones.
     pub adds_for_all: bool,
+    /// Recall counts GT instances at least this visible (module docs; default 0.5).
+    pub min_visib: f64,
+    /// Estimates matched to instances less visible than this count neither way; recall over
+    /// the instances at least this visible is reported too (BOP: 0.1).
+    pub ignore_below_visib: f64,
 }
+
+/// Default [`MatchParams::min_visib`]: parts at least half visible, those a robot could pick.
+pub const DEFAULT_MIN_VISIB: f64 = 0.5;
+/// BOP's visibility threshold of evaluation targets ([`MatchParams::ignore_below_visib`]).
+pub const BOP_MIN_VISIB: f64 = 0.1;
 
 impl Default for MatchParams {
     fn default() -> Self {
         Self {
             correct_fraction: super::pose_error::DEFAULT_CORRECT_FRACTION_OF_DIAMETER,
             adds_for_all: true,
+            min_visib: DEFAULT_MIN_VISIB,
+            ignore_below_visib: BOP_MIN_VISIB,
         }
     }
 }
 
-/// Counts and rates for a set of instances.
+impl MatchParams {
+    /// Checks the visibility thresholds.
+    ///
+    /// # Errors
+    /// [`MatchingError::Param`] for a threshold outside [0, 1].
+    pub fn validate(&self) -> Result<(), MatchingError> {
+        for (field, value) in
+            [("min_visib", self.min_visib), ("ignore_below_visib", self.ignore_below_visib)]
+        {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(MatchingError::Param { field, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Counts and rates for a set of instances (module docs: the visibility rule).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Counts {
-    /// Ground-truth instances.
+    /// GT instances at least `min_visib` visible: the recall denominator.
     pub n_gt: usize,
-    /// Estimates.
+    /// Estimates counted for precision: all but the ignored ones.
     pub n_est: usize,
-    /// Estimates matched to a GT instance with error under the threshold.
+    /// Counted estimates matched to a GT instance with error under the threshold.
     pub n_correct: usize,
+    /// GT instances at least `min_visib` visible that an estimate matched.
+    pub n_found: usize,
+    /// Estimates matched to an instance under `ignore_below_visib` (counted neither way).
+    pub n_ignored: usize,
+    /// GT instances at least `ignore_below_visib` visible (the BOP targets).
+    pub n_gt_targets: usize,
+    /// Of those, matched.
+    pub n_found_targets: usize,
     /// `100 · n_correct / n_est` (0 when there are no estimates).
     pub precision: f64,
-    /// `100 · n_correct / n_gt` (0 when there is no GT).
+    /// `100 · n_found / n_gt` (0 when there is no GT).
     pub recall: f64,
+    /// `100 · n_found_targets / n_gt_targets`: recall over the BOP targets.
+    pub recall_targets: f64,
+}
+
+fn percent(part: usize, whole: usize) -> f64 {
+    if whole > 0 {
+        100.0 * part as f64 / whole as f64
+    } else {
+        0.0
+    }
 }
 
 impl Counts {
     fn finish(mut self) -> Self {
-        self.precision =
-            if self.n_est > 0 { 100.0 * self.n_correct as f64 / self.n_est as f64 } else { 0.0 };
-        self.recall =
-            if self.n_gt > 0 { 100.0 * self.n_correct as f64 / self.n_gt as f64 } else { 0.0 };
+        self.precision = percent(self.n_correct, self.n_est);
+        self.recall = percent(self.n_found, self.n_gt);
+        self.recall_targets = percent(self.n_found_targets, self.n_gt_targets);
         self
+    }
+
+    fn add(&mut self, o: &Counts) {
+        self.n_gt += o.n_gt;
+        self.n_est += o.n_est;
+        self.n_correct += o.n_correct;
+        self.n_found += o.n_found;
+        self.n_ignored += o.n_ignored;
+        self.n_gt_targets += o.n_gt_targets;
+        self.n_found_targets += o.n_found_targets;
     }
 }
 
@@ -100,6 +184,8 @@ pub struct MatchRecord {
     pub gt: usize,
     /// The pose error, metres.
     pub error_m: f64,
+    /// The GT instance is under `ignore_below_visib` visible: counted neither way.
+    pub ignored: bool,
 }
 
 /// The evaluation report.
@@ -117,13 +203,15 @@ pub struct EvalReport {
 /// Matches estimates to GT and counts (see the module docs).
 ///
 /// # Errors
-/// [`MatchingError::UnknownObject`] when an object has no entry in `objects`.
+/// [`MatchingError::UnknownObject`] when an object has no entry in `objects`;
+/// [`MatchingError::Param`] for invalid visibility thresholds.
 pub fn evaluate(
     estimates: &[Estimate],
     gt: &[GtInstance],
     objects: &BTreeMap<u32, ObjectEval>,
     params: &MatchParams,
 ) -> Result<EvalReport, MatchingError> {
+    params.validate()?;
     type Key = (u32, u32, u32);
     let mut gt_by: BTreeMap<Key, Vec<usize>> = BTreeMap::new();
     for (i, g) in gt.iter().enumerate() {
@@ -141,7 +229,9 @@ pub fn evaluate(
     }
     let mut per_object: BTreeMap<u32, Counts> = BTreeMap::new();
     for g in gt {
-        per_object.entry(g.obj_id).or_default().n_gt += 1;
+        let c = per_object.entry(g.obj_id).or_default();
+        c.n_gt += usize::from(g.visible_at_least(params.min_visib));
+        c.n_gt_targets += usize::from(g.visible_at_least(params.ignore_below_visib));
     }
     for e in estimates {
         per_object.entry(e.obj_id).or_default().n_est += 1;
@@ -171,16 +261,24 @@ pub fn evaluate(
             }
             if let Some((slot, err)) = best {
                 taken[slot] = true;
-                matches.push(MatchRecord { estimate: ei, gt: gt_ids[slot], error_m: err });
-                per_object.entry(key.2).or_default().n_correct += 1;
+                let g = &gt[gt_ids[slot]];
+                let ignored = !g.visible_at_least(params.ignore_below_visib);
+                matches.push(MatchRecord { estimate: ei, gt: gt_ids[slot], error_m: err, ignored });
+                let c = per_object.entry(key.2).or_default();
+                if ignored {
+                    c.n_est -= 1;
+                    c.n_ignored += 1;
+                } else {
+                    c.n_correct += 1;
+                }
+                c.n_found += usize::from(g.visible_at_least(params.min_visib));
+                c.n_found_targets += usize::from(!ignored);
             }
         }
     }
     let mut overall = Counts::default();
     for c in per_object.values_mut() {
-        overall.n_gt += c.n_gt;
-        overall.n_est += c.n_est;
-        overall.n_correct += c.n_correct;
+        overall.add(c);
         *c = c.finish();
     }
     Ok(EvalReport { overall: overall.finish(), per_object, matches })
@@ -221,8 +319,18 @@ mod tests {
                     Translation3::new(0.1 * i as f64, 0.0, 0.7),
                     UnitQuaternion::from_euler_angles(0.2 * i as f64, 0.1, 0.0),
                 ),
+                visib_fract: None,
             })
             .collect()
+    }
+
+    /// GT 0..4 with visible fractions 1.0, 0.05, 0.3, 0.6.
+    fn gt_with_visibility() -> Vec<GtInstance> {
+        let mut g = gt(4);
+        for (x, v) in g.iter_mut().zip([1.0, 0.05, 0.3, 0.6]) {
+            x.visib_fract = Some(v);
+        }
+        g
     }
 
     fn est_from(g: &GtInstance, score: f64, dz: f64) -> Estimate {
@@ -265,6 +373,60 @@ mod tests {
         );
         // The higher-scored duplicate took GT 2.
         assert!(r.matches.iter().any(|m| m.estimate == 2 && m.gt == 2));
+    }
+
+    #[test]
+    fn an_estimate_of_a_barely_visible_instance_counts_neither_way() {
+        let g = gt_with_visibility();
+        // Correct estimates of GT 0 and of the 5 %-visible GT 1.
+        let e = vec![est_from(&g[0], 0.9, 0.0), est_from(&g[1], 0.8, 0.0)];
+        let r = evaluate(&e, &g, &objects(), &MatchParams::default()).unwrap();
+        let c = r.overall;
+        assert_eq!((c.n_est, c.n_correct, c.n_ignored), (1, 1, 1));
+        assert_eq!(c.precision, 100.0);
+        // Recall at 0.5 is over GT 0 and 3; GT 1 (5 %) and GT 2 (30 %) are not asked for.
+        assert_eq!((c.n_gt, c.n_found), (2, 1));
+        assert_eq!(c.recall, 50.0);
+        // BOP targets (≥ 0.1): GT 0, 2, 3.
+        assert_eq!((c.n_gt_targets, c.n_found_targets), (3, 1));
+        assert!(r.matches.iter().any(|m| m.estimate == 1 && m.ignored));
+        // A wrong estimate near the 5 %-visible instance matches nothing: a false positive.
+        let wrong = vec![est_from(&g[1], 0.8, 0.02)];
+        let r = evaluate(&wrong, &g, &objects(), &MatchParams::default()).unwrap();
+        assert_eq!((r.overall.n_est, r.overall.n_correct, r.overall.n_ignored), (1, 0, 0));
+    }
+
+    #[test]
+    fn a_partly_visible_instance_is_in_recall_only_at_a_low_threshold() {
+        let g = gt_with_visibility();
+        let e = vec![est_from(&g[2], 0.9, 0.0)];
+        // V = 0.5: the 30 %-visible GT 2 is not in the denominator, but its correct estimate
+        // still counts for precision.
+        let r = evaluate(&e, &g, &objects(), &MatchParams::default()).unwrap();
+        let c = r.overall;
+        assert_eq!((c.n_gt, c.n_found, c.n_est, c.n_correct), (2, 0, 1, 1));
+        assert_eq!((c.precision, c.recall), (100.0, 0.0));
+        assert!((c.recall_targets - 100.0 / 3.0).abs() < 1e-9);
+        // V = 0.1: it is.
+        let low = MatchParams { min_visib: 0.1, ..MatchParams::default() };
+        let c = evaluate(&e, &g, &objects(), &low).unwrap().overall;
+        assert_eq!((c.n_gt, c.n_found), (3, 1));
+        // Per object too.
+        let r = evaluate(&e, &g, &objects(), &low).unwrap();
+        assert_eq!(r.per_object[&1], c);
+    }
+
+    #[test]
+    fn unknown_visibility_counts_as_visible_and_thresholds_are_checked() {
+        let g = gt(3);
+        let e = vec![est_from(&g[0], 0.9, 0.0)];
+        let c = evaluate(&e, &g, &objects(), &MatchParams::default()).unwrap().overall;
+        assert_eq!((c.n_gt, c.n_gt_targets, c.n_found, c.n_ignored), (3, 3, 1, 0));
+        let bad = MatchParams { min_visib: 1.5, ..MatchParams::default() };
+        assert_eq!(
+            evaluate(&e, &g, &objects(), &bad).unwrap_err(),
+            MatchingError::Param { field: "min_visib", value: 1.5 }
+        );
     }
 
     #[test]

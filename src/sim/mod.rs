@@ -9,10 +9,15 @@
 //!    intrinsics at 1280×720.
 //! 3. [`depth_model`]: from the ideal rendered depth, normals and instance ids, the dense *HC*
 //!    depth and the D415-like *LC* depth (specular / grazing holes, stereo shadows, z² axial
-//!    noise, flying pixels, clustered dropouts), all parameters in [`depth_model::LcDepthParams`].
+//!    noise, flying pixels, clustered dropouts; with [`depth_model::LcModel::Realistic`], the
+//!    default, also wrong depth: mirror virtual images, foreground bleeding, smoothing of fine
+//!    structure, highlight disparity bias), all parameters in [`depth_model::LcDepthParams`].
+//!    [`depth_model::LcModel::Holes`] keeps the older, removal-only model byte for byte;
+//!    [`scene::SceneParams::set_lc_model`] switches depth and segmentation together.
 //! 4. [`shading`]: metal RGB (GGX + Schlick Fresnel, randomized roughness, point lights and a
 //!    hemisphere environment, saturation, sensor noise, blur).
-//! 5. [`segmentation`]: a ground-truth instance map degraded like a trained segmenter's output.
+//! 5. [`segmentation`]: a ground-truth instance map degraded like a trained segmenter's output
+//!    (the realistic setting merges touching parts of similar depth more often).
 //!
 //! Per-pixel buffers are row-major, `width × height`, index `v * width + u`. Instance ids index
 //! the per-instance arrays; [`NO_INSTANCE`] marks tote, floor and background pixels.

@@ -5,7 +5,9 @@
 //! `depth/000000.png` (LC, uint16, `depth_scale` mm per unit), `depth_hc/000000.png`,
 //! `mask/000000_{gt:06d}.png` (unoccluded), `mask_visib/…` (GT visible), `mask_pred/…`
 //! (degraded segmenter output; file index = the GT instance the predicted segment grew from),
-//! `scene_camera.json`, `scene_gt.json`, `scene_gt_info.json`.
+//! `scene_camera.json`, `scene_gt.json`, `scene_gt_info.json` (with `visib_fract` = visible /
+//! unoccluded pixels of each instance, the tote counting as an occluder), and glint's
+//! `scene_sim.json` ([`SceneSimInfo`]: part, seed, LC model, pile size and density).
 
 use std::path::{Path, PathBuf};
 
@@ -26,6 +28,8 @@ pub const DEFAULT_DEPTH_SCALE_MM: f64 = 0.1;
 pub const IMAGE_ID: u32 = 0;
 /// Depth range of preview colormaps, metres (covers the 0.5–0.9 m camera heights).
 const PREVIEW_DEPTH_RANGE_M: (f32, f32) = (0.4, 1.0);
+/// LC − HC depth error at full colour in the depth-error preview, metres.
+pub const PREVIEW_ERROR_RANGE_M: f32 = 0.01;
 /// Preview tiles are the frame scaled down by this factor.
 const PREVIEW_DOWNSCALE: u32 = 2;
 
@@ -46,6 +50,14 @@ pub enum SynthError {
     /// A JSON file could not be written.
     #[error(transparent)]
     Scene(#[from] SceneFileError),
+    /// `scene_sim.json` could not be written.
+    #[error("{path}: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
     /// The preview could not be written.
     #[error("{path}: {source}")]
     Preview {
@@ -54,6 +66,40 @@ pub enum SynthError {
         /// The error.
         source: image::ImageError,
     },
+}
+
+/// File name of [`SceneSimInfo`] in a scene folder.
+pub const SCENE_SIM_INFO: &str = "scene_sim.json";
+
+/// How a simulated scene was made, written beside its BOP files so results can be split by
+/// pile type or sensor model later.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SceneSimInfo {
+    /// Library part name (or the models folder's object).
+    pub part: String,
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Scene seed (`SceneGenerator::generate`).
+    pub seed: u64,
+    /// LC model (`holes` or `realistic`).
+    pub lc_model: String,
+    /// Instances dropped.
+    pub instances: usize,
+    /// The drop's instance-count range `[min, max]`.
+    pub instance_range: [usize; 2],
+    /// The drop's spawn-region fraction (smaller: denser piles).
+    pub spawn_region_fraction: f64,
+}
+
+/// Writes `scene_dir/scene_sim.json`.
+///
+/// # Errors
+/// I/O naming the file.
+pub fn write_scene_sim_info(scene_dir: &Path, info: &SceneSimInfo) -> Result<(), SynthError> {
+    let path = scene_dir.join(SCENE_SIM_INFO);
+    let text = serde_json::to_string_pretty(info)
+        .map_err(|e| SynthError::Json { path: path.clone(), source: e.into() })?;
+    std::fs::write(&path, text).map_err(|source| SynthError::Json { path, source })
 }
 
 fn mkdir(p: &Path) -> Result<(), SynthError> {
@@ -197,6 +243,36 @@ fn overlay_tile(frame: &SimFrame) -> RgbImage {
         }
     }
     img
+}
+
+/// LC depth error against the dense depth: ±`PREVIEW_ERROR_RANGE_M` maps blue (too near)
+/// through white (right) to red (too far); black where the LC depth is missing.
+fn depth_error_tile(frame: &SimFrame) -> RgbImage {
+    let k = &frame.intrinsics;
+    RgbImage::from_fn(k.width, k.height, |x, y| {
+        let i = y as usize * k.width as usize + x as usize;
+        let (lc, hc) = (frame.depth_lc_m[i], frame.depth_hc_m[i]);
+        if lc <= 0.0 {
+            return Rgb([0, 0, 0]);
+        }
+        let t = ((lc - hc) / PREVIEW_ERROR_RANGE_M).clamp(-1.0, 1.0);
+        let fade = |c: f32| (255.0 * (1.0 - c.abs())).round() as u8;
+        if t >= 0.0 {
+            Rgb([255, fade(t), fade(t)])
+        } else {
+            Rgb([fade(t), fade(t), 255])
+        }
+    })
+}
+
+/// Writes the LC depth error image (full size): where the sensor model returns wrong depth.
+///
+/// # Errors
+/// Encoding or I/O.
+pub fn write_depth_error_preview(path: &Path, frame: &SimFrame) -> Result<(), SynthError> {
+    depth_error_tile(frame)
+        .save(path)
+        .map_err(|source| SynthError::Preview { path: path.to_path_buf(), source })
 }
 
 /// Writes a preview contact sheet (2 × 3 tiles at half size): RGB, LC depth, HC depth /
