@@ -1,11 +1,17 @@
 //! Benchmarks of the simulated tote: convex decomposition of a part and a drop of 10
 //! instances. No external anchor exists for the physics (no Python physics engine in the
-//! reference environment), so these are absolute times.
+//! reference environment), so these are absolute times. The imaging of one settled tote
+//! (render, shading, LC/HC depth, segmentation) with the `realistic` LC model is measured
+//! against the `holes` model in the same run: their ratio is the cost of the wrong-depth
+//! effects.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use glint::geometry::mesh::TriMesh;
 use glint::geometry::primitives::{fan_prism, regular_polygon};
+use glint::parts::by_name;
+use glint::sim::depth_model::LcModel;
 use glint::sim::drop::{drop_instances, DecompositionParams, DropParams, PartModel};
+use glint::sim::scene::{SceneGenerator, SceneParams};
 
 /// A closed hexagonal prism along z (radius 12 mm, length 70 mm).
 fn hex_prism() -> Option<TriMesh> {
@@ -28,5 +34,22 @@ fn bench_drop(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_drop);
+fn bench_imaging(c: &mut Criterion) {
+    let Ok(part) = by_name("zigzag") else { return };
+    let holes = SceneParams::with_lc_model(LcModel::Holes);
+    let Ok(mut generator) = SceneGenerator::new(&part.mesh, &holes) else { return };
+    let Ok(tote) = generator.drop_tote(&holes, 3) else { return };
+    let scene = tote.into_scene();
+    let mut group = c.benchmark_group("sim/imaging_zigzag_tote");
+    group.sample_size(10);
+    for model in [LcModel::Holes, LcModel::Realistic] {
+        let params = SceneParams::with_lc_model(model);
+        group.bench_function(model.name(), |b| {
+            b.iter(|| generator.render(&params, &scene, 3, 3).map(|f| f.depth_lc_m.len()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_drop, bench_imaging);
 criterion_main!(benches);
