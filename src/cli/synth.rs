@@ -158,14 +158,22 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     bar.set_prefix("synth");
     let mut scene_id = job.first_scene_id;
     let mut retried = Vec::new();
+    let mut skipped = Vec::new();
     for (source, (obj_id, mesh, _)) in job.sources.iter().zip(&parts) {
         let name = part_name(source);
         let mut generator = SceneGenerator::new(mesh, params)
             .with_context(|| format!("preparing {name} for simulation"))?;
         for _ in 0..job.scenes {
             let base_seed = job.seed.wrapping_add(u64::from(scene_id));
-            let (frame, seed) = generate_with_retries(&mut generator, params, base_seed)
-                .with_context(|| format!("{name}: scene {scene_id}"))?;
+            let Some((frame, seed)) = generate_with_retries(&mut generator, params, base_seed)
+                .with_context(|| format!("{name}: scene {scene_id}"))?
+            else {
+                // Dense piles of some parts find no valid rest: that scene id stays empty.
+                skipped.push(format!("{name}: scene {scene_id} (seed {base_seed})"));
+                bar.inc(1);
+                scene_id += 1;
+                continue;
+            };
             if seed != base_seed {
                 retried.push(format!("{scene_id} (seed {seed})"));
             }
@@ -192,7 +200,9 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     }
     bar.finish();
     println!(
-        "wrote scenes {}..{} ({} part(s), LC model {}, {}-{} instances, spawn fraction {}) to {}",
+        "wrote {} scenes, ids {}..{} ({} part(s), LC model {}, {}-{} instances, spawn fraction \
+         {}) to {}",
+        total as usize - skipped.len(),
         job.first_scene_id,
         scene_id,
         parts.len(),
@@ -204,6 +214,14 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     );
     if !retried.is_empty() {
         println!("no valid resting pile at the first seed, retried: {}", retried.join(", "));
+    }
+    if !skipped.is_empty() {
+        println!(
+            "{} scene(s) not written, no valid resting pile at any of {} seeds: {}",
+            skipped.len(),
+            1 + RETRY_SEED_OFFSETS.len(),
+            skipped.join(", ")
+        );
     }
     if job.preview {
         println!(
@@ -217,22 +235,19 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
 }
 
 /// [`SceneGenerator::generate`] at `seed`, then at the [`RETRY_SEED_OFFSETS`] when the drop
-/// finds no valid resting pile (dense piles); returns the frame and the seed that made it.
+/// finds no valid resting pile (dense piles); the frame and the seed that made it, or `None`
+/// when no seed gave a valid pile.
 fn generate_with_retries(
     generator: &mut SceneGenerator,
     params: &SceneParams,
     seed: u64,
-) -> Result<(SimFrame, u64), SceneError> {
-    let mut last = None;
+) -> Result<Option<(SimFrame, u64)>, SceneError> {
     for s in std::iter::once(seed).chain(RETRY_SEED_OFFSETS.iter().map(|o| seed.wrapping_add(*o))) {
         match generator.generate(params, s) {
-            Ok(frame) => return Ok((frame, s)),
-            Err(e @ SceneError::Drop(DropError::NoValidScene { .. })) => last = Some(e),
+            Ok(frame) => return Ok(Some((frame, s))),
+            Err(SceneError::Drop(DropError::NoValidScene { .. })) => {}
             Err(e) => return Err(e),
         }
     }
-    Err(last.unwrap_or(SceneError::Drop(DropError::NoValidScene {
-        attempts: 0,
-        last_failure: "no seed tried".into(),
-    })))
+    Ok(None)
 }
