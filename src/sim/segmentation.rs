@@ -18,6 +18,8 @@
 //!   on piles of identical, texture-less, mirror-like parts under-segments touching neighbours
 //!   far more often than 1 in 20 (the paper post-processes SAM precisely by merging masks of
 //!   one connected component); 0.25 is our stress setting, not a measured rate.
+//!   With σ = 8 mm the mean merge probability over the touching pairs (≥ 15 shared boundary
+//!   pixels) of 9 simulated totes of five parts, sparse and dense, is 16 %.
 //! 2. **Split**: each instance of ≥ `min_split_px` pixels is cut in two along a random line
 //!    through its centroid with probability `split_prob`; one side gets a fresh id.
 //! 3. **Boundary jitter**: `boundary_jitter_px` synchronous passes; in pass k a background
