@@ -144,7 +144,7 @@ fn e2e_synth_same_seed_gives_byte_identical_files() {
 
 /// FNV-1a of each buffer of a frame: rgb, LC depth, HC depth, GT ids, predicted ids.
 fn frame_hashes(frame: &glint::sim::scene::SimFrame) -> [u64; 5] {
-    use glint::store::fnv1a64;
+    use glint::hash::fnv1a64;
     let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     let u32s = |v: &[u32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
     [
