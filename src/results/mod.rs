@@ -48,7 +48,9 @@ pub enum ResultsError {
         found: u32,
     },
     /// The record is older than the oldest readable schema.
-    #[error("pose results schema {found} is older than {OLDEST_READABLE_SCHEMA}, the oldest readable")]
+    #[error(
+        "pose results schema {found} is older than {OLDEST_READABLE_SCHEMA}, the oldest readable"
+    )]
     OlderSchema {
         /// The schema found.
         found: u32,
@@ -299,7 +301,12 @@ pub struct PoseResults {
 impl PoseResults {
     /// Results of the current schema with no unposed instances and no diagnostics.
     pub fn new(objects: Vec<ObjectPose>) -> Self {
-        Self { schema_version: POSE_RESULTS_SCHEMA, objects, unposed: Vec::new(), diagnostics: None }
+        Self {
+            schema_version: POSE_RESULTS_SCHEMA,
+            objects,
+            unposed: Vec::new(),
+            diagnostics: None,
+        }
     }
 
     /// Serializes in the current schema.
@@ -322,7 +329,8 @@ impl PoseResults {
             .get("schema_version")
             .and_then(serde_json::Value::as_u64)
             .ok_or(ResultsError::MissingSchema)?;
-        let schema = u32::try_from(schema).map_err(|_| ResultsError::NewerSchema { found: u32::MAX })?;
+        let schema =
+            u32::try_from(schema).map_err(|_| ResultsError::NewerSchema { found: u32::MAX })?;
         if schema > POSE_RESULTS_SCHEMA {
             return Err(ResultsError::NewerSchema { found: schema });
         }
@@ -369,7 +377,8 @@ mod tests {
     fn schema_2_round_trips_and_refuses_newer_or_missing_schemas() {
         let pose = Isometry3::new(Vector3::new(0.01, 0.02, 0.5), Vector3::new(0.3, -0.2, 1.0));
         let mut o = ObjectPose::new(7, &pose, 0.9, PoseSource::Mopr);
-        o.uncertainty = Some(PoseUncertainty { rotation_sigma_rad: 0.02, translation_sigma_m: 1e-3 });
+        o.uncertainty =
+            Some(PoseUncertainty { rotation_sigma_rad: 0.02, translation_sigma_m: 1e-3 });
         o.mask_id = Some(4);
         o.candidates =
             vec![Candidate { pose: StoredPose::from_isometry(&pose), elbo: -1.5, votes: Some(3) }];
@@ -395,12 +404,18 @@ mod tests {
 
         let mut newer = v.clone();
         newer["schema_version"] = 3.into();
-        assert!(matches!(PoseResults::from_json(&newer), Err(ResultsError::NewerSchema { found: 3 })));
+        assert!(matches!(
+            PoseResults::from_json(&newer),
+            Err(ResultsError::NewerSchema { found: 3 })
+        ));
         let mut none = v;
         none.as_object_mut().unwrap().remove("schema_version");
         assert!(matches!(PoseResults::from_json(&none), Err(ResultsError::MissingSchema)));
         let bad = serde_json::json!({"schema_version": 1, "objects": [{"obj_id": "x"}]});
-        assert!(matches!(PoseResults::from_json(&bad), Err(ResultsError::Decode { schema: 1, .. })));
+        assert!(matches!(
+            PoseResults::from_json(&bad),
+            Err(ResultsError::Decode { schema: 1, .. })
+        ));
     }
 
     #[test]
