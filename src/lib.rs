@@ -18,6 +18,7 @@ pub mod config;
 pub mod eval;
 pub mod geometry;
 pub mod linemod;
+pub mod metric;
 pub mod parts;
 pub mod reasoning;
 pub mod render;
