@@ -96,6 +96,9 @@ enum Command {
     /// How often the GT rotation is among the top-K LINE-2D hypotheses on simulated totes,
     /// with and without the occlusion mask (issue #4).
     EvalHypotheses(cli::EvalHypothesesArgs),
+    /// Training data of the perceptual metric (paper §III-C): per crop window, renders of T⁰
+    /// and k' perturbations with their window Chamfer errors, and the camera's gray crop.
+    MetricData(cli::MetricDataArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -142,6 +145,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("evaluating {}", results.display()))
         }
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
+        Command::MetricData(args) => cli::metric_data(&args),
     }
 }
 

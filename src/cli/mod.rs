@@ -12,11 +12,13 @@ use glint::geometry::model::diameter;
 use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
+mod metric_data;
 mod parts;
 mod serve;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
+pub use metric_data::{metric_data, MetricDataArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use serve::serve;
 pub use synth::{synth, PartSource};
