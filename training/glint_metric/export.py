@@ -1,0 +1,169 @@
+"""ONNX export, static int8 quantization and the fp32/int8 parity report.
+
+    python -m glint_metric.export onnx --checkpoint runs/wr/model.pt --out metric_fp32.onnx
+    python -m glint_metric.export onnx --gpm --out gpm_fp32.onnx
+    python -m glint_metric.export int8 --fp32 metric_fp32.onnx --calib calib.glmd --out metric_int8.onnx
+    python -m glint_metric.export parity --fp32 metric_fp32.onnx --int8 metric_int8.onnx --data test.glmd --out parity.json
+
+The ONNX graph has the contract's names and shapes (``training/metric_io.json``): inputs
+``render`` and ``image`` float32 [batch, 2, 128, 128] (batch symbolic), output ``score``
+float32 [batch]. int8: ``quant_pre_process`` first, then ``quantize_static`` in QDQ format
+with per-channel s8 weights and u8 activations (reference/onnxruntime.md: with s8 activations
+ORT leaves convs in fp32 on x86), calibrated (MinMax) on prepared crops of windows that were
+not used for training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from .data import MetricData
+from .io import IO
+from .model import GeneralPerceptualMetric
+from .train import load_checkpoint, window_tensors
+
+#: Windows of the calibration file used by default (each gives K pairs).
+DEFAULT_CALIB_WINDOWS = 16
+
+
+def export_onnx(model: torch.nn.Module, out: Path) -> Path:
+    """Exports ``model(render, image) -> score`` with the contract's names and shapes."""
+    model = model.eval().cpu()
+    size = IO.size_px
+    example = (torch.zeros(2, 2, size, size), torch.zeros(2, 2, size, size))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.onnx.export(
+        model,
+        example,
+        str(out),
+        input_names=[IO.render_input, IO.image_input],
+        output_names=[IO.score_output],
+        dynamic_axes={IO.render_input: {0: "batch"}, IO.image_input: {0: "batch"}, IO.score_output: {0: "batch"}},
+        opset_version=IO.opset,
+        dynamo=False,
+    )
+    m = onnx.load(str(out))
+    onnx.checker.check_model(m)
+    return out
+
+
+def session(path: Path, threads: int = 1) -> ort.InferenceSession:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def window_pairs(data: MetricData, i: int) -> dict[str, np.ndarray]:
+    """The K (render, image) pairs of record ``i`` as model feeds."""
+    r, g = window_tensors(data, i)
+    return {IO.render_input: r, IO.image_input: np.repeat(g[None], r.shape[0], axis=0)}
+
+
+class CalibrationReader:
+    """``onnxruntime.quantization.CalibrationDataReader`` over windows of a data file."""
+
+    def __init__(self, data: MetricData, indices):
+        self.data, self.indices, self.at = data, list(indices), 0
+
+    def get_next(self):
+        if self.at >= len(self.indices):
+            return None
+        self.at += 1
+        return window_pairs(self.data, self.indices[self.at - 1])
+
+    def rewind(self):
+        self.at = 0
+
+
+def quantize_int8(fp32: Path, calib: MetricData, out: Path, windows: int = DEFAULT_CALIB_WINDOWS, seed: int = 0) -> Path:
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(len(calib), size=min(windows, len(calib)), replace=False))
+    with tempfile.TemporaryDirectory() as tmp:
+        pre = Path(tmp) / "pre.onnx"
+        quant_pre_process(str(fp32), str(pre))
+        quantize_static(
+            str(pre),
+            str(out),
+            CalibrationReader(calib, idx),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.MinMax,
+        )
+    return out
+
+
+def scores(sess: ort.InferenceSession, data: MetricData, indices) -> np.ndarray:
+    return np.stack([sess.run([IO.score_output], window_pairs(data, int(i)))[0] for i in indices])
+
+
+def parity(fp32: Path, int8: Path, data: MetricData, windows: int = 0) -> dict:
+    """fp32 vs int8 on every sample of ``windows`` records (0 = all): score differences and
+    how often the winner (best-scored sample of a window) changes."""
+    idx = np.arange(len(data) if not windows else min(windows, len(data)))
+    a, b = scores(session(fp32), data, idx), scores(session(int8), data, idx)
+    d = np.abs(a - b)
+    return {
+        "windows": int(len(idx)),
+        "samples": int(a.size),
+        "fp32_score_range": [float(a.min()), float(a.max())],
+        "max_abs_diff": float(d.max()),
+        "mean_abs_diff": float(d.mean()),
+        "winner_changed": int((a.argmax(1) != b.argmax(1)).sum()),
+        "winner_changed_fraction": float((a.argmax(1) != b.argmax(1)).mean()),
+        "pearson": float(np.corrcoef(a.ravel(), b.ravel())[0, 1]),
+    }
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    e = sub.add_parser("onnx", help="export a checkpoint (or the GPM baseline) to ONNX")
+    e.add_argument("--checkpoint")
+    e.add_argument("--gpm", action="store_true", help="the general perceptual metric (random AlexNet)")
+    e.add_argument("--seed", type=int, default=0, help="GPM weight seed")
+    e.add_argument("--out", required=True)
+    q = sub.add_parser("int8", help="static int8 quantization (QDQ, per-channel, u8 activations)")
+    q.add_argument("--fp32", required=True)
+    q.add_argument("--calib", required=True, help=".glmd of windows NOT used for training")
+    q.add_argument("--windows", type=int, default=DEFAULT_CALIB_WINDOWS)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--out", required=True)
+    r = sub.add_parser("parity", help="fp32 vs int8 report")
+    r.add_argument("--fp32", required=True)
+    r.add_argument("--int8", required=True)
+    r.add_argument("--data", required=True)
+    r.add_argument("--windows", type=int, default=0)
+    r.add_argument("--out", help="write the report as JSON here too")
+    args = p.parse_args(argv)
+    if args.cmd == "onnx":
+        if args.gpm == bool(args.checkpoint):
+            p.error("give exactly one of --checkpoint and --gpm")
+        model = GeneralPerceptualMetric(args.seed) if args.gpm else load_checkpoint(args.checkpoint)[0]
+        print(export_onnx(model, Path(args.out)))
+    elif args.cmd == "int8":
+        print(quantize_int8(Path(args.fp32), MetricData(args.calib), Path(args.out), args.windows, args.seed))
+    else:
+        report = parity(Path(args.fp32), Path(args.int8), MetricData(args.data), args.windows)
+        text = json.dumps(report, indent=1)
+        print(text)
+        if args.out:
+            Path(args.out).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
