@@ -6,8 +6,8 @@
 //! with a Low-cost Camera", IEEE RA-L 2025.
 //!
 //! Data flows one way (DESIGN.md §2):
-//! [`geometry`] → [`render`] / [`vision`] → [`linemod`] / [`reasoning`] → devices, store,
-//! server. Algorithm modules know nothing of HTTP, storage or devices.
+//! [`geometry`] → [`render`] / [`vision`] → [`linemod`] / [`reasoning`] → [`metric`] →
+//! devices, store, server. Algorithm modules know nothing of HTTP, storage or devices.
 
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]

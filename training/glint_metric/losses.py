@@ -5,14 +5,14 @@ Every loss takes, for a batch of B windows of K samples (sample 0 = T0, 1.. = pe
 windows of the window loss.
 
 Normalized error n(e) = e * 128 / S takes e in **millimetres** (S in px). The paper's weight
-curve has its ramp on x = n(e_j) - n(e_i) in [0, x_limit = 0.75] (w(0) ~ 0, w(0.5) = 0.19,
-w(0.75) ~ 1), so it only means something if n(e) differences of a few tenths separate a clearly
-worse sample from an ambiguous one. With e in metres every x is below 0.003 and w ~ 4e-5
-everywhere (the loss collapses to its positive's own term); in centimetres our window
-Chamfer errors (median ~2 mm, S = 92 for the zigzag bracket) give n(e) ~ 0.3 and nearly every
-pair lands on the ambiguous ramp; in millimetres n(e) spans 0 to ~10 and the ramp separates
-sub-millimetre ties (down-weighted) from clearly ordered pairs (weight 1). ``stats.py``
-prints these fractions for a data file.
+curve ramps on x = n(e_j) - n(e_i) over [0, x_limit = 0.75] (w(0) ~ 0, w(0.5) = 0.19,
+w(0.75) ~ 1), so the unit decides which pairs count as ambiguous. At the D415's 1280 x 720
+(fx ~ 910 px) and bin distances of 0.5-0.9 m, 1 mm of surface displacement is 1-1.8 image px,
+so with e in mm n(e) is about the error in pixels of the 128 x 128 network input and the ramp
+down-weights pairs less than about a network pixel apart. Measured on zigzag-bracket windows
+(S = 92, ``stats.py``), over ordered pairs: in mm 3 % get w < 0.01, 11 % lie on the ramp, 86 %
+get w = 1; in cm 24 % / 53 % / 23 % (pairs several pixels apart would count as ambiguous); in
+metres every weight is ~4e-5 and the loss collapses to its positive's own term.
 """
 
 from __future__ import annotations

@@ -161,6 +161,15 @@ fn single_records_render_only_their_object_in_a_centred_window() {
     }
 }
 
+/// Writes `records` of `g` to `path` with header command `command`; the bytes written.
+fn write(g: &MetricDataGenerator, records: &[WindowRecord], path: &Path, command: &str) -> u64 {
+    let mut w = MetricDataWriter::new(path, g.header(command, "gt", W, H));
+    for r in records {
+        w.push(r).unwrap();
+    }
+    w.finish().unwrap()
+}
+
 #[test]
 fn format_round_trips_and_rejects_damage() {
     let g = generator(Variant::Multi, 3, 5);
@@ -168,11 +177,7 @@ fn format_round_trips_and_rejects_damage() {
     let records = g.scene_records(&scene(&rgb, &gt), &gt).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("a.glmd");
-    let mut w = MetricDataWriter::new(&path, g.header("glint metric-data --test", "gt", W, H));
-    for r in &records {
-        w.push(r).unwrap();
-    }
-    let bytes = w.finish().unwrap();
+    let bytes = write(&g, &records, &path, "glint metric-data --test");
     let (header, back) = read_metric_data(&path).unwrap();
     assert_eq!(header.records, records.len());
     assert_eq!((header.window_px, header.samples_per_window), (70, 4));
@@ -192,6 +197,9 @@ fn format_round_trips_and_rejects_damage() {
     bad.gray.pop();
     assert!(w.push(&bad).is_err());
 }
+
+/// Header command of the fixture.
+const FIXTURE_COMMAND: &str = "cargo test (metric::data fixture)";
 
 fn fixture_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("training/tests/data")
@@ -227,12 +235,7 @@ fn python_fixture_is_what_this_build_writes() {
     let records = g.scene_records(&scene(&rgb, &gt), &gt).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fixture.glmd");
-    let mut w =
-        MetricDataWriter::new(&path, g.header("cargo test (metric::data fixture)", "gt", W, H));
-    for r in &records {
-        w.push(r).unwrap();
-    }
-    w.finish().unwrap();
+    write(&g, &records, &path, FIXTURE_COMMAND);
     let written = std::fs::read(&path).unwrap();
     let expect = fixture_expectation(&records);
     let (fixture, expect_path) =
@@ -250,11 +253,6 @@ fn python_fixture_is_what_this_build_writes() {
     assert_eq!(std::fs::read_to_string(&expect_path).unwrap(), expect);
     // Byte-reproducible: a second run writes the same bytes.
     let again = dir.path().join("again.glmd");
-    let mut w =
-        MetricDataWriter::new(&again, g.header("cargo test (metric::data fixture)", "gt", W, H));
-    for r in &g.scene_records(&scene(&rgb, &gt), &gt).unwrap() {
-        w.push(r).unwrap();
-    }
-    w.finish().unwrap();
+    write(&g, &g.scene_records(&scene(&rgb, &gt), &gt).unwrap(), &again, FIXTURE_COMMAND);
     assert!(std::fs::read(&again).unwrap() == written);
 }
