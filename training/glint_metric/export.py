@@ -85,12 +85,25 @@ class CalibrationReader:
         self.at = 0
 
 
-def quantize_int8(fp32: Path, calib: MetricData, out: Path, windows: int = DEFAULT_CALIB_WINDOWS, seed: int = 0) -> Path:
+def scene_range(text: str | None, data: MetricData) -> np.ndarray:
+    """Record indices of scenes FIRST-LAST (all records without a range)."""
+    if not text:
+        return np.arange(len(data))
+    first, _, last = text.partition("-")
+    return data.indices_of_scenes(range(int(first), int(last or first) + 1))
+
+
+def quantize_int8(
+    fp32: Path, calib: MetricData, out: Path, windows: int = DEFAULT_CALIB_WINDOWS, seed: int = 0, pool=None
+) -> Path:
+    """Static int8 (see the module docs), calibrated on ``windows`` records drawn (seeded) from
+    ``pool`` (record indices; default all)."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
+    pool = np.arange(len(calib)) if pool is None else np.asarray(pool)
     rng = np.random.default_rng(seed)
-    idx = np.sort(rng.choice(len(calib), size=min(windows, len(calib)), replace=False))
+    idx = np.sort(rng.choice(pool, size=min(windows, len(pool)), replace=False))
     with tempfile.TemporaryDirectory() as tmp:
         pre = Path(tmp) / "pre.onnx"
         quant_pre_process(str(fp32), str(pre))
@@ -111,10 +124,12 @@ def scores(sess: ort.InferenceSession, data: MetricData, indices) -> np.ndarray:
     return np.stack([sess.run([IO.score_output], window_pairs(data, int(i)))[0] for i in indices])
 
 
-def parity(fp32: Path, int8: Path, data: MetricData, windows: int = 0) -> dict:
-    """fp32 vs int8 on every sample of ``windows`` records (0 = all): score differences and
-    how often the winner (best-scored sample of a window) changes."""
-    idx = np.arange(len(data) if not windows else min(windows, len(data)))
+def parity(fp32: Path, int8: Path, data: MetricData, windows: int = 0, pool=None) -> dict:
+    """fp32 vs int8 on every sample of the first ``windows`` records of ``pool`` (record
+    indices, default all; 0 = every one): score differences and how often the winner (the
+    best-scored sample of a window) changes."""
+    idx = np.arange(len(data)) if pool is None else np.asarray(pool)
+    idx = idx[:windows] if windows else idx
     a, b = scores(session(fp32), data, idx), scores(session(int8), data, idx)
     d = np.abs(a - b)
     return {
@@ -142,12 +157,14 @@ def main(argv=None) -> None:
     q.add_argument("--calib", required=True, help=".glmd of windows NOT used for training")
     q.add_argument("--windows", type=int, default=DEFAULT_CALIB_WINDOWS)
     q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--scenes", help="calibrate on these scenes only (FIRST-LAST)")
     q.add_argument("--out", required=True)
     r = sub.add_parser("parity", help="fp32 vs int8 report")
     r.add_argument("--fp32", required=True)
     r.add_argument("--int8", required=True)
     r.add_argument("--data", required=True)
     r.add_argument("--windows", type=int, default=0)
+    r.add_argument("--scenes", help="report on these scenes only (FIRST-LAST), e.g. not the calibration ones")
     r.add_argument("--out", help="write the report as JSON here too")
     args = p.parse_args(argv)
     if args.cmd == "onnx":
@@ -156,9 +173,12 @@ def main(argv=None) -> None:
         model = GeneralPerceptualMetric(args.seed) if args.gpm else load_checkpoint(args.checkpoint)[0]
         print(export_onnx(model, Path(args.out)))
     elif args.cmd == "int8":
-        print(quantize_int8(Path(args.fp32), MetricData(args.calib), Path(args.out), args.windows, args.seed))
+        calib = MetricData(args.calib)
+        pool = scene_range(args.scenes, calib)
+        print(quantize_int8(Path(args.fp32), calib, Path(args.out), args.windows, args.seed, pool))
     else:
-        report = parity(Path(args.fp32), Path(args.int8), MetricData(args.data), args.windows)
+        data = MetricData(args.data)
+        report = parity(Path(args.fp32), Path(args.int8), data, args.windows, scene_range(args.scenes, data))
         text = json.dumps(report, indent=1)
         print(text)
         if args.out:

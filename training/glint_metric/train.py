@@ -6,8 +6,9 @@ Seeded (torch, numpy), tqdm progress bar, loss curve saved as ``loss.png`` (matp
 checkpoint ``model.pt`` (state dict + model config + data header) and ``history.json``; runs
 on CUDA when available, else on the CPU. Validation metrics per epoch (``evaluate``): mean
 per-window Spearman correlation of s with -e, pairwise ranking accuracy on clearly ordered
-pairs (n(e) apart by more than x_limit), and how often the best-scored sample is correct
-(ADD-S to T0 < 0.1 d).
+pairs (n(e) apart by more than x_limit), how often the best-scored sample is correct (ADD-S to
+T0 < 0.1 d) and is T0 itself, and the mean e of the best-scored sample against the mean e of
+all samples (what picking at random gives).
 """
 
 from __future__ import annotations
@@ -92,10 +93,14 @@ def evaluate(scores: np.ndarray, data: MetricData, indices) -> dict:
     pairs = int(clear.sum())
     best = scores.argmax(axis=1)
     correct = adds[np.arange(len(best)), best] < losses.TRIPLET_POSITIVE_FRACTION * data.diameter_m
+    rows = np.arange(len(best))
     return {
         "spearman": float(np.mean(rho)) if rho else 0.0,
         "pair_accuracy": float((clear & right).sum() / pairs) if pairs else 0.0,
         "top1_correct": float(correct.mean()) if len(best) else 0.0,
+        "t0_top1": float((best == 0).mean()) if len(best) else 0.0,
+        "top1_e_mm": float(e[rows, best].mean() * 1e3) if len(best) else 0.0,
+        "mean_e_mm": float(e.mean() * 1e3) if len(best) else 0.0,
         "windows": int(len(indices)),
     }
 
@@ -119,7 +124,7 @@ def plot(history: dict, path: Path, title: str) -> None:
     ax0.set_title(title)
     if history["val"]:
         ep = [v["epoch"] for v in history["val"]]
-        for key in ("spearman", "pair_accuracy", "top1_correct"):
+        for key in ("spearman", "pair_accuracy", "top1_correct", "t0_top1"):
             ax1.plot(ep, [v[key] for v in history["val"]], marker="o", label=key)
         ax1.set_xlabel("epoch")
         ax1.set_ylim(-0.05, 1.05)

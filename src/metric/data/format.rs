@@ -21,7 +21,8 @@
 //! The windows are stored at their native S×S resolution (not resized to 128×128): the
 //! resize is part of the crop preparation that training and inference must share, so it is
 //! done by the reader, and a part with S < 128 stores fewer bytes than its network input.
-//! For the zigzag bracket (S = 92) a window of 33 samples takes about 40 kB after deflate.
+//! For the zigzag bracket (S = 92) a window of 33 samples takes about 80 kB after deflate
+//! (846 kB raw), so a few hundred windows are a few tens of MB.
 //!
 //! The file is written to `PATH.tmp` and renamed, so a reader never sees half a file; the
 //! header's `records` count is checked against the records found.
