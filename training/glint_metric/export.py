@@ -32,6 +32,8 @@ from .train import load_checkpoint, window_tensors
 
 #: Windows of the calibration file used by default (each gives K pairs).
 DEFAULT_CALIB_WINDOWS = 16
+#: Operators quantized to int8 (None = every operator ORT can quantize).
+DEFAULT_QUANTIZED_OPS: tuple[str, ...] | None = ("Conv",)
 
 
 def export_onnx(model: torch.nn.Module, out: Path) -> Path:
@@ -94,7 +96,13 @@ def scene_range(text: str | None, data: MetricData) -> np.ndarray:
 
 
 def quantize_int8(
-    fp32: Path, calib: MetricData, out: Path, windows: int = DEFAULT_CALIB_WINDOWS, seed: int = 0, pool=None
+    fp32: Path,
+    calib: MetricData,
+    out: Path,
+    windows: int = DEFAULT_CALIB_WINDOWS,
+    seed: int = 0,
+    pool=None,
+    op_types: tuple[str, ...] | None = DEFAULT_QUANTIZED_OPS,
 ) -> Path:
     """Static int8 (see the module docs), calibrated on ``windows`` records drawn (seeded) from
     ``pool`` (record indices; default all)."""
@@ -116,6 +124,7 @@ def quantize_int8(
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             calibrate_method=CalibrationMethod.MinMax,
+            op_types_to_quantize=list(op_types) if op_types else None,
         )
     return out
 
@@ -158,6 +167,11 @@ def main(argv=None) -> None:
     q.add_argument("--windows", type=int, default=DEFAULT_CALIB_WINDOWS)
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--scenes", help="calibrate on these scenes only (FIRST-LAST)")
+    q.add_argument(
+        "--ops",
+        default=",".join(DEFAULT_QUANTIZED_OPS or ()),
+        help="comma-separated operator types to quantize ('' = all ORT can)",
+    )
     q.add_argument("--out", required=True)
     r = sub.add_parser("parity", help="fp32 vs int8 report")
     r.add_argument("--fp32", required=True)
@@ -175,7 +189,8 @@ def main(argv=None) -> None:
     elif args.cmd == "int8":
         calib = MetricData(args.calib)
         pool = scene_range(args.scenes, calib)
-        print(quantize_int8(Path(args.fp32), calib, Path(args.out), args.windows, args.seed, pool))
+        ops = tuple(o for o in args.ops.split(",") if o) or None
+        print(quantize_int8(Path(args.fp32), calib, Path(args.out), args.windows, args.seed, pool, ops))
     else:
         data = MetricData(args.data)
         report = parity(Path(args.fp32), Path(args.int8), data, args.windows, scene_range(args.scenes, data))
