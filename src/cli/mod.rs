@@ -13,12 +13,14 @@ use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
 pub mod logging;
+mod metric_data;
 mod parts;
 mod scene_args;
 mod serve;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
+pub use metric_data::{metric_data, MetricDataArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use scene_args::SceneArgs;
 pub use serve::serve;
