@@ -45,16 +45,21 @@ enum Command {
     },
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
-        /// Parts of the embedded library (see `glint parts list`); several, comma-separated,
-        /// make mixed totes (instances split between them, seeded).
-        #[arg(long, conflicts_with = "models", value_delimiter = ',')]
+        /// Parts of the embedded library, comma-separated, or `all` (see `glint parts list`);
+        /// `--scenes` scenes each, with consecutive scene ids (with `--mixed`: `--scenes`
+        /// totes that each hold all of them).
+        #[arg(long, value_delimiter = ',', conflicts_with = "models")]
         parts: Vec<String>,
         /// A BOP models folder instead (with --obj-id).
         #[arg(long, requires = "obj_id")]
         models: Option<PathBuf>,
-        /// Object id(s) in --models; several, comma-separated, make mixed totes.
+        /// Object id(s) in --models, comma-separated (like several --parts).
         #[arg(long, value_delimiter = ',')]
         obj_id: Vec<u32>,
+        /// Mixed totes (issue #14): every tote holds instances of all the given parts, split
+        /// between them (seeded); `scene_gt.json` carries each instance's obj_id.
+        #[arg(long)]
+        mixed: bool,
         /// Pick sequences: each scene is one tote imaged N + 1 times, each image after one
         /// more part is picked and the rest re-settle (`pick_sequence.json` names the picks).
         #[arg(long, value_name = "N")]
@@ -78,6 +83,13 @@ enum Command {
         /// Also write preview contact sheets (RGB, LC/HC depth, masks, GT overlay).
         #[arg(long)]
         preview: bool,
+        /// Id of the first scene: append to an existing dataset (e.g. dense piles after
+        /// sparse ones; its models are kept). Scene `id` uses seed `seed + id`.
+        #[arg(long, default_value_t = 0)]
+        first_scene_id: u32,
+        /// Pile size, density and LC model.
+        #[command(flatten)]
+        scene: cli::SceneArgs,
     },
     /// Load a mesh file (PLY/OBJ/STL) and print what it is (or what is wrong with it).
     Mesh {
@@ -101,6 +113,12 @@ enum Command {
         /// Use ADD for non-symmetric parts instead of ADD-S for all (BOP "ad").
         #[arg(long)]
         add_for_asymmetric: bool,
+        /// Recall over GT instances at least this visible (`visib_fract` of
+        /// scene_gt_info.json); recall over those ≥ 0.1 (the BOP targets) is shown too, and
+        /// estimates matched to instances under 0.1 visible count neither way. 0: every
+        /// instance counts, and scenes without scene_gt_info.json are accepted.
+        #[arg(long, default_value_t = glint::eval::matching::DEFAULT_MIN_VISIB)]
+        min_visib: f64,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -108,6 +126,9 @@ enum Command {
     /// How often the GT rotation is among the top-K LINE-2D hypotheses on simulated totes,
     /// with and without the occlusion mask (issue #4).
     EvalHypotheses(cli::EvalHypothesesArgs),
+    /// Training data of the perceptual metric (paper §III-C): per crop window, renders of T⁰
+    /// and k' perturbations with their window Chamfer errors, and the camera's gray crop.
+    MetricData(cli::MetricDataArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -143,6 +164,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             parts,
             models,
             obj_id,
+            mixed,
             pick_sequence,
             pick_order,
             camera_jitter,
@@ -150,26 +172,50 @@ fn run(args: Args) -> anyhow::Result<()> {
             seed,
             out,
             preview,
+            first_scene_id,
+            scene,
         } => {
-            let sources = cli::part_sources(parts, models, obj_id)?;
+            let sources = cli::part_sources(&parts, models, obj_id)?;
+            let params = scene.scene_params()?;
             let sequence =
                 pick_sequence.map(|picks| cli::sequence_params(picks, pick_order, camera_jitter));
-            cli::synth(&sources, scenes, seed, &out, preview, sequence.as_ref())
+            cli::synth(&cli::SynthJob {
+                sources,
+                scenes,
+                seed,
+                out,
+                preview,
+                first_scene_id,
+                params,
+                mixed,
+                sequence,
+            })
         }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
-        Command::Eval { dataset, results, split, add_for_asymmetric, json } => {
-            cli::eval(&dataset, &results, split.as_deref(), add_for_asymmetric, json)
+        Command::Eval { dataset, results, split, add_for_asymmetric, min_visib, json } => {
+            let opts =
+                cli::EvalOptions { split: split.as_deref(), add_for_asymmetric, min_visib, json };
+            cli::eval(&dataset, &results, &opts)
                 .with_context(|| format!("evaluating {}", results.display()))
         }
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
+        Command::MetricData(args) => cli::metric_data(&args),
     }
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    cli::logging::init();
+    match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("glint: {e:#}");
+            // The one report of a fatal error: on the terminal for a user, and in the journal
+            // at ERROR when the daemon runs under systemd.
+            if cli::logging::to_journal() {
+                tracing::error!("{e:#}");
+            } else {
+                eprintln!("glint: {e:#}");
+            }
             ExitCode::FAILURE
         }
     }

@@ -10,13 +10,15 @@ use glint::bop::models::{write_bop_models, ModelToWrite};
 use glint::bop::pick_sequence::{read_pick_sequence, PickSequenceFile, PICK_SEQUENCE_FILE};
 use glint::bop::scene::read_scene_camera;
 use glint::bop::BopDataset;
-use glint::eval::{Estimate, MatchParams};
+use glint::eval::{Estimate, GtInstance, MatchParams};
 use glint::parts::by_name;
+use glint::sim::depth_model::LcModel;
 use glint::sim::scene::{SceneGenerator, SceneParams};
 use glint::sim::sequence::{CameraJitterParams, SequenceCamera, SequenceParams};
 use glint::sim::synth::{
-    write_bop_scene, write_pick_sequence_scene, write_preview, SceneTarget, SceneWriter,
-    DEFAULT_DEPTH_SCALE_MM,
+    write_bop_scene, write_depth_error_preview, write_pick_sequence_scene, write_preview,
+    write_scene_sim_info, SceneSimInfo, SceneTarget, SceneWriter, DEFAULT_DEPTH_SCALE_MM,
+    SCENE_SIM_INFO,
 };
 
 fn write_dataset(root: &std::path::Path, seed: u64) {
@@ -29,8 +31,22 @@ fn write_dataset(root: &std::path::Path, seed: u64) {
     let params = SceneParams::default();
     let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
     let frame = generator.generate(&params, seed).unwrap();
-    write_bop_scene(&root.join("test"), 0, part.obj_id, &frame, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    let dir = write_bop_scene(&root.join("test"), 0, part.obj_id, &frame, DEFAULT_DEPTH_SCALE_MM)
+        .unwrap();
+    let sim = SceneSimInfo {
+        part: part.name.to_string(),
+        obj_id: part.obj_id,
+        seed,
+        lc_model: params.lc_model().name().to_string(),
+        instances: frame.cam_t_obj.len(),
+        instance_range: [params.drop.instance_count_min, params.drop.instance_count_max],
+        spawn_region_fraction: params.drop.spawn_region_fraction,
+        mixed_obj_ids: Vec::new(),
+        pick_sequence: None,
+    };
+    write_scene_sim_info(&dir, &sim).unwrap();
     write_preview(&root.join("preview.png"), &frame).unwrap();
+    write_depth_error_preview(&root.join("depth_error.png"), &frame).unwrap();
 }
 
 fn files(root: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
@@ -50,11 +66,10 @@ fn files(root: &std::path::Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
-/// Precision and recall of the dataset's GT used as estimates (100 / 100 when GT, models and
-/// obj_ids agree).
-fn gt_as_estimates(ds: &BopDataset) -> (f64, f64) {
+/// The dataset's GT instances and the same poses as estimates.
+fn gt_and_estimates(ds: &BopDataset) -> (Vec<GtInstance>, Vec<Estimate>) {
     let gt = ds.gt_instances("test").unwrap();
-    let est: Vec<Estimate> = gt
+    let est = gt
         .iter()
         .map(|g| Estimate {
             scene_id: g.scene_id,
@@ -65,7 +80,14 @@ fn gt_as_estimates(ds: &BopDataset) -> (f64, f64) {
             time_s: -1.0,
         })
         .collect();
-    let report = evaluate_dataset(ds, None, &est, &MatchParams::default()).unwrap();
+    (gt, est)
+}
+
+/// Precision and recall of the dataset's GT used as estimates (100 / 100 when GT, models and
+/// obj_ids agree).
+fn gt_as_estimates(ds: &BopDataset) -> (f64, f64) {
+    let report = evaluate_dataset(ds, None, &gt_and_estimates(ds).1, &MatchParams::default());
+    let report = report.unwrap();
     (report.overall.precision, report.overall.recall)
 }
 
@@ -88,9 +110,42 @@ fn e2e_synth_writes_a_bop_scene_that_reads_back_and_evaluates() {
         read_depth_png(&scene.depth_path("depth_hc", 0), scene.camera[&0].depth_scale).unwrap();
     assert!(hc.depth_m.iter().all(|&d| d > 0.0), "HC depth is dense");
     // GT as estimates → 100 / 100.
-    assert_eq!(gt_as_estimates(&ds), (100.0, 100.0));
+    let (gt, est) = gt_and_estimates(&ds);
+    let report = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap();
+    assert_eq!((report.overall.precision, report.overall.recall), (100.0, 100.0));
     assert!(scene.mask_path("mask_visib", 0, n - 1).is_file());
     assert!(scene.rgb_path(0).is_some());
+
+    // The visibility rule: visib_fract is visible / unoccluded pixels, and recall at 0.5 is
+    // over the instances at least half visible.
+    for e in &info[&0] {
+        assert!((0.0..=1.0).contains(&e.visib_fract));
+        assert!((e.visib_fract - e.px_count_visib as f64 / e.px_count_all as f64).abs() < 1e-12);
+    }
+    let half = gt.iter().filter(|g| g.visib_fract.unwrap() >= 0.5).count();
+    let targets = gt.iter().filter(|g| g.visib_fract.unwrap() >= 0.1).count();
+    assert_eq!((report.overall.n_gt, report.overall.n_gt_targets), (half, targets));
+    let visible_only: Vec<Estimate> = est
+        .iter()
+        .zip(&gt)
+        .filter(|(_, g)| g.visib_fract.unwrap() >= 0.5)
+        .map(|(e, _)| e.clone())
+        .collect();
+    let r = evaluate_dataset(&ds, None, &visible_only, &MatchParams::default()).unwrap();
+    assert_eq!((r.overall.precision, r.overall.recall), (100.0, 100.0));
+    assert_eq!(r.overall.n_found_targets, half);
+    // Without scene_gt_info.json: an error naming it, unless every instance is to count.
+    std::fs::remove_file(scene.dir.join("scene_gt_info.json")).unwrap();
+    let e = evaluate_dataset(&ds, None, &est, &MatchParams::default()).unwrap_err();
+    assert!(e.to_string().contains("000000/scene_gt_info.json"), "{e}");
+    let all = MatchParams { min_visib: 0.0, ..MatchParams::default() };
+    let r = evaluate_dataset(&ds, None, &est, &all).unwrap();
+    assert_eq!((r.overall.n_gt, r.overall.recall), (n, 100.0));
+    // glint's own record of how the scene was made.
+    let sim: SceneSimInfo =
+        serde_json::from_str(&std::fs::read_to_string(scene.dir.join(SCENE_SIM_INFO)).unwrap())
+            .unwrap();
+    assert_eq!((sim.seed, sim.lc_model.as_str(), sim.instances), (11, "realistic", n));
 }
 
 #[test]
@@ -225,29 +280,115 @@ fn e2e_mixed_tote_carries_each_instance_obj_id() {
     assert_eq!(gt_as_estimates(&ds), (100.0, 100.0));
 }
 
-/// `--parts a` (the mixed-tote path with one part) writes exactly the bytes of the one-part
-/// generator and writer.
+/// Runs `glint synth` with `args` into `out`.
+fn glint_synth(out: &std::path::Path, args: &[&str]) {
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_glint"))
+        .arg("synth")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success(), "glint synth {args:?}");
+}
+
+/// `glint synth --parts a` writes exactly the bytes of the one-part generator and writer, and
+/// `--mixed` with that one part (the mixed-tote path) the same bytes again.
 #[test]
-fn e2e_one_part_through_the_mixed_path_gives_the_same_bytes() {
-    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    write_dataset(a.path(), 5);
-    let part = by_name("zigzag").unwrap();
-    write_bop_models(
-        &b.path().join("models"),
-        &[ModelToWrite { obj_id: part.obj_id, mesh_m: &part.mesh, info: part.models_info_mm() }],
-    )
-    .unwrap();
-    let params = SceneParams::default();
-    let mut generator = SceneGenerator::new_mixed(&[&part.mesh], &params).unwrap();
-    let frame = generator.generate(&params, 5).unwrap();
-    let mut writer =
-        SceneWriter::create(&b.path().join("test"), 0, DEFAULT_DEPTH_SCALE_MM).unwrap();
-    writer.add_image(0, &[part.obj_id], &frame, false).unwrap();
-    writer.finish().unwrap();
-    write_preview(&b.path().join("preview.png"), &frame).unwrap();
-    let (fa, fb) = (files(a.path()), files(b.path()));
-    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
-    for (k, v) in &fa {
-        assert!(v == &fb[k], "{k} differs between the one-part and the mixed path");
+fn e2e_synth_cli_one_part_mixed_or_not_gives_the_one_part_bytes() {
+    let (lib, plain, mixed) =
+        (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    write_dataset(lib.path(), 5);
+    let args = ["--parts", "zigzag", "--scenes", "1", "--seed", "5"];
+    glint_synth(plain.path(), &args);
+    glint_synth(mixed.path(), &[&args[..], &["--mixed"]].concat());
+    let mut expected = files(lib.path());
+    expected.retain(|k, _| k.starts_with("models") || k.starts_with("test"));
+    for (name, got) in [("--parts", files(plain.path())), ("--parts --mixed", files(mixed.path()))]
+    {
+        assert_eq!(expected.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>(), "{name}");
+        for (k, v) in &expected {
+            assert!(v == &got[k], "{name}: {k} differs from the one-part library path");
+        }
     }
+}
+
+/// `glint synth --parts a,b --mixed --pick-sequence 1`: one scene whose two images carry both
+/// object ids, a sidecar, and `scene_sim.json` naming both parts.
+#[test]
+fn e2e_synth_cli_mixed_pick_sequence() {
+    let out = tempfile::tempdir().unwrap();
+    let args = ["--parts", "zigzag,hex_nut", "--mixed", "--pick-sequence", "1", "--scenes", "1"];
+    glint_synth(out.path(), &args);
+    let ds = BopDataset::open(out.path()).unwrap();
+    let scene = ds.load_scene("test", 0).unwrap();
+    assert_eq!(scene.image_ids(), vec![0, 1]);
+    let ids =
+        |im: u32| scene.gt[&im].iter().map(|g| g.obj_id).collect::<std::collections::BTreeSet<_>>();
+    let (z, n) = (by_name("zigzag").unwrap().obj_id, by_name("hex_nut").unwrap().obj_id);
+    assert_eq!(ids(0), [z, n].into_iter().collect());
+    assert_eq!(scene.gt[&1].len() + 1, scene.gt[&0].len());
+    let file =
+        read_pick_sequence(&out.path().join("test/000000").join(PICK_SEQUENCE_FILE)).unwrap();
+    assert_eq!(file.frames.len(), 2);
+    let text =
+        std::fs::read_to_string(out.path().join("test/000000").join(SCENE_SIM_INFO)).unwrap();
+    let sim: SceneSimInfo = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        (sim.part.as_str(), sim.mixed_obj_ids, sim.pick_sequence),
+        ("zigzag+hex_nut", vec![z, n], Some(1))
+    );
+    assert!(
+        ds.models_info().unwrap().contains_key(&z) && ds.models_info().unwrap().contains_key(&n)
+    );
+}
+
+/// FNV-1a of each buffer of a frame: rgb, LC depth, HC depth, GT ids, predicted ids.
+fn frame_hashes(frame: &glint::sim::scene::SimFrame) -> [u64; 5] {
+    use glint::hash::fnv1a64;
+    let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let u32s = |v: &[u32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    [
+        fnv1a64(&frame.rgb),
+        fnv1a64(&f32s(&frame.depth_lc_m)),
+        fnv1a64(&f32s(&frame.depth_hc_m)),
+        fnv1a64(&u32s(&frame.gt_ids)),
+        fnv1a64(&u32s(&frame.pred_ids)),
+    ]
+}
+
+/// Buffer hashes of the zigzag tote of seed 5 ([`frame_hashes`] order), recorded from the
+/// simulator before the `realistic` LC model existed (commit 2011486).
+const RECORDED_SEED5: [u64; 5] = [
+    0x4831_a5b8_bbe5_3888,
+    0xd12a_b6a2_0e8c_1266,
+    0xd807_7252_28f4_053f,
+    0x7342_8956_802b_13ba,
+    0x5654_0205_1a4c_090d,
+];
+
+/// The `holes` LC model (the simulator before the wrong-depth effects) reproduces, for a
+/// fixed seed, the frame recorded from that code: old datasets regenerate byte for byte.
+#[test]
+fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
+    let part = by_name("zigzag").unwrap();
+    let params = SceneParams::with_lc_model(LcModel::Holes);
+    let mut generator = SceneGenerator::new(&part.mesh, &params).unwrap();
+    let frame = generator.generate(&params, 5).unwrap();
+    let got = frame_hashes(&frame);
+    assert_eq!(got, RECORDED_SEED5);
+    // Merges exercised: a merge-happy segmenter on the same tote.
+    let mut merging = params.clone();
+    merging.segmentation.merge_prob = 0.5;
+    let frame = generator.generate(&merging, 5).unwrap();
+    let got = frame_hashes(&frame);
+    let mut expected = RECORDED_SEED5;
+    expected[4] = 0x5812_146e_84c1_859c;
+    assert_eq!(got, expected);
+    // The realistic model changes only the LC depth (and maybe the masks) of the same tote.
+    let realistic = SceneParams::default();
+    let got = frame_hashes(&generator.generate(&realistic, 5).unwrap());
+    assert_eq!([got[0], got[2], got[3]], [RECORDED_SEED5[0], RECORDED_SEED5[2], RECORDED_SEED5[3]]);
+    assert_ne!(got[1], RECORDED_SEED5[1], "realistic LC depth differs");
 }
