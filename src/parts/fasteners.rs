@@ -69,10 +69,17 @@ struct HeadedShank {
     chamfer_m: f64,
 }
 
+/// What [`HeadedShank::profile`] gives: the heights of the head's underside and top, and the
+/// (z, r) profile of the shank from its tip.
+struct ShankProfile {
+    head_underside_z_m: f64,
+    head_top_z_m: f64,
+    rz: Vec<(f64, f64)>,
+}
+
 impl HeadedShank {
-    /// Checks the thread against the shank; returns the heights of the head's underside and
-    /// top and the (z, r) profile of the shank from its tip.
-    fn profile(&self, c: &Check) -> Result<(f64, f64, Vec<(f64, f64)>), PartsError> {
+    /// Checks the thread against the shank; the shank's profile.
+    fn profile(&self, c: &Check) -> Result<ShankProfile, PartsError> {
         c.below(
             "thread_depth_m",
             self.depth_m.max(self.chamfer_m),
@@ -90,7 +97,7 @@ impl HeadedShank {
             self.pitch_m,
             self.depth_m,
         );
-        Ok((z0 + self.length_m, z0 + total, rz))
+        Ok(ShankProfile { head_underside_z_m: z0 + self.length_m, head_top_z_m: z0 + total, rz })
     }
 }
 
@@ -128,7 +135,7 @@ pub fn screw(p: &ScrewParams) -> Result<Part, PartsError> {
         "head_radius_m",
     )?;
     c.below("socket_depth_m", p.socket_depth_m + cone, p.head_height_m, "head_height_m")?;
-    let (zh, ztop, mut rz) = HeadedShank {
+    let ShankProfile { head_underside_z_m: zh, head_top_z_m: ztop, mut rz } = HeadedShank {
         radius_m: p.shank_radius_m,
         length_m: p.shank_length_m,
         head_height_m: p.head_height_m,
@@ -543,7 +550,7 @@ pub fn hex_bolt(p: &HexBoltParams) -> Result<Part, PartsError> {
     c.below("head_chamfer_radius_m", p.head_chamfer_radius_m, corner, "the corner radius")?;
     let ch = hex_chamfer_height(p.head_across_flats_m, p.head_chamfer_radius_m);
     c.below("head_chamfer_radius_m", 2.0 * ch, p.head_height_m, "head_height_m")?;
-    let (zh, ztop, rz) = HeadedShank {
+    let ShankProfile { head_underside_z_m: zh, head_top_z_m: ztop, rz } = HeadedShank {
         radius_m: p.shank_radius_m,
         length_m: p.shank_length_m,
         head_height_m: p.head_height_m,
