@@ -429,6 +429,9 @@ fn e2e_gt_rotation_is_among_the_top_50_hypotheses_on_a_simulated_tote() {
     let mut scene = SceneParams::default();
     scene.drop.instance_count_min = 5;
     scene.drop.instance_count_max = 6;
+    // Spawned close enough that parts overlap: at the default spread, 5-6 zigzags of seeds 0-3
+    // lie side by side without occluding each other (the drop physics of issue #14 item 5).
+    scene.drop.spawn_region_fraction = 0.25;
     // A fixed camera height so one template distance fits every instance.
     scene.camera.height_min_m = 0.6;
     scene.camera.height_max_m = 0.6;

@@ -358,14 +358,17 @@ fn frame_hashes(frame: &glint::sim::scene::SimFrame) -> [u64; 5] {
     ]
 }
 
-/// Buffer hashes of the zigzag tote of seed 5 ([`frame_hashes`] order), recorded from the
-/// simulator before the `realistic` LC model existed (commit 2011486).
+/// Buffer hashes of the zigzag tote of seed 5 ([`frame_hashes`] order) with the `holes` LC
+/// model. First recorded from the simulator before the `realistic` LC model existed (commit
+/// 2011486, where the holes model was shown byte-identical to it); re-recorded when the drop
+/// physics changed for long thin parts (issue #14 item 5: every tote's poses moved), so from
+/// there on it guards the holes model and the physics together.
 const RECORDED_SEED5: [u64; 5] = [
-    0x4831_a5b8_bbe5_3888,
-    0xd12a_b6a2_0e8c_1266,
-    0xd807_7252_28f4_053f,
-    0x7342_8956_802b_13ba,
-    0x5654_0205_1a4c_090d,
+    0xf65f_405d_bd34_8785,
+    0xf19b_2c6d_cfe9_d005,
+    0x68b2_0b78_2cdc_6f2c,
+    0x0d08_a7c6_afbe_55f9,
+    0xbf79_0f41_62a4_9189,
 ];
 
 /// The `holes` LC model (the simulator before the wrong-depth effects) reproduces, for a
@@ -385,7 +388,7 @@ fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
     let got = frame_hashes(&frame);
     let mut expected = RECORDED_SEED5;
     expected[4] = 0x5812_146e_84c1_859c;
-    assert_eq!(got, expected);
+    assert_eq!(got, expected, "{:x}", got[4]);
     // The realistic model changes only the LC depth (and maybe the masks) of the same tote.
     let realistic = SceneParams::default();
     let got = frame_hashes(&generator.generate(&realistic, 5).unwrap());

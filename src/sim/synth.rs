@@ -47,7 +47,7 @@ const PREVIEW_DOWNSCALE: u32 = 2;
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
     /// Creating a folder failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The folder.
         path: PathBuf,
@@ -78,7 +78,7 @@ pub enum SynthError {
         known: usize,
     },
     /// `scene_sim.json` could not be written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Json {
         /// The file.
         path: PathBuf,
@@ -86,7 +86,7 @@ pub enum SynthError {
         source: std::io::Error,
     },
     /// The preview could not be written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Preview {
         /// The file.
         path: PathBuf,
