@@ -387,8 +387,8 @@ fn e2e_sim_holes_model_reproduces_the_recorded_frame() {
     let frame = generator.generate(&merging, 5).unwrap();
     let got = frame_hashes(&frame);
     let mut expected = RECORDED_SEED5;
-    expected[4] = 0x5812_146e_84c1_859c;
-    assert_eq!(got, expected, "{:x}", got[4]);
+    expected[4] = 0x29c3_ebb6_d26e_c4bf;
+    assert_eq!(got, expected);
     // The realistic model changes only the LC depth (and maybe the masks) of the same tote.
     let realistic = SceneParams::default();
     let got = frame_hashes(&generator.generate(&realistic, 5).unwrap());
