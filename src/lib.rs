@@ -37,6 +37,7 @@ pub mod experiments;
 pub mod geometry;
 pub mod linemod;
 pub mod mixture;
+pub mod mopr;
 pub mod parts;
 pub mod registration;
 pub mod render;

@@ -96,6 +96,9 @@ enum Command {
     /// How often the GT rotation is among the top-K LINE-2D hypotheses on simulated totes,
     /// with and without the occlusion mask (issue #4).
     EvalHypotheses(cli::EvalHypothesesArgs),
+    /// MoPR (paper Algorithm 1) on a BOP dataset: poses of every instance as a BOP results
+    /// CSV, with ablations and baselines, candidate sets and previews (issue #12).
+    Reason(cli::ReasonArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -142,6 +145,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("evaluating {}", results.display()))
         }
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
+        Command::Reason(args) => cli::reason(&args),
     }
 }
 

@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod evaluate;
+pub mod frame;
 pub mod images;
 pub mod models;
 pub mod scene;

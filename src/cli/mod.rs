@@ -13,11 +13,13 @@ use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
 mod parts;
+mod reason;
 mod serve;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
+pub use reason::{reason, ReasonArgs};
 pub use serve::serve;
 pub use synth::{synth, PartSource};
 

@@ -162,6 +162,35 @@ pub fn edge_image(out: &RenderOutput) -> RgbImage {
     img
 }
 
+/// Colour of a pose contour for a score in [0, 1]: red (0) through yellow to green (1).
+pub fn score_colour(score: f64) -> [u8; 3] {
+    let s = score.clamp(0.0, 1.0) as f32;
+    let r = (2.0 * (1.0 - s)).min(1.0);
+    let g = (2.0 * s).min(1.0);
+    [(255.0 * r).round() as u8, (255.0 * g).round() as u8, 40]
+}
+
+/// Draws the contour pixels of a render onto `img` (the render's window placed at its
+/// position in the full image), instance `k` in `colours[k]` (instances without a colour
+/// are skipped), thickened to `thickness_px` by drawing a square around each contour pixel.
+pub fn draw_contours(img: &mut RgbImage, out: &RenderOutput, colours: &[Option<[u8; 3]>], thickness_px: u32) {
+    let win = out.window();
+    let half = thickness_px.saturating_sub(1) / 2;
+    let (iw, ih) = (img.width(), img.height());
+    for (id, colour) in colours.iter().enumerate() {
+        let Some(c) = colour else { continue };
+        for e in out.edges(id) {
+            let (x, y) = (win.x0 + u32::from(e.x), win.y0 + u32::from(e.y));
+            for yy in y.saturating_sub(half)..=(y + half).min(ih.saturating_sub(1)) {
+                for xx in x.saturating_sub(half)..=(x + half).min(iw.saturating_sub(1)) {
+                    img.put_pixel(xx, yy, Rgb(*c));
+                }
+            }
+        }
+    }
+}
+
+
 /// Writes `img` as PNG.
 ///
 /// # Errors

@@ -66,7 +66,7 @@ pub struct BoundaryOverlap {
 }
 
 /// Result of [`instance_boundaries`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct InstanceBoundaries {
     /// Image width.
     pub width: usize,

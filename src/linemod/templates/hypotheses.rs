@@ -374,7 +374,12 @@ impl TemplateSet {
 const DEFAULT_ROTATION_NMS_DEG: f64 = 15.0;
 
 /// Largest relative focal-length difference between the scene camera and the templates'.
-const FOCAL_TOLERANCE: f64 = 0.01;
+/// A focal difference scales the template like a distance change of the same ratio, and
+/// LINE-2D tolerates about ±10 % of scale (the distances are 1.2× apart for that reason):
+/// 5 % keeps every match within that tolerance while letting one set serve cameras whose
+/// calibration differs by a few per cent (the simulator jitters fx, fy by about 1 %; two
+/// units of the same camera model differ by about as much).
+const FOCAL_TOLERANCE: f64 = 0.05;
 
 #[cfg(test)]
 mod tests {

@@ -13,6 +13,7 @@
 
 pub mod cache;
 mod hypotheses;
+mod score;
 mod verify;
 pub mod viewpoints;
 
@@ -26,6 +27,7 @@ pub use cache::{cache_key, CacheReject};
 pub use hypotheses::{
     observed_depth_median, pose_from_match, DepthCue, HypothesisParams, PoseHypothesis, SceneDepth,
 };
+pub use score::PoseScore;
 
 use super::{extract_template, Line2dParams, LinemodError, Template, TemplateMetadata};
 use crate::geometry::{Intrinsics, TriMesh};
@@ -255,6 +257,9 @@ pub struct TemplateSetStats {
 pub struct TemplateSet {
     templates: Vec<Template>,
     views: Vec<TemplateView>,
+    /// View rotation of each template as a unit quaternion (identity without metadata), for
+    /// nearest-view lookups ([`TemplateSet::nearest_template`]).
+    view_rotations: Vec<UnitQuaternion<f64>>,
     params: TemplateSetParams,
     key: u64,
     sampling_step_rad: f64,
@@ -291,6 +296,18 @@ pub fn shade_render(
         }
     }
     Ok(im)
+}
+
+/// The view rotation of every template (identity for a template without metadata).
+fn view_rotations(templates: &[Template]) -> Vec<UnitQuaternion<f64>> {
+    templates
+        .iter()
+        .map(|t| {
+            t.metadata
+                .as_ref()
+                .map_or(UnitQuaternion::identity(), |m| UnitQuaternion::from_rotation_matrix(&m.cam_r_obj))
+        })
+        .collect()
 }
 
 /// Median of a slice of positive depths (sorts it).
@@ -375,7 +392,9 @@ impl TemplateSet {
         let step = viewpoints::view_spacing_rad(&dirs).max(params.in_plane_step_rad);
         let key = cache_key(mesh, params);
         let build_seconds = start.elapsed().as_secs_f64();
+        let view_rotations = view_rotations(&templates);
         let mut set = TemplateSet {
+            view_rotations,
             stats: TemplateSetStats {
                 views: specs.len(),
                 templates: templates.len(),
@@ -427,6 +446,7 @@ impl TemplateSet {
                         let step =
                             viewpoints::view_spacing_rad(&dirs).max(params.in_plane_step_rad);
                         return Ok(TemplateSet {
+                            view_rotations: view_rotations(&d.templates),
                             stats: TemplateSetStats {
                                 views: d.info.views as usize,
                                 templates: d.templates.len(),
@@ -495,6 +515,11 @@ impl TemplateSet {
     /// Per-template view facts, parallel to [`TemplateSet::templates`].
     pub fn views(&self) -> &[TemplateView] {
         &self.views
+    }
+
+    /// View rotations of the templates, parallel to [`TemplateSet::templates`].
+    pub fn view_quaternions(&self) -> &[UnitQuaternion<f64>] {
+        &self.view_rotations
     }
 
     /// The parameters.

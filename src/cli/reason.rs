@@ -1,0 +1,415 @@
+//! `glint reason`: MoPR (and its ablations and baselines) on a BOP dataset, written as BOP
+//! results CSVs, optional candidate sets as JSON and previews (issue #12 items 5, 8, 10).
+//!
+//! Reads only what the appliance would have: colour, depth (`depth/` LC or `depth_hc/`), the
+//! instance masks (`mask_pred/` or `mask_visib/`), the camera, the models, and from
+//! `scene_gt.json` the object id of each scene's part type. Template sets are built with the
+//! dataset's camera at distances covering the observed depths and cached on disk.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use image::RgbImage;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use glint::bop::frame::{load_frame, DepthSource, LoadedFrame, MaskSource};
+use glint::bop::BopDataset;
+use glint::eval::{write_results_csv, Estimate};
+use glint::geometry::model::{ModelParams, ObjectModel};
+use glint::geometry::NO_INSTANCE;
+use glint::linemod::templates::{TemplateSet, TemplateSetParams};
+use glint::mopr::baseline::{baseline, BaselineKind};
+use glint::mopr::{self, Ablation, MixtureKind, MoprFrame, MoprOutput, MoprParams, Objective, PartModel, PartParams};
+use glint::render::{viz, RenderInput, RenderInstance, RenderParams, Renderer};
+
+/// The default template distances (the library's) cover camera-to-part distances of about
+/// this range, m; datasets outside it get a geometric series of the same ratio.
+const DEFAULT_DISTANCE_COVERAGE_M: (f64, f64) = (0.45, 0.95);
+/// Ratio of consecutive template distances (LINE-2D tolerates about ±10 % of scale).
+const DISTANCE_RATIO: f64 = 1.2;
+/// Anchor of the geometric distance series, m.
+const DISTANCE_ANCHOR_M: f64 = 0.5;
+/// Images sampled to find the depth range.
+const DEPTH_RANGE_SAMPLE_IMAGES: usize = 20;
+/// Contour thickness of previews, px.
+const PREVIEW_CONTOUR_PX: u32 = 2;
+/// GT contours in previews.
+const PREVIEW_GT_RGB: [u8; 3] = [255, 255, 255];
+
+/// A variant of the run: full MoPR, a Tab. 1 ablation or a baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Variant {
+    /// Full MoPR (paper Tab. 1 row 6).
+    Full,
+    /// Row 1: Euclidean BGMM on rotation vectors (no Lie group), symmetry-aware.
+    RotationVector,
+    /// Row 2: Lie-group BGMM without symmetry awareness.
+    NoSymmetry,
+    /// Row 3: the original ELBO (Eq. 14) instead of Ẽ.
+    OriginalElbo,
+    /// Row 4: without the L* bounds (and without L*).
+    NoBounds,
+    /// Row 5: without the boundary likelihood p_B.
+    NoBoundary,
+    /// Without the collision likelihood p_C.
+    NoCollision,
+    /// Without occlusion EM (u fixed at 0.5).
+    NoOcclusionEm,
+    /// LINE-2D top-1 + ICP, no reasoning.
+    Baseline,
+    /// LINE-2D top-K + ICP, best by depth, no reasoning.
+    BaselineDepth,
+}
+
+impl Variant {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Full => "full",
+            Self::RotationVector => "rotation-vector",
+            Self::NoSymmetry => "no-symmetry",
+            Self::OriginalElbo => "original-elbo",
+            Self::NoBounds => "no-bounds",
+            Self::NoBoundary => "no-boundary",
+            Self::NoCollision => "no-collision",
+            Self::NoOcclusionEm => "no-occlusion-em",
+            Self::Baseline => "baseline",
+            Self::BaselineDepth => "baseline-depth",
+        }
+    }
+
+    fn ablation(self) -> Ablation {
+        let a = Ablation::default();
+        match self {
+            Self::RotationVector => Ablation { mixture: MixtureKind::RotationVector, ..a },
+            Self::NoSymmetry => Ablation { mixture: MixtureKind::LieNoSymmetry, ..a },
+            Self::OriginalElbo => Ablation { objective: Objective::OriginalElbo, ..a },
+            Self::NoBounds => Ablation { objective: Objective::NoLinemod, ..a },
+            Self::NoBoundary => Ablation { boundary: false, ..a },
+            Self::NoCollision => Ablation { collision: false, ..a },
+            Self::NoOcclusionEm => Ablation { occlusion_em: false, ..a },
+            Self::Full | Self::Baseline | Self::BaselineDepth => a,
+        }
+    }
+}
+
+/// Depth folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DepthArg {
+    /// `depth/` (the low-cost camera).
+    Lc,
+    /// `depth_hc/` (dense simulated depth).
+    Hc,
+}
+
+/// Mask folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MasksArg {
+    /// `mask_pred/` (segmenter output).
+    Pred,
+    /// `mask_visib/` (GT visible masks).
+    Gt,
+}
+
+/// Options of `glint reason`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReasonArgs {
+    /// BOP dataset root (models/ with models_info.json, split folders).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Split.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Results CSV (with several variants: one file per variant, `STEM_VARIANT.csv`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Depth: the camera's (lc) or the dense simulated one (hc).
+    #[arg(long, value_enum, default_value = "lc")]
+    pub depth: DepthArg,
+    /// Instance masks: predicted (pred) or GT visible (gt).
+    #[arg(long, value_enum, default_value = "pred")]
+    pub masks: MasksArg,
+    /// Write each image's typed results (candidate sets, diagnostics) as JSON here.
+    #[arg(long)]
+    pub candidates: Option<PathBuf>,
+    /// Variants to run (comma-separated or repeated); default full.
+    #[arg(long = "ablation", value_enum, value_delimiter = ',')]
+    pub ablations: Vec<Variant>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Seed of MoPR's sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write previews (estimated contours coloured by score | GT contours) here.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+    /// Template cache folder (default: the user cache folder).
+    #[arg(long)]
+    pub templates_cache: Option<PathBuf>,
+    /// Only the first N scenes.
+    #[arg(long)]
+    pub max_scenes: Option<usize>,
+    /// LINE-2D hypotheses drawn before depth keeps the top K (default K: the paper's step 3).
+    #[arg(long)]
+    pub hypothesis_pool: Option<usize>,
+    /// Minimum score of a reported pose.
+    #[arg(long)]
+    pub min_score: Option<f64>,
+    /// Outer iterations N (default 5).
+    #[arg(long)]
+    pub outer_iterations: Option<usize>,
+    /// CEM iterations M (default 5).
+    #[arg(long)]
+    pub cem_iterations: Option<usize>,
+    /// LINE-2D against the colour image instead of the instance masks.
+    #[arg(long)]
+    pub rgb_linemod: bool,
+}
+
+/// The user cache folder of glint (`$XDG_CACHE_HOME/glint`, else `~/.cache/glint`).
+pub fn cache_dir() -> PathBuf {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(|| PathBuf::from(".cache"))
+        .join("glint")
+}
+
+fn template_distances(zmin: f64, zmax: f64) -> Vec<f64> {
+    let (lo, hi) = DEFAULT_DISTANCE_COVERAGE_M;
+    if zmin >= lo && zmax <= hi {
+        return TemplateSetParams::default().distances_m;
+    }
+    let k = |z: f64| (z / DISTANCE_ANCHOR_M).ln() / DISTANCE_RATIO.ln();
+    let k0 = k(zmin * 0.95).floor() as i32;
+    let k1 = k(zmax * 1.1).ceil() as i32;
+    (k0..=k1).map(|i| DISTANCE_ANCHOR_M * DISTANCE_RATIO.powi(i)).collect()
+}
+
+/// Median mask depths of a sample of images: the range the templates must cover.
+fn depth_range(frames: &[(u32, u32)], scenes: &BTreeMap<u32, glint::bop::dataset::BopScene>, depth: DepthSource, masks: MaskSource) -> anyhow::Result<(f64, f64)> {
+    let step = frames.len().div_ceil(DEPTH_RANGE_SAMPLE_IMAGES).max(1);
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for &(s, im) in frames.iter().step_by(step) {
+        let f = load_frame(&scenes[&s], im, depth, masks)?;
+        let mut per: BTreeMap<u32, Vec<f32>> = BTreeMap::new();
+        for (&id, &z) in f.masks.iter().zip(&f.depth_m) {
+            if id != NO_INSTANCE && z > 0.0 {
+                per.entry(id).or_default().push(z);
+            }
+        }
+        for mut v in per.into_values() {
+            let mid = v.len() / 2;
+            let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
+            lo = lo.min(f64::from(*m));
+            hi = hi.max(f64::from(*m));
+        }
+    }
+    anyhow::ensure!(hi > 0.0, "no valid depth inside any mask of the sampled images");
+    Ok((lo, hi))
+}
+
+fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
+    let mut p = MoprParams { seed: args.seed, ablation: variant.ablation(), ..MoprParams::default() };
+    if let Some(n) = args.hypothesis_pool {
+        p.hypothesis_pool = n.max(p.samples);
+    }
+    if let Some(s) = args.min_score {
+        p.min_score = s;
+    }
+    if let Some(n) = args.outer_iterations {
+        p.outer_iterations = n;
+    }
+    if let Some(n) = args.cem_iterations {
+        p.cem_iterations = n;
+    }
+    if args.rgb_linemod {
+        p.linemod_source = mopr::LinemodSource::Rgb;
+    }
+    p
+}
+
+fn preview(frame: &LoadedFrame, out: &MoprOutput, parts: &BTreeMap<u32, PartModel>, path: &Path) -> anyhow::Result<()> {
+    let k = frame.intrinsics;
+    let base = RgbImage::from_raw(k.width, k.height, frame.rgb.clone()).context("colour image size")?;
+    let mut renderer = Renderer::new();
+    let rp = RenderParams { normals: false, ..RenderParams::default() };
+    let draw = |img: &mut RgbImage, poses: &[(u32, nalgebra::Isometry3<f64>, [u8; 3])], renderer: &mut Renderer| -> anyhow::Result<()> {
+        let instances: Vec<RenderInstance<'_>> = poses
+            .iter()
+            .filter_map(|(obj, pose, _)| parts.get(obj).map(|p| RenderInstance { mesh: &p.mesh, cam_t_obj: *pose }))
+            .collect();
+        let colours: Vec<Option<[u8; 3]>> =
+            poses.iter().filter(|(obj, _, _)| parts.contains_key(obj)).map(|(_, _, c)| Some(*c)).collect();
+        if instances.is_empty() {
+            return Ok(());
+        }
+        let o = renderer.render(&RenderInput { intrinsics: k, instances: &instances, window: None }, &rp)?;
+        viz::draw_contours(img, o, &colours, PREVIEW_CONTOUR_PX);
+        Ok(())
+    };
+    let mut est = base.clone();
+    let poses: Vec<_> =
+        out.results.objects.iter().map(|o| (o.obj_id, o.cam_t_obj(), viz::score_colour(o.score))).collect();
+    draw(&mut est, &poses, &mut renderer)?;
+    let sheet = if frame.gt.is_empty() {
+        est
+    } else {
+        let mut gt = base;
+        let poses: Vec<_> = frame.gt.iter().map(|(obj, p)| (*obj, *p, PREVIEW_GT_RGB)).collect();
+        draw(&mut gt, &poses, &mut renderer)?;
+        let mut s = RgbImage::new(2 * k.width, k.height);
+        image::imageops::replace(&mut s, &est, 0, 0);
+        image::imageops::replace(&mut s, &gt, i64::from(k.width), 0);
+        s
+    };
+    viz::save_png(&sheet, path)?;
+    Ok(())
+}
+
+/// `glint reason`.
+pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting the thread count")?;
+    }
+    let variants = if args.ablations.is_empty() { vec![Variant::Full] } else { args.ablations.clone() };
+    let depth = match args.depth {
+        DepthArg::Lc => DepthSource::LowCost,
+        DepthArg::Hc => DepthSource::HighQuality,
+    };
+    let masks = match args.masks {
+        MasksArg::Pred => MaskSource::Predicted,
+        MasksArg::Gt => MaskSource::GroundTruth,
+    };
+    let ds = BopDataset::open(&args.dataset)?;
+    let mut scene_ids = ds.scene_ids(&args.split)?;
+    if let Some(n) = args.max_scenes {
+        scene_ids.truncate(n);
+    }
+    anyhow::ensure!(!scene_ids.is_empty(), "no scenes in split {} of {}", args.split, args.dataset.display());
+    let mut scenes = BTreeMap::new();
+    let mut frames = Vec::new();
+    for &s in &scene_ids {
+        let scene = ds.load_scene(&args.split, s)?;
+        for im in scene.image_ids() {
+            frames.push((s, im));
+        }
+        scenes.insert(s, scene);
+    }
+    // Parts: every obj_id of the scenes' GT, with templates for the dataset's camera.
+    let first = load_frame(&scenes[&frames[0].0], frames[0].1, depth, masks)?;
+    let (zmin, zmax) = depth_range(&frames, &scenes, depth, masks)?;
+    let mut tparams = TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
+    tparams.distances_m = template_distances(zmin, zmax);
+    let cache = args.templates_cache.clone().unwrap_or_else(|| cache_dir().join("templates"));
+    let mut obj_ids: Vec<u32> = Vec::new();
+    for scene in scenes.values() {
+        for list in scene.gt.values() {
+            obj_ids.extend(list.iter().map(|g| g.obj_id));
+        }
+    }
+    obj_ids.sort_unstable();
+    obj_ids.dedup();
+    anyhow::ensure!(!obj_ids.is_empty(), "scene_gt.json names no object: which part does the tote hold?");
+    let mut parts: BTreeMap<u32, PartModel> = BTreeMap::new();
+    for &obj in &obj_ids {
+        let model = ObjectModel::from_bop(&ds.models_dir(), obj, &ModelParams::default())
+            .with_context(|| format!("loading model {obj}"))?;
+        eprintln!("templates for obj {obj} ({} distances {:?} m) ...", tparams.distances_m.len(), tparams.distances_m);
+        let templates = TemplateSet::load_or_build(&model.mesh, &tparams, &cache)
+            .with_context(|| format!("templates of obj {obj}"))?;
+        let part = PartModel::new(model, templates, &PartParams::default())?;
+        parts.insert(obj, part);
+    }
+    if let Some(d) = &args.candidates {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    if let Some(d) = &args.preview {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let bar = ProgressBar::new((frames.len() * variants.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} images, {elapsed} elapsed, eta {eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix("reason");
+    let mut per_variant: Vec<Vec<Estimate>> = vec![Vec::new(); variants.len()];
+    let mut seconds = vec![0.0f64; variants.len()];
+    for &(s, im) in &frames {
+        let frame = load_frame(&scenes[&s], im, depth, masks).with_context(|| format!("scene {s} image {im}"))?;
+        let mf = MoprFrame { intrinsics: frame.intrinsics, rgb: &frame.rgb, depth_m: &frame.depth_m, masks: &frame.masks };
+        let these: Vec<&PartModel> = frame.obj_ids.iter().filter_map(|o| parts.get(o)).collect();
+        anyhow::ensure!(!these.is_empty(), "scene {s} image {im}: no GT object id to reason about");
+        for (vi, &variant) in variants.iter().enumerate() {
+            bar.set_message(format!("{} scene {s}", variant.name()));
+            let params = mopr_params(args, variant);
+            let out = match variant {
+                Variant::Baseline => baseline(&mf, &these, &params, BaselineKind::Top1Icp)?,
+                Variant::BaselineDepth => baseline(&mf, &these, &params, BaselineKind::DepthRankedIcp)?,
+                _ => mopr::reason(&mf, &these, &params)?,
+            };
+            seconds[vi] += out.timings.total_seconds;
+            for o in &out.results.objects {
+                per_variant[vi].push(Estimate {
+                    scene_id: s,
+                    im_id: im,
+                    obj_id: o.obj_id,
+                    score: o.score,
+                    cam_t_obj: o.cam_t_obj(),
+                    time_s: out.timings.total_seconds,
+                });
+            }
+            let suffix = if variants.len() > 1 { format!("_{}", variant.name()) } else { String::new() };
+            if let Some(d) = &args.candidates {
+                let path = d.join(format!("{s:06}_{im:06}{suffix}.json"));
+                let json = serde_json::json!({
+                    "scene_id": s,
+                    "im_id": im,
+                    "variant": variant.name(),
+                    "results": out.results.to_json()?,
+                    "occlusion_history": out.occlusion_history,
+                });
+                std::fs::write(&path, serde_json::to_vec_pretty(&json)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            if let Some(d) = &args.preview {
+                preview(&frame, &out, &parts, &d.join(format!("{s:06}_{im:06}{suffix}.png")))?;
+            }
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    for (vi, variant) in variants.iter().enumerate() {
+        let path = if variants.len() > 1 {
+            let stem = args.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
+            args.out.with_file_name(format!("{stem}_{}.csv", variant.name()))
+        } else {
+            args.out.clone()
+        };
+        write_results_csv(&path, &per_variant[vi])?;
+        println!(
+            "{:>16}: {} poses in {} images, {:.2} s per image -> {}",
+            variant.name(),
+            per_variant[vi].len(),
+            frames.len(),
+            seconds[vi] / frames.len() as f64,
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn template_distances_cover_the_observed_range() {
+        assert_eq!(template_distances(0.5, 0.9), TemplateSetParams::default().distances_m);
+        let d = template_distances(1.1, 1.6);
+        assert!(d.first().is_some_and(|&a| a <= 1.1 * 0.95));
+        assert!(d.last().is_some_and(|&b| b >= 1.6 * 1.1));
+        assert!(d.windows(2).all(|w| (w[1] / w[0] - DISTANCE_RATIO).abs() < 1e-9));
+    }
+}

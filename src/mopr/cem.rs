@@ -1,0 +1,115 @@
+//! Steps 4–8 of Algorithm 1 for one object: the multi-extremal cross-entropy method
+//! (Rubinstein; `reference/algorithms.md` §6) with SaL-BGMM as its sampling model.
+//!
+//! ```text
+//! for t2 in 1..=M:
+//!     {T} ← K samples: {T*} if t2 = 1, else from the fitted SaL-BGMM; local ICP each
+//!     evaluate Ẽ of each (other objects at their current T'); drop those failing thresholds
+//!     keep the top η
+//!     fit SaL-BGMM to the kept ones if t2 < M
+//! ```
+//!
+//! Elitism (ours, [`super::MoprParams::keep_incumbent`]): the best candidate so far is added to
+//! every round's samples (and the previous outer iteration's T' to the first round's), so the
+//! best Ẽ never decreases from one round to the next; the paper's loop is the same with the
+//! flag off. When no candidate of a round passes, the previous round's kept set and model stay.
+
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+use rand_chacha::ChaCha8Rng;
+
+use super::objective::{Context, Scored, Workspace};
+use super::pose_mixture::PoseMixture;
+use super::MoprError;
+
+/// What the CEM of one object found.
+#[derive(Debug, Clone)]
+pub struct CemOutcome {
+    /// The final candidate set {T}: the kept candidates of the last round that had any,
+    /// best first.
+    pub candidates: Vec<Scored>,
+    /// The last fitted mixture (for the uncertainty), if any fit succeeded.
+    pub mixture: Option<PoseMixture>,
+    /// Candidates evaluated.
+    pub evaluated: usize,
+    /// Candidates that passed every threshold and bound.
+    pub passed: usize,
+}
+
+impl CemOutcome {
+    /// T': the best candidate.
+    pub fn best(&self) -> Option<&Scored> {
+        self.candidates.first()
+    }
+}
+
+/// Runs steps 4–8 from the hypotheses `start` ({T*}) and an optional incumbent T'.
+///
+/// # Errors
+/// Rendering or image errors of the evaluations.
+pub fn run(
+    ctx: &Context<'_>,
+    start: &[Isometry3<f64>],
+    incumbent: Option<&Isometry3<f64>>,
+    rng: &mut ChaCha8Rng,
+    seed: u64,
+    ws: &mut Workspace,
+) -> Result<CemOutcome, MoprError> {
+    let p = ctx.params;
+    let keep = ((p.elite_fraction * p.samples as f64).ceil() as usize).max(1);
+    let mut kept: Vec<Scored> = Vec::new();
+    let mut mixture: Option<PoseMixture> = None;
+    let mut best: Option<Scored> = None;
+    let (mut evaluated, mut passed) = (0, 0);
+    let mut samples: Vec<Isometry3<f64>> = Vec::with_capacity(p.samples + 1);
+    for t2 in 1..=p.cem_iterations {
+        samples.clear();
+        if t2 == 1 {
+            samples.extend(start.iter().take(p.samples).copied());
+            if p.keep_incumbent {
+                samples.extend(incumbent.copied());
+            }
+        } else {
+            let Some(m) = &mixture else {
+                break;
+            };
+            let t = Instant::now();
+            samples.extend(m.sample(p.samples, rng));
+            ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+        }
+        let mut round: Vec<Scored> = Vec::with_capacity(samples.len() + 1);
+        for s in &samples {
+            let refined = ctx.refine(s, ws);
+            let scored = ctx.evaluate(&refined, ws)?;
+            evaluated += 1;
+            if scored.rejected.is_none() {
+                passed += 1;
+                round.push(scored);
+            }
+        }
+        if p.keep_incumbent && t2 > 1 {
+            // The best so far, already refined and scored in this outer iteration's context.
+            round.extend(best);
+        }
+        if round.is_empty() {
+            continue;
+        }
+        round.sort_by(|a, b| b.elbo.total_cmp(&a.elbo));
+        round.truncate(keep);
+        if best.as_ref().is_none_or(|b| round[0].elbo > b.elbo) {
+            best = Some(round[0]);
+        }
+        kept = round;
+        if t2 < p.cem_iterations {
+            let t = Instant::now();
+            let poses: Vec<Isometry3<f64>> = kept.iter().map(|s| s.cam_t_obj).collect();
+            let seed_t2 = seed.wrapping_add(t2 as u64);
+            if let Ok(m) = PoseMixture::fit(&poses, &ctx.part.model.symmetries, p.ablation.mixture, p.max_components, seed_t2) {
+                mixture = Some(m);
+            }
+            ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+        }
+    }
+    Ok(CemOutcome { candidates: kept, mixture, evaluated, passed })
+}

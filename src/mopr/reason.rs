@@ -1,0 +1,476 @@
+//! The outer loop of Algorithm 1 (steps 1–9) over every object of a tote, and the typed
+//! result (paper §III-B, DESIGN §5.4):
+//!
+//! ```text
+//! for t1 in 1..=N:
+//!     update p(u) (Eq. 13)                       — from T' of the previous iteration
+//!     {T*} ← top-K poses by L*                   — [`super::hypotheses`]
+//!     steps 4–8 (CEM with local ICP)             — [`super::cem`]
+//!     T' ← best candidate per object
+//! ```
+//!
+//! Objects are updated together (Jacobi): within an outer iteration every object's CEM sees
+//! the others at their T' of the previous iteration, so the objects run in parallel and the
+//! result does not depend on their order or the thread count (each object draws from its own
+//! seeded RNG). In the first iteration no object has a T' yet, so the pair terms (collision,
+//! boundary) start in the second. A last consistency pass removes collisions the parallel
+//! update may leave between final poses: objects are fixed in order of Ẽ, and each takes its
+//! best candidate that does not collide with the objects already fixed.
+//!
+//! The score of a pose in [0, 1] orders poses by reliability: the agreement of the final
+//! candidate set (the Boltzmann weight `exp(Ẽ − Ẽ_best)` of the candidates within 0.1·d
+//! ADD-S of T', over all of them: a second, equally good but different pose halves it) times
+//! the depth fit `exp(−L_D / threshold)`.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::cem::{self, CemOutcome};
+use super::collision::collision_loss;
+use super::objective::{linemod_score, Context, Neighbour, Scored, StageSeconds, Workspace};
+use super::occlusion::OcclusionLatents;
+use super::pose_mixture::PoseMixture;
+use super::scene::{MoprFrame, Scene};
+use super::{hypotheses, MoprError, MoprParams, Objective, PartModel};
+use crate::linemod::templates::TemplateSet;
+use crate::render::{RenderInput, RenderInstance, RenderParams, Renderer};
+use crate::results::{
+    Candidate, NoPoseReason, ObjectPose, OcclusionLatent, PoseResults, PoseSource, PoseUncertainty,
+    ReasoningDiagnostics, StageTiming, StoredPose, UnposedInstance,
+};
+
+/// Model points used to compare candidates for the score (a regular subsample).
+const SCORE_MODEL_POINTS: usize = 100;
+/// Candidates within this fraction of the diameter (ADD-S) of T' agree with it (the
+/// ADD-S(0.1d) correctness rule).
+const AGREEMENT_DIAMETER_FRACTION: f64 = 0.1;
+
+/// Wall and per-stage time of one image.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timings {
+    /// Wall time, s.
+    pub total_seconds: f64,
+    /// Preparation of the image (masks, clouds, LINE-2D crops, boundaries), s.
+    pub prepare_seconds: f64,
+    /// Per-stage CPU seconds, summed over worker threads.
+    pub stages: StageSeconds,
+}
+
+/// What one object ended with.
+#[derive(Debug, Clone)]
+pub struct ObjectTrace {
+    /// Its mask id.
+    pub mask_id: u32,
+    /// Index of the part in the `parts` slice (mixed totes), when posed.
+    pub part: Option<usize>,
+    /// {T*} of the last outer iteration, for the posed part.
+    pub hypotheses: Vec<Isometry3<f64>>,
+    /// Final candidate set, best first.
+    pub candidates: Vec<Scored>,
+    /// Candidates evaluated over all iterations.
+    pub evaluated: usize,
+    /// Candidates that passed.
+    pub passed: usize,
+}
+
+/// MoPR's output for one image.
+#[derive(Debug, Clone)]
+pub struct MoprOutput {
+    /// The typed result (poses, scores, uncertainty, candidates, unposed, diagnostics).
+    pub results: PoseResults,
+    /// Times.
+    pub timings: Timings,
+    /// p(u) used in each outer iteration (index 0 = the initial 0.5), and a last E-step
+    /// from the final poses.
+    pub occlusion_history: Vec<Vec<OcclusionLatent>>,
+    /// Per object, in the order of the prepared instances.
+    pub objects: Vec<ObjectTrace>,
+}
+
+/// The state of one object after an outer iteration.
+#[derive(Debug, Clone)]
+struct State {
+    part: usize,
+    outcome: CemOutcome,
+    hypotheses: Vec<Isometry3<f64>>,
+}
+
+impl State {
+    fn best(&self) -> Option<&Scored> {
+        self.outcome.best()
+    }
+}
+
+fn object_seed(seed: u64, i: usize, t1: usize, part: usize) -> u64 {
+    // SplitMix64 of the combined indices: independent streams per object and iteration.
+    let mut z = seed ^ ((i as u64) << 32) ^ ((t1 as u64) << 16) ^ part as u64;
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Objects whose current pose may interact with object i: neighbours by mask, and any posed
+/// object whose bounding sphere reaches i's render window.
+fn neighbours_of<'a>(
+    scene: &Scene,
+    i: usize,
+    parts: &[&'a PartModel],
+    states: &[Option<State>],
+) -> Vec<Neighbour<'a>> {
+    let win = scene.instances[i].window;
+    let k = &scene.intrinsics;
+    let mut v = Vec::new();
+    for (j, s) in states.iter().enumerate() {
+        if j == i {
+            continue;
+        }
+        let (Some(s), Some(best)) = (s, s.as_ref().and_then(State::best)) else {
+            continue;
+        };
+        let part = &parts[s.part];
+        let t = best.cam_t_obj.translation.vector;
+        if t.z <= 0.0 {
+            continue;
+        }
+        let r_px = k.fx.max(k.fy) * part.collision.radius_m() / t.z;
+        let (u, vv) = (k.fx * t.x / t.z + k.cx, k.fy * t.y / t.z + k.cy);
+        let hits = u + r_px >= f64::from(win.x0)
+            && u - r_px <= f64::from(win.x0 + win.width)
+            && vv + r_px >= f64::from(win.y0)
+            && vv - r_px <= f64::from(win.y0 + win.height);
+        if hits || scene.pair(i, j).is_some() {
+            v.push(Neighbour { index: j, part, cam_t_obj: best.cam_t_obj });
+        }
+    }
+    v
+}
+
+/// Step 3's output for one object and part, reused while the expected occlusion mask (the
+/// set of occluders) does not change: {T*} and the bounds fitted to it.
+#[derive(Debug, Clone)]
+struct Hypotheses {
+    occluders: Vec<usize>,
+    start: Vec<Isometry3<f64>>,
+    bounds: Option<super::pose_mixture::Bounds>,
+}
+
+/// One object's steps 3–8 for every part; the best part's outcome. `cache[p]` keeps step 3
+/// of part p between outer iterations.
+#[allow(clippy::too_many_arguments)]
+fn reason_object(
+    scene: &Scene,
+    i: usize,
+    parts: &[&PartModel],
+    states: &[Option<State>],
+    latents: &OcclusionLatents,
+    t1: usize,
+    params: &MoprParams,
+    cache: &mut [Option<Hypotheses>],
+    ws: &mut Workspace,
+) -> Result<Option<State>, MoprError> {
+    let occluders = latents.occluders_of(i);
+    let expected_mask = if params.ablation.objective == Objective::OriginalElbo {
+        scene.occluded_boundary(i, &occluders, lm_dilation(parts))?
+    } else {
+        None
+    };
+    let incumbent = states[i].as_ref().and_then(|s| s.best().map(|b| (s.part, b.cam_t_obj)));
+    let mut best: Option<State> = None;
+    for (pi, part) in parts.iter().enumerate() {
+        let seed = object_seed(params.seed, i, t1, pi);
+        let fresh = cache[pi].as_ref().is_none_or(|h| h.occluders != occluders);
+        if fresh {
+            let start = hypotheses::top_k(scene, i, part, &occluders, params, ws)?;
+            let t = Instant::now();
+            let bounds = if start.is_empty() {
+                None
+            } else {
+                PoseMixture::fit(&start, &part.model.symmetries, params.ablation.mixture, params.max_components, seed)
+                    .ok()
+                    .map(|m| {
+                        m.bounds(
+                            params.bound_sigma,
+                            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
+                            params.bound_translation_sigma_m,
+                        )
+                    })
+            };
+            ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+            cache[pi] = Some(Hypotheses { occluders: occluders.clone(), start, bounds });
+        }
+        let Some(h) = &cache[pi] else { continue };
+        let (start, bounds) = (&h.start, &h.bounds);
+        if start.is_empty() {
+            continue;
+        }
+        let neighbours = neighbours_of(scene, i, parts, states);
+        let ctx = Context::new(scene, i, part, neighbours, bounds.as_ref(), expected_mask.as_ref(), params, ws)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
+        let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
+        let better = match (&best, outcome.best()) {
+            (_, None) => false,
+            (None, Some(_)) => true,
+            (Some(b), Some(o)) => b.best().is_none_or(|bb| o.elbo > bb.elbo),
+        };
+        if better || best.is_none() {
+            best = Some(State { part: pi, outcome, hypotheses: start.clone() });
+        }
+    }
+    Ok(best)
+}
+
+/// T0 of the parts' LINE-2D pyramid: the dilation of occluded boundaries for pose scoring.
+fn lm_dilation(parts: &[&PartModel]) -> usize {
+    parts.first().and_then(|p| p.templates.params().line2d.t_pyramid.first().copied()).unwrap_or(0)
+}
+
+/// Eq. 13 scores of object x at its T' with O_s(x, y) unmasked / masked.
+fn masked_scores(
+    scene: &Scene,
+    x: usize,
+    y: usize,
+    parts: &[&PartModel],
+    states: &[Option<State>],
+    latents: &OcclusionLatents,
+) -> Option<[f64; 2]> {
+    let s = states[x].as_ref()?;
+    let pose = s.best()?.cam_t_obj;
+    let templates: &TemplateSet = &parts[s.part].templates;
+    let lm = &scene.instances[x].lm;
+    let dil = lm_dilation(parts);
+    let others: Vec<usize> = latents.occluders_of(x).into_iter().filter(|&o| o != y).collect();
+    let mut with = others.clone();
+    with.push(y);
+    let m0 = scene.occluded_boundary(x, &others, dil).ok()?;
+    let m1 = scene.occluded_boundary(x, &with, dil).ok()?;
+    let r0 = linemod_score(templates, lm, &pose, m0.as_ref())?;
+    let r1 = linemod_score(templates, lm, &pose, m1.as_ref())?;
+    Some([r0, r1])
+}
+
+/// ADD-S of `b` against `a` on `points` (mean over a's points of the nearest of b's).
+fn adds(points: &[Point3<f64>], a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let pa: Vec<Point3<f64>> = points.iter().map(|p| a * p).collect();
+    let pb: Vec<Point3<f64>> = points.iter().map(|p| b * p).collect();
+    pa.iter().map(|x| pb.iter().map(|y| (x - y).norm_squared()).fold(f64::INFINITY, f64::min).sqrt()).sum::<f64>()
+        / pa.len() as f64
+}
+
+/// The reliability score of T' (module docs).
+fn score(candidates: &[Scored], part: &PartModel, params: &MoprParams) -> f64 {
+    let Some(best) = candidates.first() else {
+        return 0.0;
+    };
+    let pts = &part.model.samples.points;
+    let stride = pts.len().div_ceil(SCORE_MODEL_POINTS).max(1);
+    let sub: Vec<Point3<f64>> = pts.iter().step_by(stride).copied().collect();
+    let tol = AGREEMENT_DIAMETER_FRACTION * part.diameter_m();
+    let (mut near, mut all) = (0.0, 0.0);
+    for c in candidates {
+        let w = (c.elbo - best.elbo).exp();
+        all += w;
+        if adds(&sub, &best.cam_t_obj, &c.cam_t_obj) < tol {
+            near += w;
+        }
+    }
+    let agreement = if all > 0.0 { near / all } else { 0.0 };
+    agreement * (-best.terms.depth_m / params.depth_threshold_m).exp()
+}
+
+/// Removes collisions between final poses (module docs): returns the chosen candidate index
+/// per object (`None`: every candidate collides).
+fn resolve_collisions(parts: &[&PartModel], states: &[Option<State>], enabled: bool) -> Vec<Option<usize>> {
+    let mut order: Vec<usize> = (0..states.len()).filter(|&i| states[i].as_ref().and_then(State::best).is_some()).collect();
+    order.sort_by(|&a, &b| {
+        let e = |i: usize| states[i].as_ref().and_then(State::best).map_or(f64::NEG_INFINITY, |s| s.elbo);
+        e(b).total_cmp(&e(a)).then(a.cmp(&b))
+    });
+    let mut chosen: Vec<Option<usize>> = vec![None; states.len()];
+    let mut fixed: Vec<(usize, Isometry3<f64>)> = Vec::new();
+    for i in order {
+        let Some(s) = &states[i] else { continue };
+        let part = &parts[s.part];
+        let pick = s.outcome.candidates.iter().position(|c| {
+            !enabled
+                || fixed.iter().all(|(j, pose)| {
+                    let pj = &parts[states[*j].as_ref().map_or(0, |s| s.part)];
+                    collision_loss(&part.collision, &c.cam_t_obj, &pj.collision, pose) == 0.0
+                })
+        });
+        if let Some(k) = pick {
+            fixed.push((i, s.outcome.candidates[k].cam_t_obj));
+        }
+        chosen[i] = pick;
+    }
+    chosen
+}
+
+/// Fraction of T' visible: its rendered visible pixels (others in front) over its pixels
+/// rendered alone.
+fn visible_fraction(scene: &Scene, i: usize, part: &PartModel, best: &Scored, renderer: &mut Renderer) -> Option<f64> {
+    let instances = [RenderInstance { mesh: &part.mesh, cam_t_obj: best.cam_t_obj }];
+    let input = RenderInput { intrinsics: scene.intrinsics, instances: &instances, window: Some(scene.instances[i].window) };
+    let rp = RenderParams { normals: false, edges: false, ..RenderParams::default() };
+    let alone = renderer.render(&input, &rp).ok()?.stats().first()?.pixel_count;
+    (alone > 0).then(|| (best.terms.visible_px as f64 / f64::from(alone)).min(1.0))
+}
+
+/// MoPR on one image (module docs): every instance of `frame.masks` against `parts` (one
+/// part type per tote in the paper; several for mixed totes, each instance then takes the
+/// part whose best candidate has the highest Ẽ).
+///
+/// # Errors
+/// Invalid parameters, a frame that does not match its intrinsics, templates of another
+/// camera, rendering or image errors. Instances that cannot be posed are not errors.
+pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) -> Result<MoprOutput, MoprError> {
+    params.validate()?;
+    let start = Instant::now();
+    let scene = Scene::prepare(frame, parts, params)?;
+    let prepare_seconds = start.elapsed().as_secs_f64();
+    let n = scene.instances.len();
+    let mut latents = OcclusionLatents::new(scene.pairs.iter().map(|p| (p.i, p.j)));
+    let mask_id = |i: usize| scene.instances[i].mask_id;
+    let mut history = Vec::new();
+    let mut states: Vec<Option<State>> = vec![None; n];
+    let mut stages = StageSeconds::default();
+    let mut evaluated = vec![0usize; n];
+    let mut passed = vec![0usize; n];
+    let mut caches: Vec<Vec<Option<Hypotheses>>> = vec![vec![None; parts.len()]; n];
+    for t1 in 1..=params.outer_iterations {
+        if t1 > 1 && params.ablation.occlusion_em {
+            let t = Instant::now();
+            let snapshot = latents.clone();
+            latents.update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
+            stages.linemod_scores += t.elapsed().as_secs_f64();
+        }
+        history.push(latents.to_records(mask_id));
+        let results: Vec<Result<(Option<State>, StageSeconds), MoprError>> = caches
+            .par_iter_mut()
+            .enumerate()
+            .map_init(Workspace::new, |ws, (i, cache)| {
+                ws.seconds = StageSeconds::default();
+                let r = reason_object(&scene, i, parts, &states, &latents, t1, params, cache, ws)?;
+                Ok((r, ws.seconds))
+            })
+            .collect();
+        let mut next = Vec::with_capacity(n);
+        for (i, r) in results.into_iter().enumerate() {
+            let (s, secs) = r?;
+            stages.add(&secs);
+            if let Some(s) = &s {
+                evaluated[i] += s.outcome.evaluated;
+                passed[i] += s.outcome.passed;
+            }
+            // An object that found nothing this iteration keeps its previous state.
+            next.push(s.or_else(|| states[i].clone()));
+        }
+        states = next;
+    }
+    if params.ablation.occlusion_em {
+        let snapshot = latents.clone();
+        latents.update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
+    }
+    history.push(latents.to_records(mask_id));
+    let chosen = resolve_collisions(parts, &states, params.ablation.collision);
+
+    let mut objects = Vec::new();
+    let mut unposed = scene.unposed.clone();
+    let mut traces = Vec::with_capacity(n);
+    let mut renderer = Renderer::new();
+    for i in 0..n {
+        let inst = &scene.instances[i];
+        let mut trace = ObjectTrace {
+            mask_id: inst.mask_id,
+            part: None,
+            hypotheses: Vec::new(),
+            candidates: Vec::new(),
+            evaluated: evaluated[i],
+            passed: passed[i],
+        };
+        let Some(s) = &states[i] else {
+            unposed.push(UnposedInstance {
+                mask_id: inst.mask_id,
+                reason: NoPoseReason::NoHypothesis,
+                detail: "LINE-2D found no hypothesis above its threshold for any part".into(),
+            });
+            traces.push(trace);
+            continue;
+        };
+        trace.part = Some(s.part);
+        trace.hypotheses = s.hypotheses.clone();
+        let part = &parts[s.part];
+        let Some(k) = chosen[i] else {
+            let reason = if s.outcome.candidates.is_empty() { "every candidate" } else { "every final candidate" };
+            unposed.push(UnposedInstance {
+                mask_id: inst.mask_id,
+                reason: NoPoseReason::AllCandidatesRejected,
+                detail: format!(
+                    "{reason} failed the collision, depth or bound tests ({} of {} evaluated passed)",
+                    passed[i], evaluated[i]
+                ),
+            });
+            trace.candidates = s.outcome.candidates.clone();
+            traces.push(trace);
+            continue;
+        };
+        // The chosen candidate first, the rest in Ẽ order.
+        let mut cands = s.outcome.candidates.clone();
+        let chosen_c = cands.remove(k);
+        cands.insert(0, chosen_c);
+        let best = cands[0];
+        let sc = score(&cands, part, params);
+        trace.candidates = cands.clone();
+        traces.push(trace);
+        if sc < params.min_score {
+            unposed.push(UnposedInstance {
+                mask_id: inst.mask_id,
+                reason: NoPoseReason::LowScore,
+                detail: format!("score {sc:.3} < {}", params.min_score),
+            });
+            continue;
+        }
+        let mut o = ObjectPose::new(part.obj_id(), &best.cam_t_obj, sc, PoseSource::Mopr);
+        o.symmetric = !part.model.symmetries.is_trivial();
+        o.mask_id = Some(inst.mask_id);
+        o.visib_fract = visible_fraction(&scene, i, part, &best, &mut renderer);
+        o.uncertainty = s
+            .outcome
+            .mixture
+            .as_ref()
+            .and_then(|m| m.spread_at(&best.cam_t_obj))
+            .map(|(r, t)| PoseUncertainty::from_covariances(&r, &t));
+        o.candidates = cands
+            .iter()
+            .map(|c| Candidate { pose: StoredPose::from_isometry(&c.cam_t_obj), elbo: c.elbo, votes: None })
+            .collect();
+        objects.push(o);
+    }
+    let total_seconds = start.elapsed().as_secs_f64();
+    let mut stage_rows: Vec<StageTiming> =
+        vec![StageTiming { stage: "prepare".into(), seconds: prepare_seconds }];
+    stage_rows.extend(stages.rows().iter().map(|&(stage, seconds)| StageTiming { stage: stage.into(), seconds }));
+    let mut results = PoseResults::new(objects);
+    results.unposed = unposed;
+    results.diagnostics = Some(ReasoningDiagnostics {
+        total_seconds,
+        stages: stage_rows,
+        outer_iterations: params.outer_iterations as u32,
+        occlusion: history.last().cloned().unwrap_or_default(),
+        ..ReasoningDiagnostics::default()
+    });
+    Ok(MoprOutput {
+        results,
+        timings: Timings { total_seconds, prepare_seconds, stages },
+        occlusion_history: history,
+        objects: traces,
+    })
+}
