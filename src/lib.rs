@@ -12,19 +12,24 @@
 //!
 //! | layer | modules | what |
 //! |---|---|---|
-//! | 0 | [`geometry`] | SO(3)/SE(3), symmetries, meshes and mesh I/O, object models, instance ids |
+//! | 0 | [`geometry`] | SO(3)/SE(3), symmetries, meshes and mesh I/O, polygon triangulation, object models, instance ids |
+//! | 0 | [`hash`] | FNV-1a 64: template cache keys, stored-blob checksums (a leaf: imports nothing) |
 //! | 1 | [`parts`] | the procedural part library (embedded default objects) |
 //! | 1 | [`render`], [`vision`] | CPU rasterizer (depth, normals, ids, contours); image ops, the one instance-boundary definition (O/E) |
 //! | 1 | [`mixture`], [`registration`] | estimators: BGMM / SaL-BGMM (Eq. 6–11); local ICP |
-//! | 1 | [`results`] | typed pose results: poses, scores, uncertainty, candidates, diagnostics |
+//! | 1 | [`results`] | typed pose results: poses, scores, uncertainty, candidate sets, unposed reasons, diagnostics; versioned JSON |
 //! | 2 | [`linemod`], [`eval`] | LINE-2D, occlusion-aware matching, model templates, pose hypotheses; ADD(-S) metrics and matching |
-//! | 3 | [`bop`] | BOP dataset I/O |
+//! | 3 | [`bop`] | BOP dataset I/O; the one PNG codec (depth overflow is an error) and pose ↔ mm conversion, shared by sim, store and server |
+//! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
 //! | 4 | [`sim`] | simulated totes (the testbed and the sim camera's engine) |
-//! | 5 | [`camera`] | devices: RealSense D4xx, sim, replay |
-//! | 6 | [`store`], [`config`] | sled scene store; daemon config |
-//! | 7 | [`server`], [`experiments`] | HTTP daemon; measurement harnesses used by the CLI |
+//! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |
+//! | 6 | [`store`], [`config`] | sled scene store and its records ([`store::SceneId`], [`store::NewScene`], [`store::Pick`]), the one set the server uses; daemon config |
+//! | 7 | [`server`], [`experiments`] | HTTP API, daemon and dashboard (logs through `tracing`); measurement harnesses used by the CLI |
 //!
 //! Algorithm modules know nothing of HTTP, storage or devices.
+//!
+//! Feature `test-support` (on for `cargo test` only) adds test fixtures to the API:
+//! `store::synthetic`, `camera::Frame::test_pattern` and the `glint-store-writer` binary.
 
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]
@@ -35,10 +40,12 @@ pub mod config;
 pub mod eval;
 pub mod experiments;
 pub mod geometry;
+pub mod hash;
 pub mod linemod;
 pub mod mixture;
 pub mod mopr;
 pub mod parts;
+pub mod picking;
 pub mod registration;
 pub mod render;
 pub mod results;

@@ -5,7 +5,8 @@
 //! - `meta`: the scene-id counter;
 //! - `scenes`: [`SceneId`] → [`SceneRecord`] (JSON);
 //! - `frames`: (scene, frame, kind) → PNG (RGB 8-bit, depth 16-bit, optional aligned depth);
-//! - `results`: scene → opaque JSON blob (MoPR poses later);
+//! - `results`: scene → [`crate::results::PoseResults`] JSON (its own schema version; every
+//!   readable schema is upgraded on read, see [`crate::results`]);
 //! - `picks`: scene → JSON list of [`Pick`];
 //! - `sizes`: scene → logical bytes of everything the scene owns (retention by bytes).
 //!
@@ -16,9 +17,9 @@
 //! [`StoreConfig::max_bytes`]) deletes oldest scenes first after each commit and on open;
 //! deleting a scene removes its frames, results and picks in one transaction.
 
-mod codec;
 mod mutate;
 mod record;
+#[cfg(any(test, feature = "test-support"))]
 pub mod synthetic;
 
 use std::path::{Path, PathBuf};
@@ -28,14 +29,21 @@ use image::RgbImage;
 use sled::transaction::{abort, ConflictableTransactionError, TransactionError, Transactional};
 use sled::{Db, Tree};
 
-pub use codec::{fnv1a64, CodecError};
-pub use record::{BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
+pub use record::{
+    note_of, BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreCheck, StoreStats,
+    NOTE_TAG_PREFIX,
+};
 
-use crate::bop::images::DepthImage;
+use crate::bop::png::{self, DepthImage, PngCompression, PngError};
+use crate::hash::fnv1a64;
+use crate::results::ResultsError;
 use record::{frame_key, BlobKind};
 
 /// Version of the on-disk layout described in this module. Bump it on any incompatible change
-/// of keys or records; a store written with another version is refused on open.
+/// of keys or records; a store written with another version is refused on open. Records that
+/// only gain defaulted fields keep it (picks gained `scene_id`, and `next_scene` became
+/// `next_scene_id`, read under both names); the results slot carries its own schema
+/// ([`crate::results::POSE_RESULTS_SCHEMA`]), upgraded on read, so typed results kept it too.
 pub const STORE_SCHEMA_VERSION: u32 = 1;
 
 /// Default-tree key holding the schema version.
@@ -46,6 +54,11 @@ const NEXT_ID_KEY: &[u8] = b"next_scene_id";
 
 /// Default millimetres per depth PNG unit: 0.1 mm (BOP's common `depth_scale`), range 6.5 m.
 pub const DEFAULT_DEPTH_SCALE_MM: f64 = 0.1;
+
+/// PNG compression of stored frames: balanced, not fast (a frame is written once and kept, so
+/// smaller blobs win over encoding time). Depth beyond the 16-bit range of the depth scale is
+/// refused, never clamped (the overflow policy of [`crate::bop::png`]).
+const FRAME_PNG_COMPRESSION: PngCompression = PngCompression::Default;
 
 /// Default sled page cache: small, this runs on an edge box next to the reasoning workers.
 pub const DEFAULT_CACHE_CAPACITY_BYTES: u64 = 64 * 1024 * 1024;
@@ -173,7 +186,7 @@ pub enum StoreError {
         /// Which image.
         what: &'static str,
         /// The codec error.
-        source: CodecError,
+        source: PngError,
     },
     /// Stored data is damaged or inconsistent.
     #[error("{path}: corrupt store: {problem}")]
@@ -182,6 +195,16 @@ pub enum StoreError {
         path: PathBuf,
         /// What is wrong.
         problem: String,
+    },
+    /// A scene's pose results could not be encoded, or the stored record is of no schema
+    /// this build reads.
+    #[error("scene {scene} pose results: {source}")]
+    Results {
+        /// The scene.
+        scene: SceneId,
+        /// What the results module found.
+        #[source]
+        source: ResultsError,
     },
     /// A record failed to serialize.
     #[error("serializing {what}: {source}")]
@@ -215,7 +238,8 @@ struct EncodedFrame {
     depth_aligned: Option<Vec<u8>>,
 }
 
-fn now_unix_ms() -> u64 {
+/// Wall-clock now, ms since the Unix epoch (0 if the clock is before 1970).
+pub fn now_unix_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
 }
 
@@ -396,13 +420,19 @@ impl Store {
                         });
                     }
                 }
-                let rgb =
-                    codec::encode_rgb_png(c.width, c.height, &f.rgb).map_err(codec(i, "rgb"))?;
-                let depth = codec::encode_depth_png(d.width, d.height, &f.depth_m, scale)
-                    .map_err(codec(i, "depth"))?;
+                let rgb = png::encode_rgb_png(c.width, c.height, &f.rgb, FRAME_PNG_COMPRESSION)
+                    .map_err(codec(i, "rgb"))?;
+                let depth = png::encode_depth_png(
+                    d.width,
+                    d.height,
+                    &f.depth_m,
+                    scale,
+                    FRAME_PNG_COMPRESSION,
+                )
+                .map_err(codec(i, "depth"))?;
                 let depth_aligned = match &f.depth_aligned_to_color {
                     Some(a) => Some(
-                        codec::encode_depth_png(c.width, c.height, a, scale)
+                        png::encode_depth_png(c.width, c.height, a, scale, FRAME_PNG_COMPRESSION)
                             .map_err(codec(i, "aligned depth"))?,
                     ),
                     None => None,
@@ -606,7 +636,7 @@ impl Store {
     /// As [`Store::frame_rgb_png`], plus PNG decoding.
     pub fn frame_rgb(&self, id: SceneId, index: usize) -> Result<RgbImage, StoreError> {
         let png = self.frame_rgb_png(id, index)?;
-        codec::decode_rgb_png(&png).map_err(|source| StoreError::Codec {
+        png::decode_rgb_png(&png).map_err(|source| StoreError::Codec {
             scene: id,
             index,
             what: "rgb",
@@ -648,7 +678,7 @@ impl Store {
         png: &[u8],
         what: &'static str,
     ) -> Result<DepthImage, StoreError> {
-        codec::decode_depth_png(png, fr.depth_scale_mm).map_err(|source| StoreError::Codec {
+        png::decode_depth_png(png, fr.depth_scale_mm).map_err(|source| StoreError::Codec {
             scene: id,
             index,
             what,
