@@ -15,9 +15,18 @@ use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 /// Errors of loading a frame.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
-    /// An image file failed to decode.
+    /// A depth or mask file failed to decode.
     #[error(transparent)]
     Image(#[from] ImageFileError),
+    /// The colour image failed to decode (PNG or JPEG).
+    #[error("{path}: {source}")]
+    Colour {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        #[source]
+        source: image::ImageError,
+    },
     /// A required file is missing.
     #[error("{path}: {problem}")]
     Missing {
@@ -129,7 +138,7 @@ pub fn load_frame(scene: &BopScene, im_id: u32, depth: DepthSource, masks: MaskS
     let rgb_path = scene
         .rgb_path(im_id)
         .ok_or_else(|| FrameError::Missing { path: scene.dir.join("rgb"), problem: format!("no colour image {im_id:06}") })?;
-    let img = image::open(&rgb_path).map_err(|source| ImageFileError::Image { path: rgb_path.clone(), source })?;
+    let img = image::open(&rgb_path).map_err(|source| FrameError::Colour { path: rgb_path.clone(), source })?;
     let rgb_img = img.to_rgb8();
     let (w, h) = (rgb_img.width(), rgb_img.height());
     let k: [f64; 9] = cam
