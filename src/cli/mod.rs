@@ -13,6 +13,7 @@ use glint::geometry::models_info::MM_PER_M;
 
 mod linemod;
 pub mod logging;
+mod metric_data;
 mod parts;
 mod reason;
 mod scene_args;
@@ -20,6 +21,7 @@ mod serve;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
+pub use metric_data::{metric_data, MetricDataArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use reason::{reason, ReasonArgs};
 pub use scene_args::SceneArgs;
