@@ -113,6 +113,9 @@ enum Command {
     /// MoPR (paper Algorithm 1) on a BOP dataset: poses of every instance as a BOP results
     /// CSV, with ablations and baselines, candidate sets and previews (issue #12).
     Reason(cli::ReasonArgs),
+    /// Where each GT instance is lost in `glint reason --candidates` output, and how often the
+    /// occlusion latents agree with the GT front/back relation (issue #12).
+    AnalyzeReason(cli::AnalyzeReasonArgs),
     /// Training data of the perceptual metric (paper §III-C): per crop window, renders of T⁰
     /// and k' perturbations with their window Chamfer errors, and the camera's gray crop.
     MetricData(cli::MetricDataArgs),
@@ -183,6 +186,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
         Command::Reason(args) => cli::reason(&args),
+        Command::AnalyzeReason(args) => cli::analyze_reason(&args),
         Command::MetricData(args) => cli::metric_data(&args),
     }
 }

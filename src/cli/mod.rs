@@ -23,7 +23,7 @@ mod synth;
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use metric_data::{metric_data, MetricDataArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
-pub use reason::{reason, ReasonArgs};
+pub use reason::{analyze_reason, reason, AnalyzeReasonArgs, ReasonArgs};
 pub use scene_args::SceneArgs;
 pub use serve::serve;
 pub use synth::{library_sources, synth, PartSource, SynthJob};

@@ -16,6 +16,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use glint::bop::frame::{load_frame, DepthSource, LoadedFrame, MaskSource};
 use glint::bop::BopDataset;
 use glint::eval::{write_results_csv, Estimate};
+use glint::experiments::reason_analysis::{ImageRecord, TraceRecord};
+use glint::results::StoredPose;
 use glint::geometry::model::{ModelParams, ObjectModel};
 use glint::geometry::NO_INSTANCE;
 use glint::linemod::templates::{TemplateSet, TemplateSetParams};
@@ -165,6 +167,12 @@ pub struct ReasonArgs {
     /// LINE-2D against the colour image instead of the instance masks.
     #[arg(long)]
     pub rgb_linemod: bool,
+    /// Clip of each nearest-neighbour distance of L_D, mm (default: the library's).
+    #[arg(long)]
+    pub chamfer_clip_mm: Option<f64>,
+    /// L_D threshold, mm (default: the paper's 5).
+    #[arg(long)]
+    pub depth_threshold_mm: Option<f64>,
 }
 
 /// The user cache folder of glint (`$XDG_CACHE_HOME/glint`, else `~/.cache/glint`).
@@ -226,6 +234,12 @@ fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     }
     if args.rgb_linemod {
         p.linemod_source = mopr::LinemodSource::Rgb;
+    }
+    if let Some(mm) = args.chamfer_clip_mm {
+        p.chamfer_clip_m = mm / 1000.0;
+    }
+    if let Some(mm) = args.depth_threshold_mm {
+        p.depth_threshold_m = mm / 1000.0;
     }
     p
 }
@@ -363,14 +377,24 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             let suffix = if variants.len() > 1 { format!("_{}", variant.name()) } else { String::new() };
             if let Some(d) = &args.candidates {
                 let path = d.join(format!("{s:06}_{im:06}{suffix}.json"));
-                let json = serde_json::json!({
-                    "scene_id": s,
-                    "im_id": im,
-                    "variant": variant.name(),
-                    "results": out.results.to_json()?,
-                    "occlusion_history": out.occlusion_history,
-                });
-                std::fs::write(&path, serde_json::to_vec_pretty(&json)?)
+                let traces: Vec<TraceRecord> = out
+                    .objects
+                    .iter()
+                    .map(|t| TraceRecord {
+                        mask_id: t.mask_id,
+                        hypotheses: t.hypotheses.iter().map(StoredPose::from_isometry).collect(),
+                        candidates: t.candidates.iter().map(|c| StoredPose::from_isometry(&c.cam_t_obj)).collect(),
+                    })
+                    .collect();
+                let record = ImageRecord {
+                    scene_id: s,
+                    im_id: im,
+                    variant: variant.name().to_string(),
+                    results: out.results.to_json()?,
+                    occlusion_history: out.occlusion_history.clone(),
+                    traces,
+                };
+                std::fs::write(&path, serde_json::to_vec(&record)?)
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             if let Some(d) = &args.preview {
@@ -412,4 +436,52 @@ mod tests {
         assert!(d.last().is_some_and(|&b| b >= 1.6 * 1.1));
         assert!(d.windows(2).all(|w| (w[1] / w[0] - DISTANCE_RATIO).abs() < 1e-9));
     }
+}
+
+/// Options of `glint analyze-reason`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AnalyzeReasonArgs {
+    /// BOP dataset root the results were made from.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Split.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// The folder `glint reason --candidates` wrote.
+    #[arg(long)]
+    pub candidates: PathBuf,
+    /// Variant to analyze.
+    #[arg(long, value_enum, default_value = "full")]
+    pub variant: Variant,
+    /// Print JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `glint analyze-reason`: where each GT instance is lost, and the occlusion-latent agreement.
+pub fn analyze_reason(args: &AnalyzeReasonArgs) -> anyhow::Result<()> {
+    let ds = BopDataset::open(&args.dataset)?;
+    let a = glint::experiments::reason_analysis::analyze(&ds, &args.split, &args.candidates, args.variant.name())?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&a)?);
+        return Ok(());
+    }
+    println!("GT instances >= 10 % visible: {}", a.instances);
+    let pct = |n: usize| if a.instances == 0 { 0.0 } else { 100.0 * n as f64 / a.instances as f64 };
+    for (fate, n) in &a.fates {
+        println!("  {fate:<28} {n:>5}  {:>5.1} %", pct(*n));
+    }
+    println!("per object:");
+    for (obj, fates) in &a.fates_by_object {
+        let total: usize = fates.values().sum();
+        let row: Vec<String> = fates.iter().map(|(f, n)| format!("{f} {n}")).collect();
+        println!("  obj {obj:>3} ({total:>3}): {}", row.join(", "));
+    }
+    println!("occlusion latents agreeing with the GT front/back relation:");
+    for (step, (pairs, agree)) in a.occlusion_agreement.iter().enumerate() {
+        let label = if step == 0 { "initial (0.5)".to_string() } else { format!("after {step} E-step(s)") };
+        let rate = if *pairs == 0 { 0.0 } else { 100.0 * agree / *pairs as f64 };
+        println!("  {label:<20} {rate:>5.1} % of {pairs} pairs");
+    }
+    Ok(())
 }

@@ -183,8 +183,13 @@ pub fn analyze(dataset: &BopDataset, split: &str, candidates: &Path, variant: &s
             }
             if !objects.contains_key(&entry.obj_id) {
                 let mesh = load_bop_model(&dataset.models_dir().join(format!("obj_{:06}.ply", entry.obj_id)))?;
-                let mi = infos.get(&entry.obj_id).cloned().unwrap_or_default();
-                let symmetry = SymmetrySet::from_bop(&mi, crate::geometry::symmetry::DEFAULT_CONTINUOUS_STEP_RAD)
+                let Some(mi) = infos.get(&entry.obj_id) else {
+                    return Err(AnalysisError::Candidates {
+                        path: dataset.models_dir().join("models_info.json"),
+                        problem: format!("obj {} has no entry", entry.obj_id),
+                    });
+                };
+                let symmetry = SymmetrySet::from_bop(mi, crate::geometry::symmetry::DEFAULT_CONTINUOUS_STEP_RAD)
                     .unwrap_or_else(|_| SymmetrySet::identity());
                 let evaluator = AddsEvaluator::new(&mesh.vertices).map_err(|e| AnalysisError::Candidates {
                     path: dataset.models_dir(),

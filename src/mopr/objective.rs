@@ -22,7 +22,8 @@ use nalgebra::{Isometry3, Point3};
 
 use super::boundary::{boundary_loss, EdgeField};
 use super::collision::collision_loss;
-use super::depth::{chamfer, Chamfer, DepthLattice};
+use super::depth::{chamfer, Chamfer};
+use crate::registration::lattice::PointLattice;
 use super::pose_mixture::Bounds;
 use super::scene::{Instance, Pair, Scene};
 use super::{MoprError, MoprParams, Objective, PartModel};
@@ -166,7 +167,7 @@ pub struct Workspace {
     renderer: Renderer,
     ids: Vec<InstanceId>,
     depth: Vec<f32>,
-    rendered: DepthLattice,
+    rendered: PointLattice,
     bounds_map: InstanceBoundaries,
     boundary_ws: BoundaryWorkspace,
     e_bits: Vec<u8>,
@@ -287,21 +288,20 @@ impl<'a> Context<'a> {
         let k = &self.scene.intrinsics;
         let s = inst.stride;
         let visible = ws.ids.iter().filter(|&&id| id == CANDIDATE_ID).count();
-        let (cols, rows) = super::scene::lattice_dims(&win, inst.lattice_origin, s);
-        ws.rendered.reset(cols, rows);
+        let (x0, y0) = inst.observed.pixel(0, 0);
+        ws.rendered.reset(k, x0, y0, (win.x0 + win.width) as usize, (win.y0 + win.height) as usize, s);
+        let (cols, rows) = ws.rendered.dims();
         let ww = win.width as usize;
         for b in 0..rows {
-            let gy = inst.lattice_origin.1 + b * s;
-            let y = gy - win.y0 as usize;
             for a in 0..cols {
-                let gx = inst.lattice_origin.0 + a * s;
-                let p = y * ww + gx - win.x0 as usize;
+                let (gx, gy) = ws.rendered.pixel(a, b);
+                let p = (gy - win.y0 as usize) * ww + gx - win.x0 as usize;
                 if ws.ids[p] == CANDIDATE_ID && inst.mask_window[p] {
                     ws.rendered.set(a, b, k.deproject(gx as f64, gy as f64, f64::from(ws.depth[p])));
                 }
             }
         }
-        let c = chamfer(&ws.rendered, &inst.observed, inst.lattice_tangent, self.params.chamfer_clip_m);
+        let c = chamfer(&ws.rendered, &inst.observed, self.params.chamfer_clip_m);
         ws.seconds.depth += t.elapsed().as_secs_f64();
         (c, visible)
     }

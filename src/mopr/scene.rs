@@ -2,10 +2,9 @@
 //! Chamfer subsample), render window and LINE-2D image; per neighbouring pair the observed
 //! overlapping / extended boundaries O_s, E_s with their Θ and M maps (paper §III-B-1).
 
-use nalgebra::Point3;
 
 use super::boundary::{EdgeField, BLUR_RADIUS_PX};
-use super::depth::{lattice_step_tangent, DepthLattice};
+use crate::registration::lattice::PointLattice;
 use super::{LinemodSource, MoprError, MoprParams, PartModel};
 use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 use crate::linemod::templates::SceneDepth;
@@ -67,13 +66,9 @@ pub struct Instance {
     pub mask_window: Vec<bool>,
     /// Pixel stride of the Chamfer subsample (same lattice for observed and rendered points).
     pub stride: usize,
-    /// The lattice's first pixel (full image), the first of the window on multiples of
-    /// `stride`.
-    pub lattice_origin: (usize, usize),
-    /// The observed points of the Chamfer distance on the lattice (camera frame, m).
-    pub observed: DepthLattice,
-    /// [`super::depth::lattice_step_tangent`] of the window.
-    pub lattice_tangent: f64,
+    /// The observed points of the Chamfer distance on the lattice (camera frame, m): every
+    /// `stride`-th pixel of the window, on multiples of `stride` in the full image.
+    pub observed: PointLattice,
     /// The ICP target (and r → O nearest neighbours of L_D).
     pub target: IcpTarget,
     /// Median observed depth inside the mask, m.
@@ -173,13 +168,6 @@ fn median(mut v: Vec<f32>) -> Option<f64> {
     Some(f64::from(*m))
 }
 
-/// Columns and rows of a lattice of `stride` starting at `origin` inside `window`.
-pub(crate) fn lattice_dims(window: &CropWindow, origin: (usize, usize), stride: usize) -> (usize, usize) {
-    let x1 = (window.x0 + window.width) as usize;
-    let y1 = (window.y0 + window.height) as usize;
-    (x1.saturating_sub(origin.0).div_ceil(stride), y1.saturating_sub(origin.1).div_ceil(stride))
-}
-
 /// Subsample stride so that about `n / stride²` ≤ `cap` points remain on a regular grid.
 fn grid_stride(n: usize, cap: usize) -> usize {
     let mut s = 1;
@@ -253,45 +241,27 @@ impl Scene {
                 continue;
             }
             let median_depth_m = median(depths).unwrap_or(0.0);
-            let points_on = |stride: usize| -> Vec<Point3<f64>> {
-                let mut v = Vec::new();
-                for y in (s.y0..=s.y1).filter(|y| y % stride == 0) {
-                    for x in (s.x0..=s.x1).filter(|x| x % stride == 0) {
+            let stride = grid_stride(valid, params.chamfer_points);
+            let g = roi.expanded_clipped(params.window_margin_px, w, h);
+            let window = CropWindow { x0: g.x as u32, y0: g.y as u32, width: g.width as u32, height: g.height as u32 };
+            let observe = |stride: usize| -> PointLattice {
+                let mut l = PointLattice::new();
+                l.reset(&k, g.x.div_ceil(stride) * stride, g.y.div_ceil(stride) * stride, g.x + g.width, g.y + g.height, stride);
+                let (cols, rows) = l.dims();
+                for b in 0..rows {
+                    for a in 0..cols {
+                        let (x, y) = l.pixel(a, b);
                         let p = y * w + x;
                         let z = frame.depth_m[p];
                         if frame.masks[p] == s.id && z.is_finite() && z > 0.0 {
-                            v.push(k.deproject(x as f64, y as f64, f64::from(z)));
+                            l.set(a, b, k.deproject(x as f64, y as f64, f64::from(z)));
                         }
                     }
                 }
-                v
+                l
             };
-            let stride = grid_stride(valid, params.chamfer_points);
-            let target = IcpTarget::new(points_on(grid_stride(valid, params.icp_target_points)), None)?;
-            let g = roi.expanded_clipped(params.window_margin_px, w, h);
-            let window = CropWindow { x0: g.x as u32, y0: g.y as u32, width: g.width as u32, height: g.height as u32 };
-            let lattice_origin = (g.x.div_ceil(stride) * stride, g.y.div_ceil(stride) * stride);
-            let (cols, rows) = lattice_dims(&window, lattice_origin, stride);
-            let mut observed = DepthLattice::new();
-            observed.reset(cols, rows);
-            for b in 0..rows {
-                for a in 0..cols {
-                    let (x, y) = (lattice_origin.0 + a * stride, lattice_origin.1 + b * stride);
-                    let p = y * w + x;
-                    let z = frame.depth_m[p];
-                    if frame.masks[p] == s.id && z.is_finite() && z > 0.0 {
-                        observed.set(a, b, k.deproject(x as f64, y as f64, f64::from(z)));
-                    }
-                }
-            }
-            let lattice_tangent = lattice_step_tangent(
-                &k,
-                stride,
-                g.x as f64,
-                g.y as f64,
-                (g.x + g.width) as f64,
-                (g.y + g.height) as f64,
-            );
+            let observed = observe(stride);
+            let target = IcpTarget::with_lattice(observe(grid_stride(valid, params.icp_target_points)))?;
             let mut mask_window = vec![false; g.width * g.height];
             for y in 0..g.height {
                 for x in 0..g.width {
@@ -306,9 +276,7 @@ impl Scene {
                 window,
                 mask_window,
                 stride,
-                lattice_origin,
                 observed,
-                lattice_tangent,
                 target,
                 median_depth_m,
                 lm,

@@ -2,6 +2,7 @@
 //! instance and shared by every ICP against it; and normal estimation by local PCA.
 
 use super::IcpError;
+use crate::registration::lattice::PointLattice;
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
@@ -133,6 +134,9 @@ pub struct IcpTarget {
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
     tree: Tree,
+    /// Exact image-space nearest neighbours for targets built from a depth image
+    /// ([`IcpTarget::with_lattice`]); the kd-tree otherwise.
+    lattice: Option<PointLattice>,
     near_grid: Option<NearGrid>,
 }
 
@@ -167,7 +171,7 @@ impl IcpTarget {
         };
         let tree = build_tree(&points);
         let near_grid = NearGrid::new(&points, NEAR_GRID_CELL_M);
-        Ok(Self { points, normals, tree, near_grid })
+        Ok(Self { points, normals, tree, lattice: None, near_grid })
     }
 
     /// The points (camera frame, m).
@@ -203,8 +207,26 @@ impl IcpTarget {
     pub(super) fn nearest_if_near(&self, p: &Point3<f64>) -> Option<NearestPoint> {
         match &self.near_grid {
             Some(g) if !g.may_be_near(&p.coords) => None,
-            _ => Some(self.nearest(p)),
+            _ => match &self.lattice {
+                // Exact within the cell size, `None` beyond it: the same contract.
+                Some(l) => l
+                    .nearest_within(p, NEAR_GRID_CELL_M)
+                    .map(|(index, distance_sq_m2)| NearestPoint { index, distance_sq_m2 }),
+                None => Some(self.nearest(p)),
+            },
         }
+    }
+
+    /// Builds the target from the points of a depth-image lattice (their order is the
+    /// lattice's), with estimated normals, and searches correspondences within the ICP
+    /// distance limit in the image ([`crate::registration::lattice`]) instead of the kd-tree.
+    ///
+    /// # Errors
+    /// As [`IcpTarget::new`].
+    pub fn with_lattice(lattice: PointLattice) -> Result<Self, IcpError> {
+        let mut t = Self::new(lattice.points().to_vec(), None)?;
+        t.lattice = Some(lattice);
+        Ok(t)
     }
 
     /// The nearest target point to `p`.
