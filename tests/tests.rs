@@ -11,6 +11,7 @@ mod layering;
 mod linemod;
 mod linemod_templates;
 mod mesh_io;
+mod mopr;
 mod parts;
 mod render;
 mod server;

@@ -129,32 +129,52 @@ pub struct LoadedFrame {
 ///
 /// # Errors
 /// Missing colour or depth image, size mismatches, undecodable files, a bad camera entry.
-pub fn load_frame(scene: &BopScene, im_id: u32, depth: DepthSource, masks: MaskSource) -> Result<LoadedFrame, FrameError> {
+pub fn load_frame(
+    scene: &BopScene,
+    im_id: u32,
+    depth: DepthSource,
+    masks: MaskSource,
+) -> Result<LoadedFrame, FrameError> {
     let cam_path = scene.dir.join("scene_camera.json");
-    let cam = scene
-        .camera
-        .get(&im_id)
-        .ok_or_else(|| FrameError::Camera { path: cam_path.clone(), im_id, problem: "no entry".into() })?;
-    let rgb_path = scene
-        .rgb_path(im_id)
-        .ok_or_else(|| FrameError::Missing { path: scene.dir.join("rgb"), problem: format!("no colour image {im_id:06}") })?;
-    let img = image::open(&rgb_path).map_err(|source| FrameError::Colour { path: rgb_path.clone(), source })?;
+    let cam = scene.camera.get(&im_id).ok_or_else(|| FrameError::Camera {
+        path: cam_path.clone(),
+        im_id,
+        problem: "no entry".into(),
+    })?;
+    let rgb_path = scene.rgb_path(im_id).ok_or_else(|| FrameError::Missing {
+        path: scene.dir.join("rgb"),
+        problem: format!("no colour image {im_id:06}"),
+    })?;
+    let img = image::open(&rgb_path)
+        .map_err(|source| FrameError::Colour { path: rgb_path.clone(), source })?;
     let rgb_img = img.to_rgb8();
     let (w, h) = (rgb_img.width(), rgb_img.height());
-    let k: [f64; 9] = cam
-        .cam_k
-        .as_slice()
-        .try_into()
-        .map_err(|_| FrameError::Camera { path: cam_path.clone(), im_id, problem: format!("cam_K has {} entries", cam.cam_k.len()) })?;
-    let intrinsics = Intrinsics::from_cam_k(&k, w, h)
-        .map_err(|e| FrameError::Camera { path: cam_path.clone(), im_id, problem: e.to_string() })?;
+    let k: [f64; 9] = cam.cam_k.as_slice().try_into().map_err(|_| FrameError::Camera {
+        path: cam_path.clone(),
+        im_id,
+        problem: format!("cam_K has {} entries", cam.cam_k.len()),
+    })?;
+    let intrinsics = Intrinsics::from_cam_k(&k, w, h).map_err(|e| FrameError::Camera {
+        path: cam_path.clone(),
+        im_id,
+        problem: e.to_string(),
+    })?;
     let depth_path = scene.depth_path(depth.folder(), im_id);
     if !depth_path.is_file() {
-        return Err(FrameError::Missing { path: depth_path, problem: "depth image not found".into() });
+        return Err(FrameError::Missing {
+            path: depth_path,
+            problem: "depth image not found".into(),
+        });
     }
     let d = read_depth_png(&depth_path, cam.depth_scale)?;
     if (d.width, d.height) != (w, h) {
-        return Err(FrameError::Size { path: depth_path, width: d.width, height: d.height, cam_width: w, cam_height: h });
+        return Err(FrameError::Size {
+            path: depth_path,
+            width: d.width,
+            height: d.height,
+            cam_width: w,
+            cam_height: h,
+        });
     }
     let gt_list = scene.gt.get(&im_id).cloned().unwrap_or_default();
     let mut obj_ids: Vec<u32> = gt_list.iter().map(|g| g.obj_id).collect();
@@ -179,7 +199,13 @@ pub fn load_frame(scene: &BopScene, im_id: u32, depth: DepthSource, masks: MaskS
         }
         let (mw, mh, m) = read_mask_png(&p)?;
         if (mw, mh) != (w, h) {
-            return Err(FrameError::Size { path: p, width: mw, height: mh, cam_width: w, cam_height: h });
+            return Err(FrameError::Size {
+                path: p,
+                width: mw,
+                height: mh,
+                cam_width: w,
+                cam_height: h,
+            });
         }
         let count = m.iter().filter(|&&b| b).count();
         if count > 0 {

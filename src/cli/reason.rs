@@ -17,13 +17,17 @@ use glint::bop::frame::{load_frame, DepthSource, LoadedFrame, MaskSource};
 use glint::bop::BopDataset;
 use glint::eval::{write_results_csv, Estimate};
 use glint::experiments::reason_analysis::{ImageRecord, TraceRecord};
-use glint::results::StoredPose;
 use glint::geometry::model::{ModelParams, ObjectModel};
 use glint::geometry::NO_INSTANCE;
 use glint::linemod::templates::{TemplateSet, TemplateSetParams};
 use glint::mopr::baseline::{baseline, BaselineKind};
-use glint::mopr::{self, Ablation, MixtureKind, MoprFrame, MoprOutput, MoprParams, Objective, PartModel, PartParams};
+use glint::mopr::objective::StageSeconds;
+use glint::mopr::{
+    self, Ablation, MixtureKind, MoprFrame, MoprOutput, MoprParams, Objective, PartModel,
+    PartParams,
+};
 use glint::render::{viz, RenderInput, RenderInstance, RenderParams, Renderer};
+use glint::results::StoredPose;
 
 /// The default template distances (the library's) cover camera-to-part distances of about
 /// this range, m; datasets outside it get a geometric series of the same ratio.
@@ -196,7 +200,12 @@ fn template_distances(zmin: f64, zmax: f64) -> Vec<f64> {
 }
 
 /// Median mask depths of a sample of images: the range the templates must cover.
-fn depth_range(frames: &[(u32, u32)], scenes: &BTreeMap<u32, glint::bop::dataset::BopScene>, depth: DepthSource, masks: MaskSource) -> anyhow::Result<(f64, f64)> {
+fn depth_range(
+    frames: &[(u32, u32)],
+    scenes: &BTreeMap<u32, glint::bop::dataset::BopScene>,
+    depth: DepthSource,
+    masks: MaskSource,
+) -> anyhow::Result<(f64, f64)> {
     let step = frames.len().div_ceil(DEPTH_RANGE_SAMPLE_IMAGES).max(1);
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
     for &(s, im) in frames.iter().step_by(step) {
@@ -219,7 +228,8 @@ fn depth_range(frames: &[(u32, u32)], scenes: &BTreeMap<u32, glint::bop::dataset
 }
 
 fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
-    let mut p = MoprParams { seed: args.seed, ablation: variant.ablation(), ..MoprParams::default() };
+    let mut p =
+        MoprParams { seed: args.seed, ablation: variant.ablation(), ..MoprParams::default() };
     if let Some(n) = args.hypothesis_pool {
         p.hypothesis_pool = n.max(p.samples);
     }
@@ -244,28 +254,47 @@ fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     p
 }
 
-fn preview(frame: &LoadedFrame, out: &MoprOutput, parts: &BTreeMap<u32, PartModel>, path: &Path) -> anyhow::Result<()> {
+fn preview(
+    frame: &LoadedFrame,
+    out: &MoprOutput,
+    parts: &BTreeMap<u32, PartModel>,
+    path: &Path,
+) -> anyhow::Result<()> {
     let k = frame.intrinsics;
-    let base = RgbImage::from_raw(k.width, k.height, frame.rgb.clone()).context("colour image size")?;
+    let base =
+        RgbImage::from_raw(k.width, k.height, frame.rgb.clone()).context("colour image size")?;
     let mut renderer = Renderer::new();
     let rp = RenderParams { normals: false, ..RenderParams::default() };
-    let draw = |img: &mut RgbImage, poses: &[(u32, nalgebra::Isometry3<f64>, [u8; 3])], renderer: &mut Renderer| -> anyhow::Result<()> {
+    let draw = |img: &mut RgbImage,
+                poses: &[(u32, nalgebra::Isometry3<f64>, [u8; 3])],
+                renderer: &mut Renderer|
+     -> anyhow::Result<()> {
         let instances: Vec<RenderInstance<'_>> = poses
             .iter()
-            .filter_map(|(obj, pose, _)| parts.get(obj).map(|p| RenderInstance { mesh: &p.mesh, cam_t_obj: *pose }))
+            .filter_map(|(obj, pose, _)| {
+                parts.get(obj).map(|p| RenderInstance { mesh: &p.mesh, cam_t_obj: *pose })
+            })
             .collect();
-        let colours: Vec<Option<[u8; 3]>> =
-            poses.iter().filter(|(obj, _, _)| parts.contains_key(obj)).map(|(_, _, c)| Some(*c)).collect();
+        let colours: Vec<Option<[u8; 3]>> = poses
+            .iter()
+            .filter(|(obj, _, _)| parts.contains_key(obj))
+            .map(|(_, _, c)| Some(*c))
+            .collect();
         if instances.is_empty() {
             return Ok(());
         }
-        let o = renderer.render(&RenderInput { intrinsics: k, instances: &instances, window: None }, &rp)?;
+        let o = renderer
+            .render(&RenderInput { intrinsics: k, instances: &instances, window: None }, &rp)?;
         viz::draw_contours(img, o, &colours, PREVIEW_CONTOUR_PX);
         Ok(())
     };
     let mut est = base.clone();
-    let poses: Vec<_> =
-        out.results.objects.iter().map(|o| (o.obj_id, o.cam_t_obj(), viz::score_colour(o.score))).collect();
+    let poses: Vec<_> = out
+        .results
+        .objects
+        .iter()
+        .map(|o| (o.obj_id, o.cam_t_obj(), viz::score_colour(o.score)))
+        .collect();
     draw(&mut est, &poses, &mut renderer)?;
     let sheet = if frame.gt.is_empty() {
         est
@@ -285,9 +314,13 @@ fn preview(frame: &LoadedFrame, out: &MoprOutput, parts: &BTreeMap<u32, PartMode
 /// `glint reason`.
 pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting the thread count")?;
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting the thread count")?;
     }
-    let variants = if args.ablations.is_empty() { vec![Variant::Full] } else { args.ablations.clone() };
+    let variants =
+        if args.ablations.is_empty() { vec![Variant::Full] } else { args.ablations.clone() };
     let depth = match args.depth {
         DepthArg::Lc => DepthSource::LowCost,
         DepthArg::Hc => DepthSource::HighQuality,
@@ -301,7 +334,12 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     if let Some(n) = args.max_scenes {
         scene_ids.truncate(n);
     }
-    anyhow::ensure!(!scene_ids.is_empty(), "no scenes in split {} of {}", args.split, args.dataset.display());
+    anyhow::ensure!(
+        !scene_ids.is_empty(),
+        "no scenes in split {} of {}",
+        args.split,
+        args.dataset.display()
+    );
     let mut scenes = BTreeMap::new();
     let mut frames = Vec::new();
     for &s in &scene_ids {
@@ -314,7 +352,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     // Parts: every obj_id of the scenes' GT, with templates for the dataset's camera.
     let first = load_frame(&scenes[&frames[0].0], frames[0].1, depth, masks)?;
     let (zmin, zmax) = depth_range(&frames, &scenes, depth, masks)?;
-    let mut tparams = TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
+    let mut tparams =
+        TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
     tparams.distances_m = template_distances(zmin, zmax);
     let cache = args.templates_cache.clone().unwrap_or_else(|| cache_dir().join("templates"));
     let mut obj_ids: Vec<u32> = Vec::new();
@@ -325,12 +364,19 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     }
     obj_ids.sort_unstable();
     obj_ids.dedup();
-    anyhow::ensure!(!obj_ids.is_empty(), "scene_gt.json names no object: which part does the tote hold?");
+    anyhow::ensure!(
+        !obj_ids.is_empty(),
+        "scene_gt.json names no object: which part does the tote hold?"
+    );
     let mut parts: BTreeMap<u32, PartModel> = BTreeMap::new();
     for &obj in &obj_ids {
         let model = ObjectModel::from_bop(&ds.models_dir(), obj, &ModelParams::default())
             .with_context(|| format!("loading model {obj}"))?;
-        eprintln!("templates for obj {obj} ({} distances {:?} m) ...", tparams.distances_m.len(), tparams.distances_m);
+        eprintln!(
+            "templates for obj {obj} ({} distances {:?} m) ...",
+            tparams.distances_m.len(),
+            tparams.distances_m
+        );
         let templates = TemplateSet::load_or_build(&model.mesh, &tparams, &cache)
             .with_context(|| format!("templates of obj {obj}"))?;
         let part = PartModel::new(model, templates, &PartParams::default())?;
@@ -344,15 +390,25 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     }
     let bar = ProgressBar::new((frames.len() * variants.len()) as u64);
     bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} images, {elapsed} elapsed, eta {eta} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} images, {elapsed} elapsed, eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_prefix("reason");
     let mut per_variant: Vec<Vec<Estimate>> = vec![Vec::new(); variants.len()];
     let mut seconds = vec![0.0f64; variants.len()];
+    let mut prepare_seconds = vec![0.0f64; variants.len()];
+    let mut stages = vec![StageSeconds::default(); variants.len()];
     for &(s, im) in &frames {
-        let frame = load_frame(&scenes[&s], im, depth, masks).with_context(|| format!("scene {s} image {im}"))?;
-        let mf = MoprFrame { intrinsics: frame.intrinsics, rgb: &frame.rgb, depth_m: &frame.depth_m, masks: &frame.masks };
+        let frame = load_frame(&scenes[&s], im, depth, masks)
+            .with_context(|| format!("scene {s} image {im}"))?;
+        let mf = MoprFrame {
+            intrinsics: frame.intrinsics,
+            rgb: &frame.rgb,
+            depth_m: &frame.depth_m,
+            masks: &frame.masks,
+        };
         let these: Vec<&PartModel> = frame.obj_ids.iter().filter_map(|o| parts.get(o)).collect();
         anyhow::ensure!(!these.is_empty(), "scene {s} image {im}: no GT object id to reason about");
         for (vi, &variant) in variants.iter().enumerate() {
@@ -360,10 +416,14 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             let params = mopr_params(args, variant);
             let out = match variant {
                 Variant::Baseline => baseline(&mf, &these, &params, BaselineKind::Top1Icp)?,
-                Variant::BaselineDepth => baseline(&mf, &these, &params, BaselineKind::DepthRankedIcp)?,
+                Variant::BaselineDepth => {
+                    baseline(&mf, &these, &params, BaselineKind::DepthRankedIcp)?
+                }
                 _ => mopr::reason(&mf, &these, &params)?,
             };
             seconds[vi] += out.timings.total_seconds;
+            prepare_seconds[vi] += out.timings.prepare_seconds;
+            stages[vi].add(&out.timings.stages);
             for o in &out.results.objects {
                 per_variant[vi].push(Estimate {
                     scene_id: s,
@@ -374,7 +434,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                     time_s: out.timings.total_seconds,
                 });
             }
-            let suffix = if variants.len() > 1 { format!("_{}", variant.name()) } else { String::new() };
+            let suffix =
+                if variants.len() > 1 { format!("_{}", variant.name()) } else { String::new() };
             if let Some(d) = &args.candidates {
                 let path = d.join(format!("{s:06}_{im:06}{suffix}.json"));
                 let traces: Vec<TraceRecord> = out
@@ -383,7 +444,11 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                     .map(|t| TraceRecord {
                         mask_id: t.mask_id,
                         hypotheses: t.hypotheses.iter().map(StoredPose::from_isometry).collect(),
-                        candidates: t.candidates.iter().map(|c| StoredPose::from_isometry(&c.cam_t_obj)).collect(),
+                        candidates: t
+                            .candidates
+                            .iter()
+                            .map(|c| StoredPose::from_isometry(&c.cam_t_obj))
+                            .collect(),
                     })
                     .collect();
                 let record = ImageRecord {
@@ -406,7 +471,11 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     for (vi, variant) in variants.iter().enumerate() {
         let path = if variants.len() > 1 {
-            let stem = args.out.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "results".into());
+            let stem = args
+                .out
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "results".into());
             args.out.with_file_name(format!("{stem}_{}.csv", variant.name()))
         } else {
             args.out.clone()
@@ -421,7 +490,41 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             path.display()
         );
     }
+    print_stage_table(&variants, &seconds, &prepare_seconds, &stages, frames.len());
     Ok(())
+}
+
+/// Issue #12 item 9: wall seconds per image of each variant and the per-stage split
+/// (thread-seconds per image: the parallel stages sum over worker threads).
+fn print_stage_table(
+    variants: &[Variant],
+    wall: &[f64],
+    prepare: &[f64],
+    stages: &[StageSeconds],
+    images: usize,
+) {
+    let per = |x: f64| x / images.max(1) as f64;
+    let mut header = format!("{:<16}{:>8}{:>9}", "variant", "wall s", "prepare");
+    for (name, _) in StageSeconds::default().rows() {
+        header.push_str(&format!("{name:>15}"));
+    }
+    println!("per image (stages in thread-seconds):");
+    println!("{header}");
+    for (vi, v) in variants.iter().enumerate() {
+        let mut row = format!("{:<16}{:>8.2}{:>9.2}", v.name(), per(wall[vi]), per(prepare[vi]));
+        for (_, secs) in stages[vi].rows() {
+            row.push_str(&format!("{:>15.2}", per(secs)));
+        }
+        println!("{row}");
+    }
+    if let (Some(full), Some(base)) = (
+        variants.iter().position(|&v| v == Variant::Full),
+        variants.iter().position(|&v| v == Variant::Baseline),
+    ) {
+        if wall[base] > 0.0 {
+            println!("full / baseline wall time: {:.2}", wall[full] / wall[base]);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -461,7 +564,12 @@ pub struct AnalyzeReasonArgs {
 /// `glint analyze-reason`: where each GT instance is lost, and the occlusion-latent agreement.
 pub fn analyze_reason(args: &AnalyzeReasonArgs) -> anyhow::Result<()> {
     let ds = BopDataset::open(&args.dataset)?;
-    let a = glint::experiments::reason_analysis::analyze(&ds, &args.split, &args.candidates, args.variant.name())?;
+    let a = glint::experiments::reason_analysis::analyze(
+        &ds,
+        &args.split,
+        &args.candidates,
+        args.variant.name(),
+    )?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&a)?);
         return Ok(());
@@ -479,7 +587,8 @@ pub fn analyze_reason(args: &AnalyzeReasonArgs) -> anyhow::Result<()> {
     }
     println!("occlusion latents agreeing with the GT front/back relation:");
     for (step, (pairs, agree)) in a.occlusion_agreement.iter().enumerate() {
-        let label = if step == 0 { "initial (0.5)".to_string() } else { format!("after {step} E-step(s)") };
+        let label =
+            if step == 0 { "initial (0.5)".to_string() } else { format!("after {step} E-step(s)") };
         let rate = if *pairs == 0 { 0.0 } else { 100.0 * agree / *pairs as f64 };
         println!("  {label:<20} {rate:>5.1} % of {pairs} pairs");
     }

@@ -153,54 +153,77 @@ struct ObjectEval {
 ///
 /// # Errors
 /// Unreadable files, or GT that does not decode.
-pub fn analyze(dataset: &BopDataset, split: &str, candidates: &Path, variant: &str) -> Result<Analysis, AnalysisError> {
+pub fn analyze(
+    dataset: &BopDataset,
+    split: &str,
+    candidates: &Path,
+    variant: &str,
+) -> Result<Analysis, AnalysisError> {
     let infos = dataset.models_info()?;
     let mut objects: BTreeMap<u32, ObjectEval> = BTreeMap::new();
     let mut out = Analysis::default();
     let mut agree: Vec<(usize, f64)> = Vec::new();
     let mut files: Vec<PathBuf> = std::fs::read_dir(candidates)
-        .map_err(|e| AnalysisError::Candidates { path: candidates.to_path_buf(), problem: e.to_string() })?
+        .map_err(|e| AnalysisError::Candidates {
+            path: candidates.to_path_buf(),
+            problem: e.to_string(),
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
     files.sort();
     for path in files {
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| AnalysisError::Candidates { path: path.clone(), problem: e.to_string() })?;
-        let rec: ImageRecord = serde_json::from_str(&text)
-            .map_err(|e| AnalysisError::Candidates { path: path.clone(), problem: e.to_string() })?;
+        let text = std::fs::read_to_string(&path).map_err(|e| AnalysisError::Candidates {
+            path: path.clone(),
+            problem: e.to_string(),
+        })?;
+        let rec: ImageRecord = serde_json::from_str(&text).map_err(|e| {
+            AnalysisError::Candidates { path: path.clone(), problem: e.to_string() }
+        })?;
         if rec.variant != variant {
             continue;
         }
         let results = PoseResults::from_json(&rec.results)?;
         let scene = dataset.load_scene(split, rec.scene_id)?;
         let gt = scene.gt.get(&rec.im_id).cloned().unwrap_or_default();
-        let info = scene.gt_info.as_ref().and_then(|i| i.get(&rec.im_id)).cloned().unwrap_or_default();
+        let info =
+            scene.gt_info.as_ref().and_then(|i| i.get(&rec.im_id)).cloned().unwrap_or_default();
         for (g, entry) in gt.iter().enumerate() {
             let visib = info.get(g).map_or(1.0, |i| i.visib_fract);
             if visib < MIN_VISIB_FRACT {
                 continue;
             }
             if !objects.contains_key(&entry.obj_id) {
-                let mesh = load_bop_model(&dataset.models_dir().join(format!("obj_{:06}.ply", entry.obj_id)))?;
+                let mesh = load_bop_model(
+                    &dataset.models_dir().join(format!("obj_{:06}.ply", entry.obj_id)),
+                )?;
                 let Some(mi) = infos.get(&entry.obj_id) else {
                     return Err(AnalysisError::Candidates {
                         path: dataset.models_dir().join("models_info.json"),
                         problem: format!("obj {} has no entry", entry.obj_id),
                     });
                 };
-                let symmetry = SymmetrySet::from_bop(mi, crate::geometry::symmetry::DEFAULT_CONTINUOUS_STEP_RAD)
-                    .unwrap_or_else(|_| SymmetrySet::identity());
-                let evaluator = AddsEvaluator::new(&mesh.vertices).map_err(|e| AnalysisError::Candidates {
-                    path: dataset.models_dir(),
-                    problem: format!("obj {}: {e}", entry.obj_id),
-                })?;
-                objects.insert(entry.obj_id, ObjectEval { evaluator, diameter_m: mi.diameter / 1000.0, symmetry });
+                let symmetry = SymmetrySet::from_bop(
+                    mi,
+                    crate::geometry::symmetry::DEFAULT_CONTINUOUS_STEP_RAD,
+                )
+                .unwrap_or_else(|_| SymmetrySet::identity());
+                let evaluator =
+                    AddsEvaluator::new(&mesh.vertices).map_err(|e| AnalysisError::Candidates {
+                        path: dataset.models_dir(),
+                        problem: format!("obj {}: {e}", entry.obj_id),
+                    })?;
+                objects.insert(
+                    entry.obj_id,
+                    ObjectEval { evaluator, diameter_m: mi.diameter / 1000.0, symmetry },
+                );
             }
             let Some(obj) = objects.get(&entry.obj_id) else { continue };
             let Ok(gt_pose) = entry.pose() else { continue };
             let mask_id = g as u32;
-            let right = |p: &Isometry3<f64>| obj.evaluator.adds(p, &gt_pose) < CORRECT_FRACTION * obj.diameter_m;
+            let right = |p: &Isometry3<f64>| {
+                obj.evaluator.adds(p, &gt_pose) < CORRECT_FRACTION * obj.diameter_m
+            };
             let trace = rec.traces.iter().find(|t| t.mask_id == mask_id);
             let hyp_hit = trace.is_some_and(|t| {
                 t.hypotheses.iter().any(|h| {
@@ -210,7 +233,8 @@ pub fn analyze(dataset: &BopDataset, split: &str, candidates: &Path, variant: &s
                     ) < HYPOTHESIS_HIT_DEG.to_radians()
                 })
             });
-            let fate = if let Some(o) = results.objects.iter().find(|o| o.mask_id == Some(mask_id)) {
+            let fate = if let Some(o) = results.objects.iter().find(|o| o.mask_id == Some(mask_id))
+            {
                 if right(&o.cam_t_obj()) {
                     Fate::Correct
                 } else if o.candidates.iter().any(|c| right(&c.pose.to_isometry())) {
@@ -235,7 +259,11 @@ pub fn analyze(dataset: &BopDataset, split: &str, candidates: &Path, variant: &s
             };
             out.instances += 1;
             *out.fates.entry(fate_name(fate)).or_default() += 1;
-            *out.fates_by_object.entry(entry.obj_id).or_default().entry(fate_name(fate)).or_default() += 1;
+            *out.fates_by_object
+                .entry(entry.obj_id)
+                .or_default()
+                .entry(fate_name(fate))
+                .or_default() += 1;
         }
         // Occlusion agreement against the amodal masks.
         if rec.occlusion_history.is_empty() {
@@ -260,8 +288,13 @@ pub fn analyze(dataset: &BopDataset, split: &str, candidates: &Path, variant: &s
                 agree.push((0, 0.0));
             }
             for l in latents {
-                let (Some((full_i, vis_i)), Some((full_j, vis_j))) = (load(l.i)?, load(l.j)?) else { continue };
-                let cover = |vis: &[bool], full: &[bool]| vis.iter().zip(full).filter(|(a, b)| **a && **b).count();
+                let (Some((full_i, vis_i)), Some((full_j, vis_j))) = (load(l.i)?, load(l.j)?)
+                else {
+                    continue;
+                };
+                let cover = |vis: &[bool], full: &[bool]| {
+                    vis.iter().zip(full).filter(|(a, b)| **a && **b).count()
+                };
                 let j_over_i = cover(&vis_j, &full_i);
                 let i_over_j = cover(&vis_i, &full_j);
                 if j_over_i == i_over_j {

@@ -17,7 +17,9 @@ use super::objective::{Context, Workspace};
 use super::reason::{MoprOutput, ObjectTrace, Timings};
 use super::scene::{MoprFrame, Scene};
 use super::{hypotheses, MoprError, MoprParams, Objective, PartModel};
-use crate::results::{NoPoseReason, ObjectPose, PoseResults, PoseSource, ReasoningDiagnostics, UnposedInstance};
+use crate::results::{
+    NoPoseReason, ObjectPose, PoseResults, PoseSource, ReasoningDiagnostics, UnposedInstance,
+};
 
 /// Which baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -51,7 +53,10 @@ pub fn baseline(
         plain.depth_threshold_m = f64::INFINITY;
     }
     let n = scene.instances.len();
-    type One = Result<(Option<(usize, ObjectPose, ObjectTrace)>, super::objective::StageSeconds), MoprError>;
+    type One = Result<
+        (Option<(usize, ObjectPose, ObjectTrace)>, super::objective::StageSeconds),
+        MoprError,
+    >;
     let per: Vec<One> = (0..n)
         .into_par_iter()
         .map_init(Workspace::new, |ws, i| {
@@ -81,13 +86,26 @@ pub fn baseline(
                     let score = match kind {
                         BaselineKind::Top1Icp => {
                             let lm = &scene.instances[i].lm;
-                            super::objective::linemod_score(&part.templates, lm, h, None).unwrap_or(0.0) / 100.0
+                            super::objective::linemod_score(&part.templates, lm, h, None)
+                                .unwrap_or(0.0)
+                                / 100.0
                         }
-                        BaselineKind::DepthRankedIcp => (-s.terms.depth_m / params.depth_threshold_m).exp(),
+                        BaselineKind::DepthRankedIcp => {
+                            (-s.terms.depth_m / params.depth_threshold_m).exp()
+                        }
                     };
-                    let key = if kind == BaselineKind::Top1Icp { -(rank as f64) } else { -s.terms.depth_m };
+                    let key = if kind == BaselineKind::Top1Icp {
+                        -(rank as f64)
+                    } else {
+                        -s.terms.depth_m
+                    };
                     if best.as_ref().is_none_or(|b| key > b.0) {
-                        let mut o = ObjectPose::new(part.obj_id(), &s.cam_t_obj, score, PoseSource::Line2dIcp);
+                        let mut o = ObjectPose::new(
+                            part.obj_id(),
+                            &s.cam_t_obj,
+                            score,
+                            PoseSource::Line2dIcp,
+                        );
                         o.symmetric = !part.model.symmetries.is_trivial();
                         o.mask_id = Some(scene.instances[i].mask_id);
                         best = Some((key, pi, o, trace.clone()));

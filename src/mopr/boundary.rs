@@ -59,7 +59,14 @@ pub struct EdgeField {
 }
 
 /// Square dilation by `r` (separable max), `src` → `dst`, `tmp` scratch.
-fn dilate_square(src: &[u8], w: usize, h: usize, r: usize, tmp: &mut Vec<bool>, dst: &mut Vec<bool>) {
+fn dilate_square(
+    src: &[u8],
+    w: usize,
+    h: usize,
+    r: usize,
+    tmp: &mut Vec<bool>,
+    dst: &mut Vec<bool>,
+) {
     tmp.clear();
     tmp.resize(w * h, false);
     for y in 0..h {
@@ -194,7 +201,10 @@ impl EdgeField {
 /// `sum(W_k ∘ cos Δ_k) / sum(M(E_s,k))` for one object k (module docs); 0 when E_s,k is
 /// empty. `observed` and `rendered` must cover the same window.
 pub fn case1_term(observed: &EdgeField, rendered: &EdgeField, lambda: [f64; 3]) -> f64 {
-    if observed.m_e_count == 0 || observed.width != rendered.width || observed.height != rendered.height {
+    if observed.m_e_count == 0
+        || observed.width != rendered.width
+        || observed.height != rendered.height
+    {
         return 0.0;
     }
     let mut sum = 0.0f64;

@@ -19,7 +19,7 @@ use std::time::Instant;
 use nalgebra::Isometry3;
 use rand_chacha::ChaCha8Rng;
 
-use super::objective::{Context, Scored, Workspace};
+use super::objective::{Context, Rejection, Scored, Workspace};
 use super::pose_mixture::PoseMixture;
 use super::MoprError;
 
@@ -35,6 +35,75 @@ pub struct CemOutcome {
     pub evaluated: usize,
     /// Candidates that passed every threshold and bound.
     pub passed: usize,
+    /// Why the others were rejected.
+    pub rejections: RejectionTally,
+}
+
+/// Counts of rejected candidates by reason, and the smallest L_D seen (diagnostics of
+/// `NoPoseReason::AllCandidatesRejected`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RejectionTally {
+    /// Outside the rotation bound.
+    pub rotation_bound: usize,
+    /// Outside the translation bound.
+    pub translation_bound: usize,
+    /// Colliding.
+    pub collision: usize,
+    /// L_D above the threshold.
+    pub depth: usize,
+    /// The smallest L_D of any evaluated candidate, m (∞ when none had one).
+    pub min_depth_m: f64,
+}
+
+impl Default for RejectionTally {
+    fn default() -> Self {
+        Self {
+            rotation_bound: 0,
+            translation_bound: 0,
+            collision: 0,
+            depth: 0,
+            min_depth_m: f64::INFINITY,
+        }
+    }
+}
+
+impl RejectionTally {
+    /// Counts one evaluated candidate.
+    pub fn count(&mut self, scored: &Scored) {
+        if scored.terms.visible_px > 0 {
+            self.min_depth_m = self.min_depth_m.min(scored.terms.depth_m);
+        }
+        match scored.rejected {
+            Some(Rejection::RotationBound) => self.rotation_bound += 1,
+            Some(Rejection::TranslationBound) => self.translation_bound += 1,
+            Some(Rejection::Collision) => self.collision += 1,
+            Some(Rejection::Depth) => self.depth += 1,
+            None => {}
+        }
+    }
+
+    /// Adds another tally.
+    pub fn add(&mut self, o: &RejectionTally) {
+        self.rotation_bound += o.rotation_bound;
+        self.translation_bound += o.translation_bound;
+        self.collision += o.collision;
+        self.depth += o.depth;
+        self.min_depth_m = self.min_depth_m.min(o.min_depth_m);
+    }
+}
+
+impl std::fmt::Display for RejectionTally {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rejected: {} rotation bound, {} translation bound, {} collision, {} depth; best L_D {:.1} mm",
+            self.rotation_bound,
+            self.translation_bound,
+            self.collision,
+            self.depth,
+            self.min_depth_m * 1e3
+        )
+    }
 }
 
 impl CemOutcome {
@@ -62,6 +131,7 @@ pub fn run(
     let mut mixture: Option<PoseMixture> = None;
     let mut best: Option<Scored> = None;
     let (mut evaluated, mut passed) = (0, 0);
+    let mut rejections = RejectionTally::default();
     let mut samples: Vec<Isometry3<f64>> = Vec::with_capacity(p.samples + 1);
     for t2 in 1..=p.cem_iterations {
         samples.clear();
@@ -83,6 +153,7 @@ pub fn run(
             let refined = ctx.refine(s, ws);
             let scored = ctx.evaluate(&refined, ws)?;
             evaluated += 1;
+            rejections.count(&scored);
             if scored.rejected.is_none() {
                 passed += 1;
                 round.push(scored);
@@ -105,11 +176,17 @@ pub fn run(
             let t = Instant::now();
             let poses: Vec<Isometry3<f64>> = kept.iter().map(|s| s.cam_t_obj).collect();
             let seed_t2 = seed.wrapping_add(t2 as u64);
-            if let Ok(m) = PoseMixture::fit(&poses, &ctx.part.model.symmetries, p.ablation.mixture, p.max_components, seed_t2) {
+            if let Ok(m) = PoseMixture::fit(
+                &poses,
+                &ctx.part.model.symmetries,
+                p.ablation.mixture,
+                p.max_components,
+                seed_t2,
+            ) {
                 mixture = Some(m);
             }
             ws.seconds.salbgmm += t.elapsed().as_secs_f64();
         }
     }
-    Ok(CemOutcome { candidates: kept, mixture, evaluated, passed })
+    Ok(CemOutcome { candidates: kept, mixture, evaluated, passed, rejections })
 }

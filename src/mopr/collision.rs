@@ -75,7 +75,8 @@ impl CollisionModel {
     pub fn new(grid: &VoxelGrid, tolerance_m: f64) -> Self {
         let centres = grid.centres();
         let radius_m = centres.iter().map(|c| c.coords.norm()).fold(0.0, f64::max) + grid.pitch_m;
-        let layers = if tolerance_m > 0.0 { (tolerance_m / grid.pitch_m).ceil() as usize } else { 0 };
+        let layers =
+            if tolerance_m > 0.0 { (tolerance_m / grid.pitch_m).ceil() as usize } else { 0 };
         Self { centres, eroded: erode(grid, layers), radius_m }
     }
 

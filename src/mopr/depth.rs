@@ -27,8 +27,15 @@ use crate::registration::lattice::PointLattice;
 /// Paper §III-B-2: "conservative thresholds for collision and depth losses with 0 and 5 mm".
 pub const DEFAULT_DEPTH_THRESHOLD_M: f64 = 0.005;
 
-/// Default clip of one nearest-neighbour distance, m: three times the threshold.
-pub const DEFAULT_CHAMFER_CLIP_M: f64 = 0.015;
+/// Default clip of one nearest-neighbour distance, m: the threshold itself. A point farther
+/// than the threshold from the other set is an outlier whatever its distance (the LC camera's
+/// mirror images, bleeding across a mask error), so it counts as the threshold and no more: a
+/// right pose with a fifth of its observed points wrong scores about 1 mm from them, not 3 mm,
+/// while a pose off by more than the threshold everywhere still scores twice the threshold.
+/// On 10 simulated totes with the realistic LC model (issue #12), clipping at three times the
+/// threshold rejected every candidate of 184 of 330 instances; at the threshold, recall went
+/// from 46 % to 72 % at equal precision (`glint reason --chamfer-clip-mm 15` vs the default).
+pub const DEFAULT_CHAMFER_CLIP_M: f64 = DEFAULT_DEPTH_THRESHOLD_M;
 
 /// The two directed means of a Chamfer distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +54,11 @@ impl Chamfer {
 }
 
 fn directed_mean(from: &PointLattice, to: &PointLattice, clip_m: f64) -> f64 {
-    let sum: f64 = from.points().iter().map(|p| to.nearest_within(p, clip_m).map_or(clip_m, |(_, d2)| d2.sqrt())).sum();
+    let sum: f64 = from
+        .points()
+        .iter()
+        .map(|p| to.nearest_within(p, clip_m).map_or(clip_m, |(_, d2)| d2.sqrt()))
+        .sum();
     sum / from.len() as f64
 }
 
@@ -109,7 +120,11 @@ mod tests {
         assert!(c.rendered_to_observed_m < 1e-12);
         assert!(c.observed_to_rendered_m > 0.002 && c.observed_to_rendered_m < 0.01, "{c:?}");
         let empty = lattice(20, s, |_, _| None);
-        assert_eq!(chamfer(&empty, &obs, 0.015).loss_m(), 0.03, "nothing rendered explains nothing");
+        assert_eq!(
+            chamfer(&empty, &obs, 0.015).loss_m(),
+            0.03,
+            "nothing rendered explains nothing"
+        );
         // Noise: random depth jitter gives a small positive distance, symmetric in the two sets.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let noisy = lattice(20, s, |_, _| Some(0.6 + 0.001 * (rng.random::<f64>() - 0.5)));

@@ -344,7 +344,11 @@ impl MoprParams {
             }
         }
         if self.hypothesis_pool < self.samples {
-            return bad("hypothesis_pool", self.hypothesis_pool.to_string(), "must be at least `samples`");
+            return bad(
+                "hypothesis_pool",
+                self.hypothesis_pool.to_string(),
+                "must be at least `samples`",
+            );
         }
         if !(self.elite_fraction > 0.0 && self.elite_fraction <= 1.0) {
             return bad("elite_fraction", self.elite_fraction.to_string(), "must be in (0, 1]");
@@ -364,7 +368,8 @@ impl MoprParams {
                 return bad(field, v.to_string(), "must be finite and ≥ 0");
             }
         }
-        for (field, v) in [("depth_threshold_m", self.depth_threshold_m), ("chamfer_clip_m", self.chamfer_clip_m)]
+        for (field, v) in
+            [("depth_threshold_m", self.depth_threshold_m), ("chamfer_clip_m", self.chamfer_clip_m)]
         {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, v.to_string(), "must be finite and > 0");

@@ -23,13 +23,13 @@ use nalgebra::{Isometry3, Point3};
 use super::boundary::{boundary_loss, EdgeField};
 use super::collision::collision_loss;
 use super::depth::{chamfer, Chamfer};
-use crate::registration::lattice::PointLattice;
 use super::pose_mixture::Bounds;
 use super::scene::{Instance, Pair, Scene};
 use super::{MoprError, MoprParams, Objective, PartModel};
 use crate::geometry::{InstanceId, NO_INSTANCE};
 use crate::linemod::templates::TemplateSet;
 use crate::registration::icp::{self, IcpWorkspace};
+use crate::registration::lattice::PointLattice;
 use crate::render::{RenderInput, RenderInstance, RenderParams, Renderer};
 use crate::vision::{BoundaryWorkspace, Image, InstanceBoundaries};
 
@@ -212,9 +212,15 @@ impl<'a> Context<'a> {
         let (mut layer_depth, mut layer_ids) = (vec![0.0f32; n], vec![NO_INSTANCE; n]);
         if !neighbours.is_empty() {
             let t = Instant::now();
-            let instances: Vec<RenderInstance<'_>> =
-                neighbours.iter().map(|nb| RenderInstance { mesh: &nb.part.mesh, cam_t_obj: nb.cam_t_obj }).collect();
-            let input = RenderInput { intrinsics: scene.intrinsics, instances: &instances, window: Some(inst.window) };
+            let instances: Vec<RenderInstance<'_>> = neighbours
+                .iter()
+                .map(|nb| RenderInstance { mesh: &nb.part.mesh, cam_t_obj: nb.cam_t_obj })
+                .collect();
+            let input = RenderInput {
+                intrinsics: scene.intrinsics,
+                instances: &instances,
+                window: Some(inst.window),
+            };
             let rp = RenderParams { normals: false, edges: false, ..RenderParams::default() };
             let out = ws.renderer.render(&input, &rp)?;
             layer_depth.copy_from_slice(out.depth_m());
@@ -229,7 +235,18 @@ impl<'a> Context<'a> {
                 pairs.push((p, p.i == index, (k + 1) as InstanceId));
             }
         }
-        Ok(Self { scene, index, part, neighbours, bounds, expected_mask, params, layer_depth, layer_ids, pairs })
+        Ok(Self {
+            scene,
+            index,
+            part,
+            neighbours,
+            bounds,
+            expected_mask,
+            params,
+            layer_depth,
+            layer_ids,
+            pairs,
+        })
     }
 
     fn instance(&self) -> &Instance {
@@ -244,7 +261,13 @@ impl<'a> Context<'a> {
         let out = if ws.source.is_empty() {
             *cam_t_obj
         } else {
-            match icp::run(&self.instance().target, &ws.source, cam_t_obj, &self.params.icp, &mut ws.icp) {
+            match icp::run(
+                &self.instance().target,
+                &ws.source,
+                cam_t_obj,
+                &self.params.icp,
+                &mut ws.icp,
+            ) {
                 Ok(r) => r.target_t_source,
                 // Only reachable for non-finite poses; the sample is then rejected by depth.
                 Err(_) => *cam_t_obj,
@@ -259,13 +282,20 @@ impl<'a> Context<'a> {
         let t = Instant::now();
         let inst = self.instance();
         let instances = [RenderInstance { mesh: &self.part.mesh, cam_t_obj: *cam_t_obj }];
-        let input = RenderInput { intrinsics: self.scene.intrinsics, instances: &instances, window: Some(inst.window) };
+        let input = RenderInput {
+            intrinsics: self.scene.intrinsics,
+            instances: &instances,
+            window: Some(inst.window),
+        };
         let rp = RenderParams { normals: false, edges: false, ..RenderParams::default() };
         let out = ws.renderer.render(&input, &rp)?;
         ws.ids.clear();
         ws.depth.clear();
-        for ((&zc, &idc), (&zl, &idl)) in
-            out.depth_m().iter().zip(out.instance_ids()).zip(self.layer_depth.iter().zip(&self.layer_ids))
+        for ((&zc, &idc), (&zl, &idl)) in out
+            .depth_m()
+            .iter()
+            .zip(out.instance_ids())
+            .zip(self.layer_depth.iter().zip(&self.layer_ids))
         {
             let cand = idc != NO_INSTANCE && zc > 0.0 && (idl == NO_INSTANCE || zc < zl);
             if cand {
@@ -289,7 +319,14 @@ impl<'a> Context<'a> {
         let s = inst.stride;
         let visible = ws.ids.iter().filter(|&&id| id == CANDIDATE_ID).count();
         let (x0, y0) = inst.observed.pixel(0, 0);
-        ws.rendered.reset(k, x0, y0, (win.x0 + win.width) as usize, (win.y0 + win.height) as usize, s);
+        ws.rendered.reset(
+            k,
+            x0,
+            y0,
+            (win.x0 + win.width) as usize,
+            (win.y0 + win.height) as usize,
+            s,
+        );
         let (cols, rows) = ws.rendered.dims();
         let ww = win.width as usize;
         for b in 0..rows {
@@ -297,7 +334,11 @@ impl<'a> Context<'a> {
                 let (gx, gy) = ws.rendered.pixel(a, b);
                 let p = (gy - win.y0 as usize) * ww + gx - win.x0 as usize;
                 if ws.ids[p] == CANDIDATE_ID && inst.mask_window[p] {
-                    ws.rendered.set(a, b, k.deproject(gx as f64, gy as f64, f64::from(ws.depth[p])));
+                    ws.rendered.set(
+                        a,
+                        b,
+                        k.deproject(gx as f64, gy as f64, f64::from(ws.depth[p])),
+                    );
                 }
             }
         }
@@ -319,7 +360,11 @@ impl<'a> Context<'a> {
         for &(pair, i_first, other) in &self.pairs {
             let pw = pair.window;
             let n = pw.width * pw.height;
-            let fill = |a: InstanceId, b: InstanceId, field: &mut EdgeField, e: &mut Vec<u8>, o: &mut Vec<u8>| {
+            let fill = |a: InstanceId,
+                        b: InstanceId,
+                        field: &mut EdgeField,
+                        e: &mut Vec<u8>,
+                        o: &mut Vec<u8>| {
                 e.clear();
                 e.resize(n, 0);
                 o.clear();
@@ -327,8 +372,13 @@ impl<'a> Context<'a> {
                 if let Some(ov) = ws.bounds_map.overlap(a, b) {
                     for (list, bits) in [(&ov.extended, &mut *e), (&ov.overlapping, &mut *o)] {
                         for p in list {
-                            let (gx, gy) = (win.x0 as usize + p.x as usize, win.y0 as usize + p.y as usize);
-                            if gx >= pw.x && gy >= pw.y && gx < pw.x + pw.width && gy < pw.y + pw.height {
+                            let (gx, gy) =
+                                (win.x0 as usize + p.x as usize, win.y0 as usize + p.y as usize);
+                            if gx >= pw.x
+                                && gy >= pw.y
+                                && gx < pw.x + pw.width
+                                && gy < pw.y + pw.height
+                            {
                                 bits[(gy - pw.y) * pw.width + gx - pw.x] = 1;
                             }
                         }
@@ -338,8 +388,11 @@ impl<'a> Context<'a> {
             };
             fill(CANDIDATE_ID, other, &mut ws.field_i, &mut ws.e_bits, &mut ws.o_bits);
             fill(other, CANDIDATE_ID, &mut ws.field_j, &mut ws.e_bits, &mut ws.o_bits);
-            let (obs_i, obs_j) =
-                if i_first { (&pair.observed_i, &pair.observed_j) } else { (&pair.observed_j, &pair.observed_i) };
+            let (obs_i, obs_j) = if i_first {
+                (&pair.observed_i, &pair.observed_j)
+            } else {
+                (&pair.observed_j, &pair.observed_i)
+            };
             sum += boundary_loss(obs_i, &ws.field_i, obs_j, &ws.field_j, self.params.lambda);
         }
         ws.seconds.boundary += t.elapsed().as_secs_f64();
@@ -352,7 +405,8 @@ impl<'a> Context<'a> {
         let mut sum = 0.0;
         let mut any = false;
         for nb in &self.neighbours {
-            let l = collision_loss(&self.part.collision, cam_t_obj, &nb.part.collision, &nb.cam_t_obj);
+            let l =
+                collision_loss(&self.part.collision, cam_t_obj, &nb.part.collision, &nb.cam_t_obj);
             sum += l;
             any |= l > 0.0;
         }
@@ -364,18 +418,31 @@ impl<'a> Context<'a> {
     ///
     /// # Errors
     /// Rendering or image errors.
-    pub fn evaluate(&self, cam_t_obj: &Isometry3<f64>, ws: &mut Workspace) -> Result<Scored, MoprError> {
+    pub fn evaluate(
+        &self,
+        cam_t_obj: &Isometry3<f64>,
+        ws: &mut Workspace,
+    ) -> Result<Scored, MoprError> {
         let p = self.params;
         let ab = &p.ablation;
         let mut terms = Terms::default();
-        let reject = |rejected: Rejection, terms: Terms| Scored { cam_t_obj: *cam_t_obj, elbo: f64::NEG_INFINITY, terms, rejected: Some(rejected) };
+        let reject = |rejected: Rejection, terms: Terms| Scored {
+            cam_t_obj: *cam_t_obj,
+            elbo: f64::NEG_INFINITY,
+            terms,
+            rejected: Some(rejected),
+        };
         let softened = ab.objective == Objective::Softened;
         if softened {
             if let Some(b) = self.bounds {
                 if !b.contains_rotation(&cam_t_obj.rotation.to_rotation_matrix()) {
                     return Ok(reject(Rejection::RotationBound, terms));
                 }
-                if !b.translation_ok(&cam_t_obj.translation.vector, &self.scene.intrinsics, p.translation_bound_px) {
+                if !b.translation_ok(
+                    &cam_t_obj.translation.vector,
+                    &self.scene.intrinsics,
+                    p.translation_bound_px,
+                ) {
                     return Ok(reject(Rejection::TranslationBound, terms));
                 }
             }
@@ -397,7 +464,8 @@ impl<'a> Context<'a> {
         if ab.boundary {
             terms.boundary = self.boundary_term(ws)?;
         }
-        let mut elbo = -p.gamma_d * terms.depth_m - p.gamma_b * terms.boundary - p.gamma_c * terms.collision;
+        let mut elbo =
+            -p.gamma_d * terms.depth_m - p.gamma_b * terms.boundary - p.gamma_c * terms.collision;
         if ab.objective == Objective::OriginalElbo {
             let t = Instant::now();
             let lm = &self.instance().lm;

@@ -31,9 +31,14 @@ pub type MaskedScores = Option<[f64; 2]>;
 
 /// One E-step of Eq. 13 for the pair (i, j): the new p(u_ij = 1) from the previous one and
 /// the two objects' scores (module docs). An object without scores contributes its prior.
-pub fn e_step(p_i_occluded: f64, scores_i: MaskedScores, scores_j: MaskedScores, gamma_l: f64) -> f64 {
+pub fn e_step(
+    p_i_occluded: f64,
+    scores_i: MaskedScores,
+    scores_j: MaskedScores,
+    gamma_l: f64,
+) -> f64 {
     let p0 = 1.0 - p_i_occluded; // p(u_ij = 0) = p(u_ji = 1)
-    // p(u_xy = t | X) with prior p(u_xy = t) = prior_t, scores [R(k=0), R(k=1)].
+                                 // p(u_xy = t | X) with prior p(u_xy = t) = prior_t, scores [R(k=0), R(k=1)].
     let posterior = |scores: MaskedScores, t: usize, prior_t: f64| -> f64 {
         let Some(r) = scores else {
             return prior_t;

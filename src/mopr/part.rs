@@ -53,7 +53,11 @@ impl PartModel {
     ///
     /// # Errors
     /// An invalid mesh for rendering, or a model without surface samples.
-    pub fn new(model: ObjectModel, templates: TemplateSet, params: &PartParams) -> Result<Self, MoprError> {
+    pub fn new(
+        model: ObjectModel,
+        templates: TemplateSet,
+        params: &PartParams,
+    ) -> Result<Self, MoprError> {
         let mesh = RenderMesh::new(&model.mesh)?;
         let n = model.samples.points.len();
         if n == 0 {

@@ -90,8 +90,16 @@ impl PoseMixture {
         let translation = BgmmParams { seed, ..BgmmParams::with_components(k) };
         let inner = match kind {
             MixtureKind::SalBgmm | MixtureKind::LieNoSymmetry => {
-                let sym = if kind == MixtureKind::SalBgmm { symmetry.clone() } else { SymmetrySet::identity() };
-                let params = SalBgmmParams { rotation, translation, weight_threshold: EFFECTIVE_WEIGHT_THRESHOLD };
+                let sym = if kind == MixtureKind::SalBgmm {
+                    symmetry.clone()
+                } else {
+                    SymmetrySet::identity()
+                };
+                let params = SalBgmmParams {
+                    rotation,
+                    translation,
+                    weight_threshold: EFFECTIVE_WEIGHT_THRESHOLD,
+                };
                 Inner::Lie(Box::new(SalBgmm::fit_poses(poses, &sym, &params)?))
             }
             MixtureKind::RotationVector => {
@@ -105,7 +113,8 @@ impl PoseMixture {
                     })
                 };
                 let params = BgmmParams { seed, ..BgmmParams::with_components(k) };
-                let first = Bgmm::fit(&six(poses), &params).map_err(crate::mixture::salbgmm::SalBgmmError::from)?;
+                let first = Bgmm::fit(&six(poses), &params)
+                    .map_err(crate::mixture::salbgmm::SalBgmmError::from)?;
                 let fit = if symmetry.is_trivial() {
                     first
                 } else {
@@ -116,7 +125,8 @@ impl PoseMixture {
                     let r0 = so3_exp(&Vector3::new(m[0], m[1], m[2]));
                     let aligned: Vec<Isometry3<f64>> =
                         poses.iter().map(|p| symmetry.closest_symmetric_pose(p, &r0)).collect();
-                    Bgmm::fit(&six(&aligned), &params).map_err(crate::mixture::salbgmm::SalBgmmError::from)?
+                    Bgmm::fit(&six(&aligned), &params)
+                        .map_err(crate::mixture::salbgmm::SalBgmmError::from)?
                 };
                 Inner::Euclidean { fit }
             }
@@ -144,11 +154,19 @@ impl PoseMixture {
     }
 
     /// The nσ bounding volumes, with the σ floors (module docs).
-    pub fn bounds(&self, n_sigma: f64, rotation_floor_rad: f64, translation_floor_m: f64) -> Bounds {
+    pub fn bounds(
+        &self,
+        n_sigma: f64,
+        rotation_floor_rad: f64,
+        translation_floor_m: f64,
+    ) -> Bounds {
         let mut rotations = Vec::new();
         let mut translations = Vec::new();
         let mut push_t = |mean: Vector3<f64>, cov: Matrix3<f64>| {
-            translations.push(TranslationBall { mean, inv_cov: floored_inverse(&cov, translation_floor_m) });
+            translations.push(TranslationBall {
+                mean,
+                inv_cov: floored_inverse(&cov, translation_floor_m),
+            });
         };
         match &self.inner {
             Inner::Lie(fit) => {
@@ -227,7 +245,10 @@ impl PoseMixture {
                 let mean = so3_exp(&Vector3::new(m[0], m[1], m[2]));
                 x = so3_log(&self.symmetry.closest_symmetric(&r, &mean));
                 let c = fit
-                    .nearest_component(&[x[0], x[1], x[2], t.x, t.y, t.z], EFFECTIVE_WEIGHT_THRESHOLD)?
+                    .nearest_component(
+                        &[x[0], x[1], x[2], t.x, t.y, t.z],
+                        EFFECTIVE_WEIGHT_THRESHOLD,
+                    )?
                     .component;
                 let cov = &fit.covariances()[c];
                 Some((mat3(cov, 0), mat3(cov, 3)))
@@ -241,7 +262,8 @@ impl Bounds {
     pub fn contains_rotation(&self, r: &Rotation3<f64>) -> bool {
         self.rotations.iter().any(|b| {
             let aligned = self.symmetry.closest_symmetric(r, &b.mean);
-            let u = if b.euclidean { so3_log(&aligned) - b.offset } else { log_at(&b.mean, &aligned) };
+            let u =
+                if b.euclidean { so3_log(&aligned) - b.offset } else { log_at(&b.mean, &aligned) };
             (u.transpose() * b.inv_cov * u)[(0, 0)].sqrt() <= self.n_sigma
         })
     }
@@ -262,7 +284,8 @@ impl Bounds {
                 return true;
             }
             let nearest = b.mean + d * (self.n_sigma / m);
-            project(&nearest).is_some_and(|(un, vn)| ((u - un).powi(2) + (v - vn).powi(2)).sqrt() < delta_px)
+            project(&nearest)
+                .is_some_and(|(un, vn)| ((u - un).powi(2) + (v - vn).powi(2)).sqrt() < delta_px)
         })
     }
 }
@@ -273,14 +296,23 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    fn poses_around(r: &Rotation3<f64>, t: Vector3<f64>, n: usize, spread: f64, seed: u64) -> Vec<Isometry3<f64>> {
+    fn poses_around(
+        r: &Rotation3<f64>,
+        t: Vector3<f64>,
+        n: usize,
+        spread: f64,
+        seed: u64,
+    ) -> Vec<Isometry3<f64>> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n)
             .map(|_| {
                 let w = Vector3::from_fn(|_, _| (rng.random::<f64>() - 0.5) * 2.0 * spread);
                 let dt = Vector3::from_fn(|_, _| (rng.random::<f64>() - 0.5) * 0.002);
                 let rr = r * so3_exp(&w);
-                Isometry3::from_parts(Translation3::from(t + dt), UnitQuaternion::from_rotation_matrix(&rr))
+                Isometry3::from_parts(
+                    Translation3::from(t + dt),
+                    UnitQuaternion::from_rotation_matrix(&rr),
+                )
             })
             .collect()
     }
@@ -291,7 +323,8 @@ mod tests {
         let t = Vector3::new(0.02, -0.01, 0.6);
         let poses = poses_around(&r, t, 30, 0.05, 1);
         let k = Intrinsics::d415_color_1280x720();
-        for kind in [MixtureKind::SalBgmm, MixtureKind::LieNoSymmetry, MixtureKind::RotationVector] {
+        for kind in [MixtureKind::SalBgmm, MixtureKind::LieNoSymmetry, MixtureKind::RotationVector]
+        {
             let m = PoseMixture::fit(&poses, &SymmetrySet::identity(), kind, 10, 0).unwrap();
             let b = m.bounds(3.0, 0.01, 0.001);
             assert!(b.contains_rotation(&r), "{kind:?}");
@@ -312,8 +345,12 @@ mod tests {
     #[test]
     fn a_single_hypothesis_bound_is_as_wide_as_the_floor() {
         let r = Rotation3::from_euler_angles(0.1, 0.2, 0.3);
-        let p = [Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.6), UnitQuaternion::from_rotation_matrix(&r))];
-        let m = PoseMixture::fit(&p, &SymmetrySet::identity(), MixtureKind::SalBgmm, 10, 0).unwrap();
+        let p = [Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.6),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )];
+        let m =
+            PoseMixture::fit(&p, &SymmetrySet::identity(), MixtureKind::SalBgmm, 10, 0).unwrap();
         let floor = 0.1;
         let b = m.bounds(3.0, floor, 0.002);
         let step = |angle: f64| r * so3_exp(&Vector3::new(angle, 0.0, 0.0));

@@ -29,7 +29,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::cem::{self, CemOutcome};
+use super::cem::{self, CemOutcome, RejectionTally};
 use super::collision::collision_loss;
 use super::objective::{linemod_score, Context, Neighbour, Scored, StageSeconds, Workspace};
 use super::occlusion::OcclusionLatents;
@@ -190,15 +190,21 @@ fn reason_object(
             let bounds = if start.is_empty() {
                 None
             } else {
-                PoseMixture::fit(&start, &part.model.symmetries, params.ablation.mixture, params.max_components, seed)
-                    .ok()
-                    .map(|m| {
-                        m.bounds(
-                            params.bound_sigma,
-                            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
-                            params.bound_translation_sigma_m,
-                        )
-                    })
+                PoseMixture::fit(
+                    &start,
+                    &part.model.symmetries,
+                    params.ablation.mixture,
+                    params.max_components,
+                    seed,
+                )
+                .ok()
+                .map(|m| {
+                    m.bounds(
+                        params.bound_sigma,
+                        params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
+                        params.bound_translation_sigma_m,
+                    )
+                })
             };
             ws.seconds.salbgmm += t.elapsed().as_secs_f64();
             cache[pi] = Some(Hypotheses { occluders: occluders.clone(), start, bounds });
@@ -209,7 +215,16 @@ fn reason_object(
             continue;
         }
         let neighbours = neighbours_of(scene, i, parts, states);
-        let ctx = Context::new(scene, i, part, neighbours, bounds.as_ref(), expected_mask.as_ref(), params, ws)?;
+        let ctx = Context::new(
+            scene,
+            i,
+            part,
+            neighbours,
+            bounds.as_ref(),
+            expected_mask.as_ref(),
+            params,
+            ws,
+        )?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
         let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
@@ -261,7 +276,9 @@ fn adds(points: &[Point3<f64>], a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
     }
     let pa: Vec<Point3<f64>> = points.iter().map(|p| a * p).collect();
     let pb: Vec<Point3<f64>> = points.iter().map(|p| b * p).collect();
-    pa.iter().map(|x| pb.iter().map(|y| (x - y).norm_squared()).fold(f64::INFINITY, f64::min).sqrt()).sum::<f64>()
+    pa.iter()
+        .map(|x| pb.iter().map(|y| (x - y).norm_squared()).fold(f64::INFINITY, f64::min).sqrt())
+        .sum::<f64>()
         / pa.len() as f64
 }
 
@@ -288,10 +305,17 @@ fn score(candidates: &[Scored], part: &PartModel, params: &MoprParams) -> f64 {
 
 /// Removes collisions between final poses (module docs): returns the chosen candidate index
 /// per object (`None`: every candidate collides).
-fn resolve_collisions(parts: &[&PartModel], states: &[Option<State>], enabled: bool) -> Vec<Option<usize>> {
-    let mut order: Vec<usize> = (0..states.len()).filter(|&i| states[i].as_ref().and_then(State::best).is_some()).collect();
+fn resolve_collisions(
+    parts: &[&PartModel],
+    states: &[Option<State>],
+    enabled: bool,
+) -> Vec<Option<usize>> {
+    let mut order: Vec<usize> =
+        (0..states.len()).filter(|&i| states[i].as_ref().and_then(State::best).is_some()).collect();
     order.sort_by(|&a, &b| {
-        let e = |i: usize| states[i].as_ref().and_then(State::best).map_or(f64::NEG_INFINITY, |s| s.elbo);
+        let e = |i: usize| {
+            states[i].as_ref().and_then(State::best).map_or(f64::NEG_INFINITY, |s| s.elbo)
+        };
         e(b).total_cmp(&e(a)).then(a.cmp(&b))
     });
     let mut chosen: Vec<Option<usize>> = vec![None; states.len()];
@@ -316,9 +340,19 @@ fn resolve_collisions(parts: &[&PartModel], states: &[Option<State>], enabled: b
 
 /// Fraction of T' visible: its rendered visible pixels (others in front) over its pixels
 /// rendered alone.
-fn visible_fraction(scene: &Scene, i: usize, part: &PartModel, best: &Scored, renderer: &mut Renderer) -> Option<f64> {
+fn visible_fraction(
+    scene: &Scene,
+    i: usize,
+    part: &PartModel,
+    best: &Scored,
+    renderer: &mut Renderer,
+) -> Option<f64> {
     let instances = [RenderInstance { mesh: &part.mesh, cam_t_obj: best.cam_t_obj }];
-    let input = RenderInput { intrinsics: scene.intrinsics, instances: &instances, window: Some(scene.instances[i].window) };
+    let input = RenderInput {
+        intrinsics: scene.intrinsics,
+        instances: &instances,
+        window: Some(scene.instances[i].window),
+    };
     let rp = RenderParams { normals: false, edges: false, ..RenderParams::default() };
     let alone = renderer.render(&input, &rp).ok()?.stats().first()?.pixel_count;
     (alone > 0).then(|| (best.terms.visible_px as f64 / f64::from(alone)).min(1.0))
@@ -331,7 +365,11 @@ fn visible_fraction(scene: &Scene, i: usize, part: &PartModel, best: &Scored, re
 /// # Errors
 /// Invalid parameters, a frame that does not match its intrinsics, templates of another
 /// camera, rendering or image errors. Instances that cannot be posed are not errors.
-pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) -> Result<MoprOutput, MoprError> {
+pub fn reason(
+    frame: &MoprFrame<'_>,
+    parts: &[&PartModel],
+    params: &MoprParams,
+) -> Result<MoprOutput, MoprError> {
     params.validate()?;
     let start = Instant::now();
     let scene = Scene::prepare(frame, parts, params)?;
@@ -344,12 +382,15 @@ pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) 
     let mut stages = StageSeconds::default();
     let mut evaluated = vec![0usize; n];
     let mut passed = vec![0usize; n];
+    let mut rejections = vec![RejectionTally::default(); n];
     let mut caches: Vec<Vec<Option<Hypotheses>>> = vec![vec![None; parts.len()]; n];
     for t1 in 1..=params.outer_iterations {
         if t1 > 1 && params.ablation.occlusion_em {
             let t = Instant::now();
             let snapshot = latents.clone();
-            latents.update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
+            latents.update(params.gamma_l, |x, y| {
+                masked_scores(&scene, x, y, parts, &states, &snapshot)
+            });
             stages.linemod_scores += t.elapsed().as_secs_f64();
         }
         history.push(latents.to_records(mask_id));
@@ -369,6 +410,7 @@ pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) 
             if let Some(s) = &s {
                 evaluated[i] += s.outcome.evaluated;
                 passed[i] += s.outcome.passed;
+                rejections[i].add(&s.outcome.rejections);
             }
             // An object that found nothing this iteration keeps its previous state.
             next.push(s.or_else(|| states[i].clone()));
@@ -377,7 +419,8 @@ pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) 
     }
     if params.ablation.occlusion_em {
         let snapshot = latents.clone();
-        latents.update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
+        latents
+            .update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
     }
     history.push(latents.to_records(mask_id));
     let chosen = resolve_collisions(parts, &states, params.ablation.collision);
@@ -409,13 +452,17 @@ pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) 
         trace.hypotheses = s.hypotheses.clone();
         let part = &parts[s.part];
         let Some(k) = chosen[i] else {
-            let reason = if s.outcome.candidates.is_empty() { "every candidate" } else { "every final candidate" };
+            let reason = if s.outcome.candidates.is_empty() {
+                "every candidate"
+            } else {
+                "every final candidate"
+            };
             unposed.push(UnposedInstance {
                 mask_id: inst.mask_id,
                 reason: NoPoseReason::AllCandidatesRejected,
                 detail: format!(
-                    "{reason} failed the collision, depth or bound tests ({} of {} evaluated passed)",
-                    passed[i], evaluated[i]
+                    "{reason} failed the collision, depth or bound tests ({} of {} evaluated passed; {})",
+                    passed[i], evaluated[i], rejections[i]
                 ),
             });
             trace.candidates = s.outcome.candidates.clone();
@@ -450,14 +497,20 @@ pub fn reason(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) 
             .map(|(r, t)| PoseUncertainty::from_covariances(&r, &t));
         o.candidates = cands
             .iter()
-            .map(|c| Candidate { pose: StoredPose::from_isometry(&c.cam_t_obj), elbo: c.elbo, votes: None })
+            .map(|c| Candidate {
+                pose: StoredPose::from_isometry(&c.cam_t_obj),
+                elbo: c.elbo,
+                votes: None,
+            })
             .collect();
         objects.push(o);
     }
     let total_seconds = start.elapsed().as_secs_f64();
     let mut stage_rows: Vec<StageTiming> =
         vec![StageTiming { stage: "prepare".into(), seconds: prepare_seconds }];
-    stage_rows.extend(stages.rows().iter().map(|&(stage, seconds)| StageTiming { stage: stage.into(), seconds }));
+    stage_rows.extend(
+        stages.rows().iter().map(|&(stage, seconds)| StageTiming { stage: stage.into(), seconds }),
+    );
     let mut results = PoseResults::new(objects);
     results.unposed = unposed;
     results.diagnostics = Some(ReasoningDiagnostics {

@@ -2,17 +2,18 @@
 //! Chamfer subsample), render window and LINE-2D image; per neighbouring pair the observed
 //! overlapping / extended boundaries O_s, E_s with their Θ and M maps (paper §III-B-1).
 
-
 use super::boundary::{EdgeField, BLUR_RADIUS_PX};
-use crate::registration::lattice::PointLattice;
 use super::{LinemodSource, MoprError, MoprParams, PartModel};
 use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 use crate::linemod::templates::SceneDepth;
 use crate::linemod::{Detector, PreparedImage};
 use crate::registration::icp::IcpTarget;
+use crate::registration::lattice::PointLattice;
 use crate::render::CropWindow;
 use crate::results::{NoPoseReason, UnposedInstance};
-use crate::vision::{dilate, BoundaryWorkspace, Image, InstanceBoundaries, Pixel, Roi, StructuringElement};
+use crate::vision::{
+    dilate, BoundaryWorkspace, Image, InstanceBoundaries, Pixel, Roi, StructuringElement,
+};
 
 /// One image as MoPR reads it.
 #[derive(Debug, Clone, Copy)]
@@ -184,7 +185,11 @@ impl Scene {
     /// # Errors
     /// Buffers that do not match the intrinsics, parts with different LINE-2D parameters,
     /// image-operation failures.
-    pub fn prepare(frame: &MoprFrame<'_>, parts: &[&PartModel], params: &MoprParams) -> Result<Self, MoprError> {
+    pub fn prepare(
+        frame: &MoprFrame<'_>,
+        parts: &[&PartModel],
+        params: &MoprParams,
+    ) -> Result<Self, MoprError> {
         let (w, h) = check_frame(frame)?;
         let part0 = parts.first().ok_or(MoprError::NoParts)?;
         let line2d = &part0.templates.params().line2d;
@@ -236,17 +241,32 @@ impl Scene {
                 unposed.push(UnposedInstance {
                     mask_id: s.id,
                     reason: NoPoseReason::NoValidDepth,
-                    detail: format!("{valid} valid depth px in {} mask px, at least {} needed", s.count, params.min_depth_points),
+                    detail: format!(
+                        "{valid} valid depth px in {} mask px, at least {} needed",
+                        s.count, params.min_depth_points
+                    ),
                 });
                 continue;
             }
             let median_depth_m = median(depths).unwrap_or(0.0);
             let stride = grid_stride(valid, params.chamfer_points);
             let g = roi.expanded_clipped(params.window_margin_px, w, h);
-            let window = CropWindow { x0: g.x as u32, y0: g.y as u32, width: g.width as u32, height: g.height as u32 };
+            let window = CropWindow {
+                x0: g.x as u32,
+                y0: g.y as u32,
+                width: g.width as u32,
+                height: g.height as u32,
+            };
             let observe = |stride: usize| -> PointLattice {
                 let mut l = PointLattice::new();
-                l.reset(&k, g.x.div_ceil(stride) * stride, g.y.div_ceil(stride) * stride, g.x + g.width, g.y + g.height, stride);
+                l.reset(
+                    &k,
+                    g.x.div_ceil(stride) * stride,
+                    g.y.div_ceil(stride) * stride,
+                    g.x + g.width,
+                    g.y + g.height,
+                    stride,
+                );
                 let (cols, rows) = l.dims();
                 for b in 0..rows {
                     for a in 0..cols {
@@ -261,14 +281,16 @@ impl Scene {
                 l
             };
             let observed = observe(stride);
-            let target = IcpTarget::with_lattice(observe(grid_stride(valid, params.icp_target_points)))?;
+            let target =
+                IcpTarget::with_lattice(observe(grid_stride(valid, params.icp_target_points)))?;
             let mut mask_window = vec![false; g.width * g.height];
             for y in 0..g.height {
                 for x in 0..g.width {
                     mask_window[y * g.width + x] = frame.masks[(g.y + y) * w + g.x + x] == s.id;
                 }
             }
-            let lm = instance_linemod(frame, &rgb, &detector, s.id, roi, max_template_side, params)?;
+            let lm =
+                instance_linemod(frame, &rgb, &detector, s.id, roi, max_template_side, params)?;
             instances.push(Instance {
                 mask_id: s.id,
                 pixel_count: s.count,
@@ -297,7 +319,12 @@ impl Scene {
     ///
     /// # Errors
     /// Only for a degenerate crop.
-    pub fn occluded_boundary(&self, i: usize, occluders: &[usize], dilate_px: usize) -> Result<Option<Image<u8>>, MoprError> {
+    pub fn occluded_boundary(
+        &self,
+        i: usize,
+        occluders: &[usize],
+        dilate_px: usize,
+    ) -> Result<Option<Image<u8>>, MoprError> {
         let lm = &self.instances[i].lm;
         let mut m = Image::<u8>::zeros(lm.crop.width, lm.crop.height, 1)?;
         let mut any = false;
@@ -308,7 +335,11 @@ impl Scene {
             let pixels = if pair.i == i { &pair.o_ij } else { &pair.o_ji };
             for p in pixels {
                 let (x, y) = (p.x as usize, p.y as usize);
-                if x >= lm.crop.x && y >= lm.crop.y && x < lm.crop.x + lm.crop.width && y < lm.crop.y + lm.crop.height {
+                if x >= lm.crop.x
+                    && y >= lm.crop.y
+                    && x < lm.crop.x + lm.crop.width
+                    && y < lm.crop.y + lm.crop.height
+                {
                     m.set(x - lm.crop.x, y - lm.crop.y, 0, u8::MAX);
                     any = true;
                 }
@@ -339,7 +370,8 @@ fn instance_linemod(
     params: &MoprParams,
 ) -> Result<InstanceLinemod, MoprError> {
     let (w, h) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
-    let margin = params.hypothesis.occlusion.roi_margin_px.max(max_template_side / 2) + CROP_ALIGN_PX;
+    let margin =
+        params.hypothesis.occlusion.roi_margin_px.max(max_template_side / 2) + CROP_ALIGN_PX;
     let g = roi.expanded_clipped(margin, w, h);
     let x0 = g.x / CROP_ALIGN_PX * CROP_ALIGN_PX;
     let y0 = g.y / CROP_ALIGN_PX * CROP_ALIGN_PX;
@@ -361,7 +393,12 @@ fn instance_linemod(
     };
     let mut prepared = PreparedImage::default();
     detector.prepare_into(&image, &mut prepared)?;
-    let intrinsics = frame.intrinsics.cropped(crop.x as u32, crop.y as u32, crop.width as u32, crop.height as u32);
+    let intrinsics = frame.intrinsics.cropped(
+        crop.x as u32,
+        crop.y as u32,
+        crop.width as u32,
+        crop.height as u32,
+    );
     let roi = Roi { x: roi.x - crop.x, y: roi.y - crop.y, width: roi.width, height: roi.height };
     Ok(InstanceLinemod { crop, intrinsics, prepared, mask, depth_m, roi })
 }
@@ -405,13 +442,22 @@ fn pairs(
             continue;
         }
         let r = BLUR_RADIUS_PX + 1;
-        let bb = Roi { x: x0, y: y0, width: x1 - x0 + 1, height: y1 - y0 + 1 }.expanded_clipped(r, w, h);
+        let bb =
+            Roi { x: x0, y: y0, width: x1 - x0 + 1, height: y1 - y0 + 1 }.expanded_clipped(r, w, h);
         // Inside both render windows, so both objects' candidates render all of it.
-        let clip = |win: &CropWindow| (win.x0 as usize, win.y0 as usize, (win.x0 + win.width) as usize, (win.y0 + win.height) as usize);
+        let clip = |win: &CropWindow| {
+            (
+                win.x0 as usize,
+                win.y0 as usize,
+                (win.x0 + win.width) as usize,
+                (win.y0 + win.height) as usize,
+            )
+        };
         let (ax0, ay0, ax1, ay1) = clip(&a.window);
         let (cx0, cy0, cx1, cy1) = clip(&c.window);
         let (wx0, wy0) = (bb.x.max(ax0).max(cx0), bb.y.max(ay0).max(cy0));
-        let (wx1, wy1) = ((bb.x + bb.width).min(ax1).min(cx1), (bb.y + bb.height).min(ay1).min(cy1));
+        let (wx1, wy1) =
+            ((bb.x + bb.width).min(ax1).min(cx1), (bb.y + bb.height).min(ay1).min(cy1));
         if wx1 <= wx0 || wy1 <= wy0 {
             continue;
         }
@@ -420,7 +466,11 @@ fn pairs(
             let mut m = vec![0u8; window.width * window.height];
             for p in pixels {
                 let (x, y) = (p.x as usize, p.y as usize);
-                if x >= window.x && y >= window.y && x < window.x + window.width && y < window.y + window.height {
+                if x >= window.x
+                    && y >= window.y
+                    && x < window.x + window.width
+                    && y < window.y + window.height
+                {
                     m[(y - window.y) * window.width + x - window.x] = 1;
                 }
             }
@@ -430,7 +480,15 @@ fn pairs(
         observed_i.compute(&raster(e_ij), &raster(o_ij), window.width, window.height);
         let mut observed_j = EdgeField::new();
         observed_j.compute(&raster(e_ji), &raster(o_ji), window.width, window.height);
-        out.push(Pair { i, j, window, observed_i, observed_j, o_ij: o_ij.clone(), o_ji: o_ji.clone() });
+        out.push(Pair {
+            i,
+            j,
+            window,
+            observed_i,
+            observed_j,
+            o_ij: o_ij.clone(),
+            o_ji: o_ji.clone(),
+        });
     }
     Ok(out)
 }
@@ -445,7 +503,9 @@ mod tests {
         assert_eq!(grid_stride(1600, 400), 2);
         assert_eq!(grid_stride(1601, 400), 3);
         let s = grid_stride(50_000, 400);
-        assert!(50_000usize.div_ceil(s * s) <= 400 && 50_000usize.div_ceil((s - 1) * (s - 1)) > 400);
+        assert!(
+            50_000usize.div_ceil(s * s) <= 400 && 50_000usize.div_ceil((s - 1) * (s - 1)) > 400
+        );
     }
 
     #[test]

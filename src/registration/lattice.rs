@@ -44,7 +44,15 @@ impl PointLattice {
 
     /// Clears to the lattice of `stride` whose first cell is pixel `(x0, y0)`, covering the
     /// pixels up to (exclusive) `(x1, y1)` of camera `k`; reuses the buffers.
-    pub fn reset(&mut self, k: &Intrinsics, x0: usize, y0: usize, x1: usize, y1: usize, stride: usize) {
+    pub fn reset(
+        &mut self,
+        k: &Intrinsics,
+        x0: usize,
+        y0: usize,
+        x1: usize,
+        y1: usize,
+        stride: usize,
+    ) {
         let stride = stride.max(1);
         self.x0 = x0;
         self.y0 = y0;
@@ -189,7 +197,8 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         for case in 0..30 {
             let stride = 1 + case % 3;
-            let (x0, y0) = (if case % 2 == 0 { 40 } else { 900 }, if case % 3 == 0 { 20 } else { 500 });
+            let (x0, y0) =
+                (if case % 2 == 0 { 40 } else { 900 }, if case % 3 == 0 { 20 } else { 500 });
             let mut l = PointLattice::new();
             l.reset(&k, x0, y0, x0 + 60, y0 + 50, stride);
             let (cols, rows) = l.dims();
@@ -204,7 +213,10 @@ mod tests {
                 }
             }
             for _ in 0..200 {
-                let (x, y) = (x0 as f64 - 10.0 + 80.0 * rng.random::<f64>(), y0 as f64 - 10.0 + 70.0 * rng.random::<f64>());
+                let (x, y) = (
+                    x0 as f64 - 10.0 + 80.0 * rng.random::<f64>(),
+                    y0 as f64 - 10.0 + 70.0 * rng.random::<f64>(),
+                );
                 let q = k.deproject(x, y, 0.54 + 0.08 * rng.random::<f64>());
                 for radius in [0.001, 0.004, 0.015] {
                     let brute = l
@@ -217,7 +229,9 @@ mod tests {
                     let fast = l.nearest_within(&q, radius);
                     match (brute, fast) {
                         (None, None) => {}
-                        (Some((_, a)), Some((_, b))) => assert!((a - b).abs() < 1e-15, "case {case}"),
+                        (Some((_, a)), Some((_, b))) => {
+                            assert!((a - b).abs() < 1e-15, "case {case}")
+                        }
                         other => panic!("case {case}: {other:?}"),
                     }
                 }

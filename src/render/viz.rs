@@ -173,7 +173,12 @@ pub fn score_colour(score: f64) -> [u8; 3] {
 /// Draws the contour pixels of a render onto `img` (the render's window placed at its
 /// position in the full image), instance `k` in `colours[k]` (instances without a colour
 /// are skipped), thickened to `thickness_px` by drawing a square around each contour pixel.
-pub fn draw_contours(img: &mut RgbImage, out: &RenderOutput, colours: &[Option<[u8; 3]>], thickness_px: u32) {
+pub fn draw_contours(
+    img: &mut RgbImage,
+    out: &RenderOutput,
+    colours: &[Option<[u8; 3]>],
+    thickness_px: u32,
+) {
     let win = out.window();
     let half = thickness_px.saturating_sub(1) / 2;
     let (iw, ih) = (img.width(), img.height());
@@ -189,7 +194,6 @@ pub fn draw_contours(img: &mut RgbImage, out: &RenderOutput, colours: &[Option<[
         }
     }
 }
-
 
 /// Writes `img` as PNG.
 ///

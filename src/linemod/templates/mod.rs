@@ -303,9 +303,9 @@ fn view_rotations(templates: &[Template]) -> Vec<UnitQuaternion<f64>> {
     templates
         .iter()
         .map(|t| {
-            t.metadata
-                .as_ref()
-                .map_or(UnitQuaternion::identity(), |m| UnitQuaternion::from_rotation_matrix(&m.cam_r_obj))
+            t.metadata.as_ref().map_or(UnitQuaternion::identity(), |m| {
+                UnitQuaternion::from_rotation_matrix(&m.cam_r_obj)
+            })
         })
         .collect()
 }

@@ -42,10 +42,9 @@ impl TemplateSet {
         }
         let r_ray = UnitQuaternion::rotation_between(&Vector3::z(), &(t / dist))?;
         let view = r_ray.inverse() * cam_t_obj.rotation;
-        let run = self
-            .distance_runs()
-            .into_iter()
-            .min_by(|a, b| (a.distance_m / dist - 1.0).abs().total_cmp(&(b.distance_m / dist - 1.0).abs()))?;
+        let run = self.distance_runs().into_iter().min_by(|a, b| {
+            (a.distance_m / dist - 1.0).abs().total_cmp(&(b.distance_m / dist - 1.0).abs())
+        })?;
         let mut best: Option<(usize, f64)> = None;
         for (i, q) in self.view_quaternions()[run.start..run.end].iter().enumerate() {
             // |⟨q1, q2⟩| = cos(θ/2): the largest dot is the nearest rotation.
@@ -79,7 +78,12 @@ impl TemplateSet {
             if m.width() != w || m.height() != h || m.channels() != 1 {
                 return Err(TemplatesError::BadInput {
                     what: "masked_out",
-                    detail: format!("{}x{}x{} for a {w}x{h} image", m.width(), m.height(), m.channels()),
+                    detail: format!(
+                        "{}x{}x{} for a {w}x{h} image",
+                        m.width(),
+                        m.height(),
+                        m.channels()
+                    ),
                 });
             }
         }
@@ -91,7 +95,10 @@ impl TemplateSet {
             return Ok(None);
         };
         let template = &self.templates[id];
-        let md = template.metadata.as_ref().ok_or(TemplatesError::MissingMetadata { template_id: id })?;
+        let md = template
+            .metadata
+            .as_ref()
+            .ok_or(TemplatesError::MissingMetadata { template_id: id })?;
         let Some(mem) = prepared.levels.first() else {
             return Ok(None);
         };

@@ -1,0 +1,139 @@
+//! End-to-end MoPR (issue #12) on a small simulated tote: LC depth and predicted masks in,
+//! ADD-S-correct poses out, the same seed giving the same bytes, and instances without a pose
+//! reported with their reason. Heavy (`e2e_`): one part, a coarse template set at one
+//! distance, a few instances, shortened loops.
+
+use glint::eval::pose_error::{is_correct, AddsEvaluator};
+use glint::geometry::model::{ModelParams, ObjectModel};
+use glint::geometry::NO_INSTANCE;
+use glint::linemod::templates::{TemplateSet, TemplateSetParams};
+use glint::mopr::baseline::{baseline, BaselineKind};
+use glint::mopr::{self, MoprFrame, MoprParams, PartModel, PartParams};
+use glint::parts;
+use glint::results::NoPoseReason;
+use glint::sim::scene::{SceneGenerator, SceneParams, SimFrame};
+
+/// ADD-S threshold as a fraction of the diameter (BOP's 0.1 d).
+const ADDS_FRACTION: f64 = 0.1;
+/// Instances at least this visible count for recall.
+const MIN_VISIB: f64 = 0.5;
+
+fn part_model(name: &str) -> PartModel {
+    let part = parts::by_name(name).unwrap();
+    let mp = ModelParams::default();
+    let symmetries = part.symmetry_set(mp.continuous_symmetry_step_rad).unwrap();
+    let model = ObjectModel::new(part.obj_id, part.mesh.clone(), symmetries, &mp).unwrap();
+    // Level 2 (≈ 17° views) × 30° in-plane at the one distance of the fixed camera.
+    let tp = TemplateSetParams {
+        subdivisions: 2,
+        in_plane_step_rad: 30f64.to_radians(),
+        distances_m: vec![0.57],
+        ..TemplateSetParams::default()
+    };
+    let templates = TemplateSet::build(&part.mesh, &tp).unwrap();
+    PartModel::new(model, templates, &PartParams::default()).unwrap()
+}
+
+fn tote(name: &str, seed: u64) -> SimFrame {
+    let part = parts::by_name(name).unwrap();
+    let mut scene = SceneParams::default();
+    scene.drop.instance_count_min = 4;
+    scene.drop.instance_count_max = 5;
+    scene.camera.height_min_m = 0.6;
+    scene.camera.height_max_m = 0.6;
+    let mut generator = SceneGenerator::new(&part.mesh, &scene).unwrap();
+    generator.generate(&scene, seed).unwrap()
+}
+
+fn small_params() -> MoprParams {
+    MoprParams { outer_iterations: 2, cem_iterations: 3, samples: 30, hypothesis_pool: 30, ..MoprParams::default() }
+}
+
+fn frame_of(f: &SimFrame) -> MoprFrame<'_> {
+    MoprFrame { intrinsics: f.intrinsics, rgb: &f.rgb, depth_m: &f.depth_lc_m, masks: &f.pred_ids }
+}
+
+/// (precision, recall over instances ≥ [`MIN_VISIB`] visible, posed count).
+fn adds_scores(f: &SimFrame, part: &PartModel, out: &mopr::MoprOutput) -> (f64, f64, usize) {
+    let pts: Vec<_> = part.model.samples.points.clone();
+    let adds = AddsEvaluator::new(&pts).unwrap();
+    let d = part.diameter_m();
+    let correct = |est: &nalgebra::Isometry3<f64>, gt: &nalgebra::Isometry3<f64>| {
+        is_correct(adds.adds(est, gt), d, ADDS_FRACTION)
+    };
+    let ests: Vec<_> = out.results.objects.iter().map(|o| o.cam_t_obj()).collect();
+    let good = ests.iter().filter(|e| f.cam_t_obj.iter().any(|g| correct(e, g))).count();
+    let visible: Vec<usize> = (0..f.cam_t_obj.len())
+        .filter(|&k| {
+            let v = &f.visibility[k];
+            v.px_count_all > 0 && v.px_count_visib as f64 / v.px_count_all as f64 >= MIN_VISIB
+        })
+        .collect();
+    let found = visible.iter().filter(|&&k| ests.iter().any(|e| correct(e, &f.cam_t_obj[k]))).count();
+    let precision = if ests.is_empty() { 0.0 } else { good as f64 / ests.len() as f64 };
+    let recall = if visible.is_empty() { 1.0 } else { found as f64 / visible.len() as f64 };
+    (precision, recall, ests.len())
+}
+
+#[test]
+fn e2e_mopr_poses_a_simulated_tote_and_is_deterministic() {
+    let part = part_model("hex_nut");
+    let f = tote("hex_nut", 3);
+    let params = small_params();
+    let out = mopr::reason(&frame_of(&f), &[&part], &params).unwrap();
+    let (precision, recall, posed) = adds_scores(&f, &part, &out);
+    eprintln!("MoPR: {posed} poses, precision {precision:.2}, recall {recall:.2}");
+    assert!(posed >= 2, "only {posed} poses");
+    assert!(precision >= 0.75, "precision {precision:.2}");
+    assert!(recall >= 0.6, "recall {recall:.2}");
+    // Scores order poses by reliability: in [0, 1], and every pose has candidates and a spread.
+    for o in &out.results.objects {
+        assert!((0.0..=1.0).contains(&o.score), "score {}", o.score);
+        assert!(!o.candidates.is_empty());
+        assert!(o.uncertainty.is_some_and(|u| u.rotation_sigma_rad.is_finite()));
+    }
+    // Every predicted mask is accounted for: a pose or a reason.
+    let mut masks: Vec<u32> = f.pred_ids.iter().copied().filter(|&id| id != NO_INSTANCE).collect();
+    masks.sort_unstable();
+    masks.dedup();
+    let accounted = out.results.objects.len() + out.results.unposed.len();
+    assert_eq!(accounted, masks.len(), "{} masks, {accounted} accounted for", masks.len());
+    // Occlusion latents were estimated (history: initial + one per outer iteration's E-step).
+    assert_eq!(out.occlusion_history.len(), params.outer_iterations + 1);
+    // Same seed, same poses, candidates and reasons (the diagnostics' stage times aside).
+    let again = mopr::reason(&frame_of(&f), &[&part], &params).unwrap();
+    let without_times = |o: &mopr::MoprOutput| {
+        let mut v = o.results.to_json().unwrap();
+        v.as_object_mut().unwrap().remove("diagnostics");
+        v
+    };
+    assert_eq!(without_times(&out), without_times(&again));
+}
+
+#[test]
+fn e2e_mopr_reports_an_instance_without_depth_instead_of_dropping_it() {
+    let part = part_model("hex_nut");
+    let f = tote("hex_nut", 5);
+    // Erase the depth inside the largest predicted mask.
+    let mut counts = std::collections::BTreeMap::<u32, usize>::new();
+    for &id in f.pred_ids.iter().filter(|&&id| id != NO_INSTANCE) {
+        *counts.entry(id).or_default() += 1;
+    }
+    let (&target, _) = counts.iter().max_by_key(|(_, n)| **n).unwrap();
+    let mut depth = f.depth_lc_m.clone();
+    for (z, &id) in depth.iter_mut().zip(&f.pred_ids) {
+        if id == target {
+            *z = 0.0;
+        }
+    }
+    let frame = MoprFrame { depth_m: &depth, ..frame_of(&f) };
+    let params = MoprParams { outer_iterations: 1, cem_iterations: 1, ..small_params() };
+    for out in [
+        mopr::reason(&frame, &[&part], &params).unwrap(),
+        baseline(&frame, &[&part], &params, BaselineKind::Top1Icp).unwrap(),
+    ] {
+        let u = out.results.unposed.iter().find(|u| u.mask_id == target).expect("target reported");
+        assert_eq!(u.reason, NoPoseReason::NoValidDepth, "{u:?}");
+        assert!(out.results.objects.iter().all(|o| o.mask_id != Some(target)));
+    }
+}
