@@ -142,7 +142,7 @@ echo "target dir: $CARGO_TARGET_DIR"
 # ---------------------------------------------------------------------------------------------
 echo "== cargo build --release --target $TARGET --bin glint"
 t0=$(date +%s)
-cargo build --locked --release --target "$TARGET" --bin glint
+cargo build --locked --release --features realsense --target "$TARGET" --bin glint
 build_s=$(($(date +%s) - t0))
 bin="$CARGO_TARGET_DIR/$TARGET/release/glint"
 file_out=$(file -b "$bin")
@@ -187,14 +187,14 @@ if [ "$tests" = 1 ]; then
 
   echo "== cargo test --lib --target $TARGET ${profile_args[*]:-} (build)"
   t0=$(date +%s)
-  cargo test --locked --lib --target "$TARGET" "${profile_args[@]}" --no-run
+  cargo test --locked --lib --features realsense --target "$TARGET" "${profile_args[@]}" --no-run
   test_build_s=$(($(date +%s) - t0))
 
   echo "== cargo test --lib --target $TARGET ${profile_args[*]:-} (run under $qemu_bin)"
   log="$CARGO_TARGET_DIR/aarch64-test.log"
   t0=$(date +%s)
   set +e
-  cargo test --locked --lib --target "$TARGET" "${profile_args[@]}" -- --exact "${skip_args[@]}" 2>&1 |
+  cargo test --locked --lib --features realsense --target "$TARGET" "${profile_args[@]}" -- --exact "${skip_args[@]}" 2>&1 |
     tee "$log"
   test_rc=${PIPESTATUS[0]}
   set -e

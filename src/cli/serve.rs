@@ -85,7 +85,7 @@ fn realsense_camera(serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
 fn realsense_camera(_serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
     anyhow::bail!(
         "this glint was built without the `realsense` feature (V4L2 + libusb backend, Linux \
-         only); rebuild with default features on Linux, or use --camera sim or replay:DIR"
+         only); rebuild on Linux with `cargo build --release --features realsense` (needs libclang-dev for the V4L2 bindings), or use --camera sim or replay:DIR"
     )
 }
 
