@@ -46,7 +46,13 @@ fn tote(name: &str, seed: u64) -> SimFrame {
 }
 
 fn small_params() -> MoprParams {
-    MoprParams { outer_iterations: 2, cem_iterations: 3, samples: 30, hypothesis_pool: 30, ..MoprParams::default() }
+    MoprParams {
+        outer_iterations: 2,
+        cem_iterations: 3,
+        samples: 30,
+        hypothesis_pool: 30,
+        ..MoprParams::default()
+    }
 }
 
 fn frame_of(f: &SimFrame) -> MoprFrame<'_> {
@@ -69,7 +75,8 @@ fn adds_scores(f: &SimFrame, part: &PartModel, out: &mopr::MoprOutput) -> (f64, 
             v.px_count_all > 0 && v.px_count_visib as f64 / v.px_count_all as f64 >= MIN_VISIB
         })
         .collect();
-    let found = visible.iter().filter(|&&k| ests.iter().any(|e| correct(e, &f.cam_t_obj[k]))).count();
+    let found =
+        visible.iter().filter(|&&k| ests.iter().any(|e| correct(e, &f.cam_t_obj[k]))).count();
     let precision = if ests.is_empty() { 0.0 } else { good as f64 / ests.len() as f64 };
     let recall = if visible.is_empty() { 1.0 } else { found as f64 / visible.len() as f64 };
     (precision, recall, ests.len())

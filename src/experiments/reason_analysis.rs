@@ -36,6 +36,9 @@ use crate::results::{OcclusionLatent, PoseResults, ResultsError, StoredPose};
 pub const HYPOTHESIS_HIT_DEG: f64 = super::hypotheses::DEFAULT_HIT_THRESHOLD_DEG;
 /// GT instances below this visible fraction are not classified (BOP's targets).
 pub const MIN_VISIB_FRACT: f64 = 0.1;
+
+/// The amodal and the visible mask of one GT instance.
+type AmodalAndVisible = (Vec<bool>, Vec<bool>);
 /// ADD-S correctness fraction of the diameter.
 pub const CORRECT_FRACTION: f64 = 0.1;
 
@@ -193,7 +196,7 @@ pub fn analyze(
             if visib < MIN_VISIB_FRACT {
                 continue;
             }
-            if !objects.contains_key(&entry.obj_id) {
+            if let std::collections::btree_map::Entry::Vacant(slot) = objects.entry(entry.obj_id) {
                 let mesh = load_bop_model(
                     &dataset.models_dir().join(format!("obj_{:06}.ply", entry.obj_id)),
                 )?;
@@ -213,10 +216,7 @@ pub fn analyze(
                         path: dataset.models_dir(),
                         problem: format!("obj {}: {e}", entry.obj_id),
                     })?;
-                objects.insert(
-                    entry.obj_id,
-                    ObjectEval { evaluator, diameter_m: mi.diameter / 1000.0, symmetry },
-                );
+                slot.insert(ObjectEval { evaluator, diameter_m: mi.diameter / 1000.0, symmetry });
             }
             let Some(obj) = objects.get(&entry.obj_id) else { continue };
             let Ok(gt_pose) = entry.pose() else { continue };
@@ -269,8 +269,8 @@ pub fn analyze(
         if rec.occlusion_history.is_empty() {
             continue;
         }
-        let mut masks: BTreeMap<u32, (Vec<bool>, Vec<bool>)> = BTreeMap::new();
-        let mut load = |id: u32| -> Result<Option<(Vec<bool>, Vec<bool>)>, AnalysisError> {
+        let mut masks: BTreeMap<u32, AmodalAndVisible> = BTreeMap::new();
+        let mut load = |id: u32| -> Result<Option<AmodalAndVisible>, AnalysisError> {
             if let Some(m) = masks.get(&id) {
                 return Ok(Some(m.clone()));
             }

@@ -187,7 +187,7 @@ impl Workspace {
     }
 }
 
-fn instance_of<'a>(scene: &'a Scene, i: usize) -> &'a Instance {
+fn instance_of(scene: &Scene, i: usize) -> &Instance {
     &scene.instances[i]
 }
 

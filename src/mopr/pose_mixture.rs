@@ -35,7 +35,7 @@ pub struct PoseMixture {
 #[derive(Debug, Clone)]
 enum Inner {
     Lie(Box<PcgFit>),
-    Euclidean { fit: BgmmFit },
+    Euclidean { fit: Box<BgmmFit> },
 }
 
 /// One Gaussian of a bound: mean and inverse (floored) covariance.
@@ -128,7 +128,7 @@ impl PoseMixture {
                     Bgmm::fit(&six(&aligned), &params)
                         .map_err(crate::mixture::salbgmm::SalBgmmError::from)?
                 };
-                Inner::Euclidean { fit }
+                Inner::Euclidean { fit: Box::new(fit) }
             }
         };
         Ok(Self { inner, symmetry: symmetry.clone() })

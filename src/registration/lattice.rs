@@ -117,7 +117,7 @@ impl PointLattice {
     /// The nearest point to `q` (index, squared distance) among those within `radius_m`, or
     /// `None` when there is none (exact: module docs).
     pub fn nearest_within(&self, q: &Point3<f64>, radius_m: f64) -> Option<(usize, f64)> {
-        if self.points.is_empty() || !(q.z > 0.0) {
+        if self.points.is_empty() || q.z.is_nan() || q.z <= 0.0 {
             return None;
         }
         let u = self.fx * q.x / q.z + self.cx;

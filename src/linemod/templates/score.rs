@@ -88,7 +88,7 @@ impl TemplateSet {
             }
         }
         let t = cam_t_obj.translation.vector;
-        if !(t.z > 0.0) {
+        if t.z.is_nan() || t.z <= 0.0 {
             return Ok(None);
         }
         let Some((id, _)) = self.nearest_template(cam_t_obj) else {
