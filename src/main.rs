@@ -43,6 +43,11 @@ enum Command {
         #[arg(long)]
         store: Option<PathBuf>,
     },
+    /// Scene store maintenance: find damage, keep every readable scene (daemon stopped).
+    Store {
+        #[command(subcommand)]
+        command: StoreCommand,
+    },
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
         /// A part of the embedded library (see `glint parts list`).
@@ -99,6 +104,35 @@ enum Command {
 }
 
 #[derive(Subcommand, Debug)]
+enum StoreCommand {
+    /// Verify every scene's files and the index; name what is damaged (exit 1 if anything).
+    Check {
+        #[command(flatten)]
+        target: StoreTarget,
+    },
+    /// Repair: move damaged scenes to quarantine/ (or rebuild a damaged index from the
+    /// scene folders), keeping every readable scene.
+    Salvage {
+        #[command(flatten)]
+        target: StoreTarget,
+    },
+}
+
+/// Which store a `glint store` command works on.
+#[derive(clap::Args, Debug)]
+struct StoreTarget {
+    /// Daemon config whose `store.path` (and retention) to use.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The store folder (overrides the config's).
+    #[arg(long)]
+    store: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand, Debug)]
 enum PartsCommand {
     /// List the parts with their sizes and symmetries.
     List,
@@ -127,6 +161,14 @@ fn run(args: Args) -> anyhow::Result<()> {
         Command::Serve { config, camera, store } => {
             cli::serve(config.as_deref(), &camera, store.as_deref())
         }
+        Command::Store { command } => match command {
+            StoreCommand::Check { target } => {
+                cli::store_check(target.config.as_deref(), target.store.as_deref(), target.json)
+            }
+            StoreCommand::Salvage { target } => {
+                cli::store_salvage(target.config.as_deref(), target.store.as_deref(), target.json)
+            }
+        },
         Command::Synth { parts, models, obj_id, scenes, seed, out, preview } => {
             let source = match (parts, models, obj_id) {
                 (_, Some(dir), Some(obj_id)) => cli::PartSource::Models { dir, obj_id },
@@ -145,6 +187,11 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
+/// Exit status of a run stopped by a damaged scene store (sysexits' `EX_DATAERR`): the systemd
+/// unit does not restart on it (`RestartPreventExitStatus=`), the operator runs
+/// `glint store salvage` first.
+const EXIT_STORE_DAMAGED: u8 = 65;
+
 fn main() -> ExitCode {
     let args = Args::parse();
     cli::logging::init();
@@ -152,13 +199,21 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // The one report of a fatal error: on the terminal for a user, and in the journal
-            // at ERROR when the daemon runs under systemd.
+            // at ERROR when the daemon runs under systemd. Each cause once.
+            let text = cli::logging::error_chain(&e);
             if cli::logging::to_journal() {
-                tracing::error!("{e:#}");
+                tracing::error!("{text}");
             } else {
-                eprintln!("glint: {e:#}");
+                eprintln!("glint: {text}");
             }
-            ExitCode::FAILURE
+            let damaged = e.chain().any(|c| {
+                c.downcast_ref::<glint::store::StoreError>().is_some_and(|s| s.is_damage())
+            });
+            if damaged {
+                ExitCode::from(EXIT_STORE_DAMAGED)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -176,8 +176,8 @@ fn other_schema_versions_are_refused_naming_both() {
         let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
         store.commit_scene(synthetic_scene(7, &small())).unwrap()
     };
-    for (found, word) in [(STORE_SCHEMA_VERSION - 1, "older"), (STORE_SCHEMA_VERSION + 1, "newer")]
-    {
+    // Layout 1 is migrated (tests in the store module); 0 and newer ones are refused.
+    for (found, word) in [(0, "older"), (STORE_SCHEMA_VERSION + 1, "newer")] {
         set_schema_version(dir.path(), found);
         let err = Store::open(dir.path(), &StoreConfig::default()).unwrap_err();
         match &err {
@@ -360,7 +360,7 @@ fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
         }
         let check = store.check().unwrap();
         assert_eq!(check.scenes, listed.len() as u64);
-        assert_eq!((check.orphan_blobs, check.bad_blobs, check.bad_size_entries), (0, 0, 0));
-        assert_eq!(check.blobs, 3 * params.frames as u64 * check.scenes, "{check:?}");
+        assert!(check.is_clean(), "{check:?}");
+        assert_eq!(check.frame_files, 3 * params.frames as u64 * check.scenes, "{check:?}");
     }
 }

@@ -94,6 +94,25 @@ where
     }
 }
 
+/// An error and its causes as one line, `outer: cause: …`, each cause once: a cause whose
+/// text the message before it already contains (an error that embeds its source in its own
+/// message) is left out.
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    let mut last = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !last.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+        last = text;
+    }
+    out
+}
+
 /// Installs the subscriber (once, at start-up of the binary).
 pub fn init() {
     let (targets, note) = filter();
@@ -114,6 +133,19 @@ pub fn init() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue #16 item 9: a cause printed in its outer message is not printed again.
+    #[test]
+    fn each_cause_is_printed_once() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("opening x: {0}")]
+        struct Embeds(#[source] std::io::Error);
+        let io = || std::io::Error::other("No space left on device");
+        let e = anyhow::Error::new(Embeds(io())).context("starting");
+        assert_eq!(error_chain(&e), "starting: opening x: No space left on device");
+        let e = anyhow::Error::new(io()).context("opening y");
+        assert_eq!(error_chain(&e), "opening y: No space left on device");
+    }
 
     #[test]
     fn journal_stream_parses_device_and_inode() {

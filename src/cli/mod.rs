@@ -15,11 +15,13 @@ mod linemod;
 pub mod logging;
 mod parts;
 mod serve;
+mod store;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};
 pub use serve::serve;
+pub use store::{store_check, store_salvage};
 pub use synth::{synth, PartSource};
 
 /// `glint mesh FILE`.

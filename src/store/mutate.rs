@@ -1,42 +1,60 @@
-//! Store mutations after commit: deletion, retention, results and picks, statistics.
+//! Store mutations after commit: deletion, retention, results and picks, statistics, and the
+//! removal of folders no committed scene owns.
 
-use sled::transaction::{abort, ConflictableTransactionError, Transactional};
+use sled::transaction::{abort, TransactionError, Transactional};
 
-use std::collections::HashSet;
-
-use super::record::{frame_key, BlobKind, Pick, SceneId, SceneRecord, StoreCheck, StoreStats};
-use super::{blob_ref, entry_bytes, read_u64, Store, StoreError};
+use super::check::Unlisted;
+use super::files;
+use super::record::{Pick, SceneId, StoreStats};
+use super::{entry_bytes, read_u64, Store, StoreError};
 use crate::results::PoseResults;
 
+/// Why an update transaction gave up (besides a store error).
+enum UpdateAbort {
+    /// The value changed since it was read: read, mirror and try again.
+    Raced,
+    /// A store error.
+    Store(StoreError),
+}
+
 impl Store {
-    /// Deletes scene `id` with its frames, results and picks, atomically.
+    /// Deletes scene `id` with its frames, results and picks: the index entries in one
+    /// transaction, flushed, then the folder (its space is free at once).
     ///
     /// # Errors
     /// [`StoreError::SceneNotFound`], corruption, sled failures.
     pub fn delete_scene(&self, id: SceneId) -> Result<(), StoreError> {
-        self.delete_scene_no_flush(id)?;
-        self.flush_if_every_commit()
+        self.disk.release_if_low();
+        if !self.contains(id)? {
+            return Err(StoreError::SceneNotFound(id));
+        }
+        self.mark_deleted(&[id])?;
+        self.unindex_scene(id)?;
+        self.flush_if_every_commit(|| format!("delete of scene {id}"))?;
+        self.remove_folders(&[id]);
+        Ok(())
     }
 
-    fn delete_scene_no_flush(&self, id: SceneId) -> Result<(), StoreError> {
-        let trees = (&self.scenes, &self.frames, &self.results, &self.picks, &self.sizes);
+    /// Marks folders as being deleted (durably), so a crash between the index delete and the
+    /// folder's removal is not mistaken for a scene the index lost.
+    fn mark_deleted(&self, ids: &[SceneId]) -> Result<(), StoreError> {
+        for &id in ids {
+            let dir = files::scene_dir(&self.path, id);
+            if dir.exists() {
+                files::write_synced(&dir.join(files::DELETED_MARKER), b"")?;
+                files::sync_dir(&dir)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes the index entries of scene `id` (not flushed, folder kept).
+    fn unindex_scene(&self, id: SceneId) -> Result<(), StoreError> {
+        let trees = (&self.scenes, &self.results, &self.picks, &self.sizes);
         trees
-            .transaction(|(scenes, frames, results, picks, sizes)| {
-                let Some(v) = scenes.remove(&id.key())? else {
+            .transaction(|(scenes, results, picks, sizes)| {
+                if scenes.remove(&id.key())?.is_none() {
                     return abort(StoreError::SceneNotFound(id));
-                };
-                let rec: SceneRecord = serde_json::from_slice(&v).map_err(|e| {
-                    ConflictableTransactionError::Abort(
-                        self.corrupt(format!("scene {id} record: {e}")),
-                    )
-                })?;
-                for (i, fr) in rec.frames.iter().enumerate() {
-                    let i = i as u32;
-                    frames.remove(&frame_key(id, i, BlobKind::Rgb))?;
-                    frames.remove(&frame_key(id, i, BlobKind::Depth))?;
-                    if fr.depth_aligned_png.is_some() {
-                        frames.remove(&frame_key(id, i, BlobKind::DepthAligned))?;
-                    }
                 }
                 results.remove(&id.key())?;
                 picks.remove(&id.key())?;
@@ -46,20 +64,79 @@ impl Store {
             .map_err(self.tx_err("delete scene"))
     }
 
-    /// Scene count and logical bytes (and sled's disk size).
+    /// Removes the folders of unindexed scenes; a failure is logged (the next open removes
+    /// what is left), the ballast is re-allocated when there is room again.
+    fn remove_folders(&self, ids: &[SceneId]) {
+        for &id in ids {
+            if let Err(e) = files::remove_scene_dir(&self.path, id) {
+                tracing::warn!("scene {id} deleted, its folder stays until the next start: {e}");
+            }
+        }
+        self.disk.refill();
+    }
+
+    /// Reconciles the scene folders with the index (on open): a folder the index lists loses
+    /// a leftover delete marker; one it does not list is a finished delete's leftover (marked:
+    /// removed), an interrupted commit (no record: removed), or a complete scene the index
+    /// does not know (an interrupted commit's last step, or an index that lost entries): it is
+    /// verified and taken back, or moved to `quarantine/` when it does not verify. Returns how
+    /// many folders changed.
+    pub(crate) fn reconcile_folders(&self) -> Result<usize, StoreError> {
+        let mut changed = 0;
+        let quarantine =
+            self.path.join(files::QUARANTINE_DIR).join(super::now_unix_ms().to_string());
+        for (id, dir) in files::scene_dirs(&self.path)? {
+            let marker = dir.join(files::DELETED_MARKER);
+            if self.contains(id)? {
+                if marker.exists() {
+                    std::fs::remove_file(&marker).map_err(files::io_err(&marker, "removing"))?;
+                    changed += 1;
+                }
+                continue;
+            }
+            changed += 1;
+            match self.settle_unlisted(id, &dir, &quarantine)? {
+                Unlisted::Removed => {}
+                Unlisted::TakenBack => tracing::warn!(
+                    "{}: scene {id} was complete on disk but not in the index (an interrupted \
+                     commit, or an index that lost it): taken back",
+                    self.path.display()
+                ),
+                Unlisted::Quarantined(damage) => tracing::warn!(
+                    "{damage}: not in the index either; moved to {}",
+                    quarantine.display()
+                ),
+            }
+        }
+        if changed > 0 {
+            self.db.flush().map_err(self.sled_err("flush"))?;
+        }
+        Ok(changed)
+    }
+
+    /// Scene count and logical bytes (and an estimate of the bytes on disk).
     ///
     /// # Errors
     /// Corrupt size entries, sled failures.
     pub fn stats(&self) -> Result<StoreStats, StoreError> {
         let sizes = self.scene_sizes()?;
-        Ok(StoreStats {
-            scenes: sizes.len() as u64,
-            bytes: sizes.iter().map(|&(_, b)| b).sum(),
-            disk_bytes: self.db.size_on_disk().map_err(self.sled_err("size on disk"))?,
-        })
+        let bytes = sizes.iter().map(|&(_, b)| b).sum();
+        let index = self.db.size_on_disk().map_err(self.sled_err("size on disk"))?;
+        Ok(StoreStats { scenes: sizes.len() as u64, bytes, disk_bytes: index + bytes })
     }
 
-    fn scene_sizes(&self) -> Result<Vec<(SceneId, u64)>, StoreError> {
+    /// Logical bytes of the newest scene (0 for an empty store): what a new scene like it needs.
+    ///
+    /// # Errors
+    /// Corrupt size entries, sled failures.
+    pub fn newest_scene_bytes(&self) -> Result<u64, StoreError> {
+        match self.sizes.last().map_err(self.sled_err("read sizes"))? {
+            Some((_, v)) => read_u64(&v).ok_or_else(|| self.corrupt("size entry".into())),
+            None => Ok(0),
+        }
+    }
+
+    pub(crate) fn scene_sizes(&self) -> Result<Vec<(SceneId, u64)>, StoreError> {
         self.sizes
             .iter()
             .map(|kv| {
@@ -97,7 +174,8 @@ impl Store {
             if !over_count && !over_bytes {
                 break;
             }
-            match self.delete_scene_no_flush(id) {
+            self.mark_deleted(&[id])?;
+            match self.unindex_scene(id) {
                 // A concurrent delete got there first: same outcome.
                 Ok(()) | Err(StoreError::SceneNotFound(_)) => {}
                 Err(e) => return Err(e),
@@ -107,40 +185,65 @@ impl Store {
             deleted.push(id);
         }
         if !deleted.is_empty() {
-            self.flush_if_every_commit()?;
+            self.flush_if_every_commit(|| format!("retention delete of {} scenes", deleted.len()))?;
+            self.remove_folders(&deleted);
         }
         Ok(deleted)
     }
 
-    /// Transactionally replaces the value of `tree[id]` (which must belong to an existing
-    /// scene) and adjusts the scene's size. `update` maps the old value to the new one.
+    /// Replaces the value of `tree[id]` (scene `id` must exist) and its mirror file `mirror`
+    /// in the scene folder, and adjusts the scene's size. `update` maps the old value to the
+    /// new one. The mirror is written first, so it is never older than the index.
     fn update_scene_blob<F>(
         &self,
         id: SceneId,
         tree: &sled::Tree,
+        mirror: &str,
         update: F,
     ) -> Result<(), StoreError>
     where
         F: Fn(Option<&[u8]>) -> Result<Vec<u8>, StoreError>,
     {
-        (&self.sizes, tree)
-            .transaction(|(sizes, tree)| {
+        let dir = files::scene_dir(&self.path, id);
+        loop {
+            if !self.contains(id)? {
+                return Err(StoreError::SceneNotFound(id));
+            }
+            let old = tree.get(id.key()).map_err(self.sled_err("read scene data"))?;
+            let new = update(old.as_deref())?;
+            if let Err(e) = files::replace_synced(&dir.join(mirror), &new) {
+                // A folder deleted meanwhile means the scene is gone.
+                return Err(if self.contains(id)? { e } else { StoreError::SceneNotFound(id) });
+            }
+            let outcome = (&self.sizes, tree).transaction(|(sizes, tree)| {
                 let Some(size) = sizes.get(id.key())? else {
-                    return abort(StoreError::SceneNotFound(id));
+                    return abort(UpdateAbort::Store(StoreError::SceneNotFound(id)));
                 };
                 let Some(size) = read_u64(&size) else {
-                    return abort(self.corrupt(format!("scene {id} size entry")));
+                    return abort(UpdateAbort::Store(
+                        self.corrupt(format!("scene {id} size entry")),
+                    ));
                 };
-                let old = tree.get(id.key())?;
-                let new = update(old.as_deref()).map_err(ConflictableTransactionError::Abort)?;
-                let old_bytes = old.as_deref().map_or(0, |o| entry_bytes(&id.key(), o));
+                let cur = tree.get(id.key())?;
+                if cur.as_deref() != old.as_deref() {
+                    return abort(UpdateAbort::Raced);
+                }
+                let old_bytes = cur.as_deref().map_or(0, |o| entry_bytes(&id.key(), o));
                 let size = size.saturating_sub(old_bytes) + entry_bytes(&id.key(), &new);
-                tree.insert(&id.key(), new)?;
+                tree.insert(&id.key(), new.as_slice())?;
                 sizes.insert(&id.key(), &size.to_be_bytes())?;
                 Ok(())
-            })
-            .map_err(self.tx_err("update scene"))?;
-        self.flush_if_every_commit()?;
+            });
+            match outcome {
+                Ok(()) => break,
+                Err(TransactionError::Abort(UpdateAbort::Raced)) => continue,
+                Err(TransactionError::Abort(UpdateAbort::Store(e))) => return Err(e),
+                Err(TransactionError::Storage(source)) => {
+                    return Err(super::error::sled_error(&self.path, "update scene", source))
+                }
+            }
+        }
+        self.flush_if_every_commit(|| format!("update of scene {id} {mirror}"))?;
         self.apply_retention()?;
         Ok(())
     }
@@ -156,7 +259,7 @@ impl Store {
             results.to_json().map_err(|source| StoreError::Results { scene: id, source })?;
         let json = serde_json::to_vec(&value)
             .map_err(|source| StoreError::Json { what: "results", source })?;
-        self.update_scene_blob(id, &self.results, |_| Ok(json.clone()))
+        self.update_scene_blob(id, &self.results, files::RESULTS_FILE, |_| Ok(json.clone()))
     }
 
     /// The pose results of scene `id` in the current schema (older schemas are upgraded on
@@ -190,7 +293,7 @@ impl Store {
         self.results.contains_key(id.key()).map_err(self.sled_err("read results"))
     }
 
-    fn decode_picks(&self, id: SceneId, v: &[u8]) -> Result<Vec<Pick>, StoreError> {
+    pub(crate) fn decode_picks(&self, id: SceneId, v: &[u8]) -> Result<Vec<Pick>, StoreError> {
         let mut list: Vec<Pick> = serde_json::from_slice(v)
             .map_err(|e| self.corrupt(format!("scene {id} picks: {e}")))?;
         // The key is authoritative (lists of store schema 1 carry no scene id).
@@ -206,7 +309,7 @@ impl Store {
     /// [`StoreError::SceneNotFound`], corruption, sled failures.
     pub fn add_pick(&self, pick: &Pick) -> Result<(), StoreError> {
         let id = pick.scene_id;
-        self.update_scene_blob(id, &self.picks, |old| {
+        self.update_scene_blob(id, &self.picks, files::PICKS_FILE, |old| {
             let mut list = match old {
                 Some(o) => self.decode_picks(id, o)?,
                 None => Vec::new(),
@@ -245,51 +348,5 @@ impl Store {
         }
         let total = all.len();
         Ok((all.into_iter().skip(offset).take(limit).collect(), total))
-    }
-
-    /// Scans the whole store: every committed scene's blobs present with matching checksums,
-    /// no blob without a scene, sizes and scenes in one-to-one correspondence. Reads every
-    /// image: for tests and maintenance, not the hot path.
-    ///
-    /// # Errors
-    /// Undecodable records, sled failures.
-    pub fn check(&self) -> Result<StoreCheck, StoreError> {
-        let mut referenced = HashSet::new();
-        let mut scene_ids = HashSet::new();
-        let mut out = StoreCheck::default();
-        for rec in self.list_scenes(0, usize::MAX)? {
-            out.scenes += 1;
-            scene_ids.insert(rec.id);
-            for (i, fr) in rec.frames.iter().enumerate() {
-                let i = i as u32;
-                let blobs = [
-                    (BlobKind::Rgb, Some(fr.rgb_png)),
-                    (BlobKind::Depth, Some(fr.depth_png)),
-                    (BlobKind::DepthAligned, fr.depth_aligned_png),
-                ];
-                for (kind, want) in blobs {
-                    let Some(want) = want else { continue };
-                    let key = frame_key(rec.id, i, kind);
-                    let got = self.frames.get(key).map_err(self.sled_err("check frames"))?;
-                    if got.as_deref().map(blob_ref) != Some(want) {
-                        out.bad_blobs += 1;
-                    }
-                    referenced.insert(key);
-                }
-            }
-            if self.sizes.get(rec.id.key()).map_err(self.sled_err("check sizes"))?.is_none() {
-                out.bad_size_entries += 1;
-            }
-        }
-        for k in self.frames.iter().keys() {
-            let k = k.map_err(self.sled_err("check frames"))?;
-            out.blobs += 1;
-            if !<[u8; 13]>::try_from(k.as_ref()).is_ok_and(|k| referenced.contains(&k)) {
-                out.orphan_blobs += 1;
-            }
-        }
-        out.bad_size_entries +=
-            self.scene_sizes()?.iter().filter(|(id, _)| !scene_ids.contains(id)).count() as u64;
-        Ok(out)
     }
 }

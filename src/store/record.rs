@@ -1,7 +1,9 @@
-//! The store's records (JSON values in sled) and key layout.
+//! The store's records (JSON values in sled, and `record.json` in each scene folder) and key
+//! layout.
 //!
 //! Keys are big-endian so sled's lexicographic order is numeric order: scenes iterate oldest
-//! first. Frame key = scene id (8 bytes) ‖ frame index (4 bytes) ‖ [`BlobKind`] (1 byte).
+//! first. Layout 1 kept frames in sled under frame key = scene id (8 bytes) ‖ frame index
+//! (4 bytes) ‖ [`BlobKind`] (1 byte); layout 2 keeps them as files ([`super::files`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -200,21 +202,7 @@ pub struct StoreStats {
     /// Logical bytes of all scenes: keys + values of their records, frames, results and picks
     /// (what retention by bytes limits).
     pub bytes: u64,
-    /// sled's size on disk (log-structured: it lags deletions until segments are reclaimed).
+    /// Bytes on disk: the scene files plus sled's index (log-structured: the index lags
+    /// deletions until segments are reclaimed; scene files are freed at once).
     pub disk_bytes: u64,
-}
-
-/// Result of [`super::Store::check`]: a full consistency scan.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct StoreCheck {
-    /// Committed scenes.
-    pub scenes: u64,
-    /// Image blobs in the frames tree.
-    pub blobs: u64,
-    /// Blobs that no committed scene references (would mean a torn write or delete).
-    pub orphan_blobs: u64,
-    /// Referenced blobs that are missing or fail their size/checksum.
-    pub bad_blobs: u64,
-    /// Scenes without a size entry, or size entries without a scene.
-    pub bad_size_entries: u64,
 }
