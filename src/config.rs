@@ -13,8 +13,33 @@ use serde::Deserialize;
 use crate::camera::pick::DEFAULT_PICK_TOLERANCE_M;
 use crate::picking::PickPolicy;
 
-/// Default listen address: all interfaces, port 8080 (the appliance sits on a cell network).
+/// Default listen address: all interfaces, port 8080. The appliance sits on the cell network
+/// and robot controllers must reach it, so a configured daemon listens on every interface;
+/// mutating routes need the token, reads do not, so bind `server.listen` to the cell
+/// interface's address (or firewall the port) where other networks reach the box. Without
+/// `--config` (a local try-out) `glint serve` listens on loopback only.
 pub const DEFAULT_LISTEN: &str = "0.0.0.0:8080";
+/// Default time a request head may take to arrive, seconds (slowloris clients are cut off).
+pub const DEFAULT_HEADER_READ_TIMEOUT_S: f64 = 10.0;
+/// Default time a connection may sit without a request under way, seconds (also the longest
+/// a response write may stall on a client that does not read).
+pub const DEFAULT_IDLE_TIMEOUT_S: f64 = 60.0;
+/// Default most open connections (the systemd unit's `LimitNOFILE` is far above it).
+pub const DEFAULT_MAX_CONNECTIONS: usize = 256;
+/// Default most open connections from one client address (a dashboard opens about six).
+pub const DEFAULT_MAX_CONNECTIONS_PER_CLIENT: usize = 64;
+/// Default largest request head, bytes (431 above).
+pub const DEFAULT_MAX_REQUEST_HEAD_BYTES: usize = 16 * 1024;
+/// Default most header fields in a request (431 above).
+pub const DEFAULT_MAX_REQUEST_HEADERS: usize = 64;
+/// Most header fields any config may allow: hyper's own limit (it answers above it itself,
+/// without the JSON body).
+pub const MAX_REQUEST_HEADERS_LIMIT: usize = 100;
+/// Default longest request target, bytes (414 above).
+pub const DEFAULT_MAX_URI_BYTES: usize = 8 * 1024;
+/// Default bound of the store's final flush at shutdown, seconds (then glint exits and says
+/// what it could not flush).
+pub const DEFAULT_FLUSH_TIMEOUT_S: f64 = 5.0;
 /// Default largest accepted request body, bytes (requests carry small JSON only).
 pub const DEFAULT_BODY_LIMIT_BYTES: usize = 64 * 1024;
 /// Default per-request timeout, seconds (BOP export of a full-HD scene stays well under it).
@@ -64,19 +89,22 @@ pub use crate::picking::{
     DEFAULT_APPROACH_DISTANCE_M, DEFAULT_MIN_PICK_SCORE, DEFAULT_MIN_VISIBLE_FRACTION,
 };
 /// Default wait for the first frame after a pick, ms (a sim re-settle and render included).
-/// `POST picks` waits twice this for the camera thread, which must stay below
-/// `server.request_timeout_s` (checked), or a pick could be acted out but not recorded.
+/// `POST picks` also waits this long for the camera thread to take the pick (it must be above
+/// `capture.frame_timeout_ms`, checked); twice it must stay below `server.request_timeout_s`
+/// (checked) so the answer normally comes in time. A pick the camera took is recorded even
+/// when its request timed out.
 pub const DEFAULT_PICK_FRAME_TIMEOUT_MS: u64 = 10_000;
 
 /// Configuration errors, each naming the offending key.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The cause.
+        #[source]
         source: std::io::Error,
     },
     /// The text is not valid TOML for the schema (syntax, type, unknown key).
@@ -113,6 +141,20 @@ pub struct RawServer {
     pub drain_timeout_s: Option<f64>,
     /// Scene-event broadcast capacity.
     pub event_buffer: Option<usize>,
+    /// Request-head timeout, seconds.
+    pub header_read_timeout_s: Option<f64>,
+    /// Idle-connection timeout, seconds.
+    pub idle_timeout_s: Option<f64>,
+    /// Most open connections.
+    pub max_connections: Option<usize>,
+    /// Most open connections per client address.
+    pub max_connections_per_client: Option<usize>,
+    /// Largest request head, bytes.
+    pub max_request_head_bytes: Option<usize>,
+    /// Most header fields per request.
+    pub max_request_headers: Option<usize>,
+    /// Longest request target, bytes.
+    pub max_uri_bytes: Option<usize>,
 }
 
 /// `[capture]` as written.
@@ -133,6 +175,16 @@ pub struct RawCapture {
 pub struct RawStore {
     /// Store directory.
     pub path: Option<PathBuf>,
+    /// Retention: most scenes kept.
+    pub max_scenes: Option<u64>,
+    /// Retention: most logical bytes kept.
+    pub max_bytes: Option<u64>,
+    /// Disk-space reserve, bytes.
+    pub min_free_bytes: Option<u64>,
+    /// Ballast file, bytes.
+    pub ballast_bytes: Option<u64>,
+    /// Bound of the final flush at shutdown, seconds.
+    pub flush_timeout_s: Option<f64>,
 }
 
 /// A rigid transform as written: rotation row-major 3×3 and translation in metres; each
@@ -212,6 +264,20 @@ pub struct ServerConfig {
     pub drain_timeout: Duration,
     /// Scene-event broadcast capacity.
     pub event_buffer: usize,
+    /// Longest wait for a request head.
+    pub header_read_timeout: Duration,
+    /// Longest idle time of a connection (and stall of a write).
+    pub idle_timeout: Duration,
+    /// Most open connections.
+    pub max_connections: usize,
+    /// Most open connections per client address.
+    pub max_connections_per_client: usize,
+    /// Largest request head, bytes.
+    pub max_request_head_bytes: usize,
+    /// Most header fields per request.
+    pub max_request_headers: usize,
+    /// Longest request target, bytes.
+    pub max_uri_bytes: usize,
 }
 
 /// Validated capture-loop settings.
@@ -230,6 +296,29 @@ pub struct CaptureConfig {
 pub struct StoreConfig {
     /// Store directory.
     pub path: PathBuf,
+    /// Retention by count (`None` = unlimited).
+    pub max_scenes: Option<u64>,
+    /// Retention by logical bytes (`None` = unlimited).
+    pub max_bytes: Option<u64>,
+    /// Free space a new scene must leave, bytes.
+    pub min_free_bytes: u64,
+    /// Ballast released on a full disk, bytes.
+    pub ballast_bytes: u64,
+    /// Bound of the final flush at shutdown.
+    pub flush_timeout: Duration,
+}
+
+impl StoreConfig {
+    /// The store's own settings ([`crate::store::StoreConfig`]) for these.
+    pub fn store_settings(&self) -> crate::store::StoreConfig {
+        crate::store::StoreConfig {
+            max_scenes: self.max_scenes,
+            max_bytes: self.max_bytes,
+            min_free_bytes: self.min_free_bytes,
+            ballast_bytes: self.ballast_bytes,
+            ..crate::store::StoreConfig::default()
+        }
+    }
 }
 
 /// Validated pick settings (DESIGN.md §7 "next pick … via a configured hand-eye transform,
@@ -321,12 +410,18 @@ fn millis(key: &'static str, value: Option<u64>, default: u64) -> Result<Duratio
 }
 
 fn capacity(key: &'static str, value: Option<usize>, default: usize) -> Result<usize, ConfigError> {
+    bounded(key, value, default, MAX_CAPACITY)
+}
+
+fn bounded(
+    key: &'static str,
+    value: Option<usize>,
+    default: usize,
+    max: usize,
+) -> Result<usize, ConfigError> {
     let n = value.unwrap_or(default);
-    if n == 0 || n > MAX_CAPACITY {
-        return Err(ConfigError::Invalid {
-            key,
-            problem: format!("{n} is outside 1..={MAX_CAPACITY}"),
-        });
+    if n == 0 || n > max {
+        return Err(ConfigError::Invalid { key, problem: format!("{n} is outside 1..={max}") });
     }
     Ok(n)
 }
@@ -474,6 +569,43 @@ impl RawPick {
     }
 }
 
+impl RawStore {
+    /// Phase 2 of `[store]`.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the first bad key.
+    pub fn validate(self) -> Result<StoreConfig, ConfigError> {
+        let path = self.path.unwrap_or_else(|| PathBuf::from(DEFAULT_STORE_PATH));
+        if path.as_os_str().is_empty() {
+            return Err(ConfigError::Invalid { key: "store.path", problem: "empty".into() });
+        }
+        if self.max_scenes == Some(0) {
+            return Err(ConfigError::Invalid {
+                key: "store.max_scenes",
+                problem: "0 would keep nothing; leave it out for no limit".into(),
+            });
+        }
+        if self.max_bytes == Some(0) {
+            return Err(ConfigError::Invalid {
+                key: "store.max_bytes",
+                problem: "0 would keep nothing; leave it out for no limit".into(),
+            });
+        }
+        Ok(StoreConfig {
+            path,
+            max_scenes: self.max_scenes,
+            max_bytes: self.max_bytes,
+            min_free_bytes: self.min_free_bytes.unwrap_or(crate::store::DEFAULT_MIN_FREE_BYTES),
+            ballast_bytes: self.ballast_bytes.unwrap_or(crate::store::DEFAULT_BALLAST_BYTES),
+            flush_timeout: seconds(
+                "store.flush_timeout_s",
+                self.flush_timeout_s,
+                DEFAULT_FLUSH_TIMEOUT_S,
+            )?,
+        })
+    }
+}
+
 impl RawConfig {
     /// Phase 2: fills defaults and checks every value.
     ///
@@ -513,7 +645,56 @@ impl RawConfig {
                 DEFAULT_DRAIN_TIMEOUT_S,
             )?,
             event_buffer: capacity("server.event_buffer", s.event_buffer, DEFAULT_EVENT_BUFFER)?,
+            header_read_timeout: seconds(
+                "server.header_read_timeout_s",
+                s.header_read_timeout_s,
+                DEFAULT_HEADER_READ_TIMEOUT_S,
+            )?,
+            idle_timeout: seconds(
+                "server.idle_timeout_s",
+                s.idle_timeout_s,
+                DEFAULT_IDLE_TIMEOUT_S,
+            )?,
+            max_connections: bounded(
+                "server.max_connections",
+                s.max_connections,
+                DEFAULT_MAX_CONNECTIONS,
+                MAX_CAPACITY,
+            )?,
+            max_connections_per_client: bounded(
+                "server.max_connections_per_client",
+                s.max_connections_per_client,
+                DEFAULT_MAX_CONNECTIONS_PER_CLIENT,
+                MAX_CAPACITY,
+            )?,
+            max_request_head_bytes: bounded(
+                "server.max_request_head_bytes",
+                s.max_request_head_bytes,
+                DEFAULT_MAX_REQUEST_HEAD_BYTES,
+                MAX_BODY_LIMIT_BYTES,
+            )?,
+            max_request_headers: bounded(
+                "server.max_request_headers",
+                s.max_request_headers,
+                DEFAULT_MAX_REQUEST_HEADERS,
+                MAX_REQUEST_HEADERS_LIMIT,
+            )?,
+            max_uri_bytes: bounded(
+                "server.max_uri_bytes",
+                s.max_uri_bytes,
+                DEFAULT_MAX_URI_BYTES,
+                MAX_BODY_LIMIT_BYTES,
+            )?,
         };
+        if server.max_uri_bytes > server.max_request_head_bytes {
+            return Err(ConfigError::Invalid {
+                key: "server.max_uri_bytes",
+                problem: format!(
+                    "{} is above server.max_request_head_bytes ({}), which includes it",
+                    server.max_uri_bytes, server.max_request_head_bytes
+                ),
+            });
+        }
         let c = self.capture;
         let capture = CaptureConfig {
             frame_timeout: millis(
@@ -528,11 +709,18 @@ impl RawConfig {
                 DEFAULT_CAMERA_RETRY_MS,
             )?,
         };
-        let path = self.store.path.unwrap_or_else(|| PathBuf::from(DEFAULT_STORE_PATH));
-        if path.as_os_str().is_empty() {
-            return Err(ConfigError::Invalid { key: "store.path", problem: "empty".into() });
-        }
+        let store = self.store.validate()?;
         let pick = self.pick.validate()?;
+        if capture.frame_timeout >= pick.frame_timeout {
+            return Err(ConfigError::Invalid {
+                key: "pick.frame_timeout_ms",
+                problem: format!(
+                    "{:?} must be above capture.frame_timeout_ms ({:?}): the camera takes a pick \
+                     between two frame waits",
+                    pick.frame_timeout, capture.frame_timeout
+                ),
+            });
+        }
         if pick.frame_timeout * 2 >= server.request_timeout {
             return Err(ConfigError::Invalid {
                 key: "pick.frame_timeout_ms",
@@ -544,109 +732,9 @@ impl RawConfig {
                 ),
             });
         }
-        Ok(Config { server, capture, store: StoreConfig { path }, pick })
+        Ok(Config { server, capture, store, pick })
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const TOKEN: &str = "9f2c4e7a1b8d3f60c5a2e9b47d1f0c8e";
-
-    #[test]
-    fn defaults_fill_in() {
-        let c = Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\n")).unwrap();
-        assert_eq!(c.server.listen, DEFAULT_LISTEN.parse().unwrap());
-        assert_eq!(c.server.body_limit_bytes, DEFAULT_BODY_LIMIT_BYTES);
-        assert_eq!(c.capture.frame_queue, DEFAULT_FRAME_QUEUE);
-        assert_eq!(c.store.path, PathBuf::from(DEFAULT_STORE_PATH));
-    }
-
-    #[test]
-    fn bad_values_name_their_key() {
-        let cases = [
-            ("", "server.auth_token"),
-            ("[server]\nauth_token = \"short\"", "server.auth_token"),
-            (
-                &format!("[server]\nauth_token = \"{TOKEN}\"\nlisten = \"nope\"") as &str,
-                "server.listen",
-            ),
-            (
-                &format!("[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = -1.0"),
-                "server.drain_timeout_s",
-            ),
-            (
-                &format!("[server]\nauth_token = \"{TOKEN}\"\n[capture]\nframe_queue = 0"),
-                "capture.frame_queue",
-            ),
-        ];
-        for (text, key) in cases {
-            match Config::from_toml_str(text) {
-                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{text}"),
-                other => panic!("{text}: {other:?}"),
-            }
-        }
-    }
-
-    #[test]
-    fn placeholder_and_weak_tokens_are_refused() {
-        for bad in [
-            EXAMPLE_TOKEN_PLACEHOLDER,
-            "please-replace-me-with-a-secret-value-0123",
-            "00000000000000000000000000000000",
-            "0123456789abcdef0123456789abcdef",
-            "abababababababababababababababab",
-            "short",
-        ] {
-            match check_token(bad) {
-                Err(ConfigError::Invalid { key: "server.auth_token", problem }) => {
-                    assert!(problem.contains("openssl rand -hex 32"), "{problem}");
-                }
-                other => panic!("{bad}: {other:?}"),
-            }
-        }
-        check_token(TOKEN).unwrap();
-    }
-
-    #[test]
-    fn pick_transforms_are_validated() {
-        let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
-        let c = Config::from_toml_str(&base).unwrap();
-        assert_eq!(c.pick.policy.base_t_cam, Isometry3::identity());
-        assert_eq!(c.pick.policy.obj_t_grasp(7), Isometry3::identity());
-        let ok = format!(
-            "{base}[pick]\nbase_t_cam = {{ r = [0, -1, 0, 1, 0, 0, 0, 0, 1], t_m = [0.5, 0, 0.8] }}\n\
-             [[pick.part]]\nobj_id = 3\nobj_t_grasp = {{ t_m = [0, 0, 0.01] }}\n"
-        );
-        let c = Config::from_toml_str(&ok).unwrap();
-        let p = c.pick.policy.base_t_cam * nalgebra::Point3::new(1.0, 0.0, 0.0);
-        assert!((p - nalgebra::Point3::new(0.5, 1.0, 0.8)).norm() < 1e-12, "{p}");
-        assert_eq!(c.pick.policy.obj_t_grasp(3).translation.vector.z, 0.01);
-        for (pick, key) in [
-            ("base_t_cam = { r = [1, 0, 0, 0, 2, 0, 0, 0, 1] }", "pick.base_t_cam"),
-            ("base_t_cam = { r = [-1, 0, 0, 0, 1, 0, 0, 0, 1] }", "pick.base_t_cam"),
-            ("base_t_cam = { t_m = [500.0, 0, 800.0] }", "pick.base_t_cam"),
-            ("base_t_cam = { t_m = [nan, 0, 0] }", "pick.base_t_cam"),
-            ("obj_t_grasp = { t_m = [0, 0, 2.0] }", "pick.obj_t_grasp"),
-            ("min_score = 1.5", "pick.min_score"),
-            ("approach_distance_m = 0.0", "pick.approach_distance_m"),
-            ("frame_timeout_ms = 15000", "pick.frame_timeout_ms"),
-        ] {
-            match Config::from_toml_str(&format!("{base}[pick]\n{pick}\n")) {
-                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{pick}"),
-                other => panic!("{pick}: {other:?}"),
-            }
-        }
-    }
-
-    #[test]
-    fn unknown_keys_and_types_are_parse_errors() {
-        let e = Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\nlsten = 1"));
-        assert!(matches!(e, Err(ConfigError::Parse { .. })), "{e:?}");
-        let e = Config::from_toml_str(&format!(
-            "[server]\nauth_token = \"{TOKEN}\"\nevent_buffer = \"x\""
-        ));
-        assert!(matches!(e, Err(ConfigError::Parse { .. })), "{e:?}");
-    }
-}
+mod tests;

@@ -2,7 +2,9 @@
 //! table check, and (in `server/daemon.rs`) the daemon over a real socket.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a test failure
 
+mod connections;
 mod daemon;
+mod hardening;
 mod picks;
 
 use std::collections::BTreeSet;

@@ -10,9 +10,9 @@ use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::camera::Camera;
 use glint::config::Config;
 use glint::parts::by_name;
-use glint::server::daemon::{bind, serve as run_daemon, shutdown_signal};
+use glint::server::daemon::{bind, serve as run_daemon, shutdown_signal, LISTEN_CONFIG_KEY};
 use glint::server::sled_repo::SledRepository;
-use glint::store::{Store, StoreConfig};
+use glint::store::Store;
 
 /// Default part of the simulated camera.
 const DEFAULT_SIM_PART: &str = "zigzag";
@@ -24,6 +24,9 @@ const LOCAL_LISTEN: &str = "127.0.0.1:8080";
 const LOCAL_STORE_DIR: &str = "glint-store";
 /// Random bytes in the one-off token of a local run (hex-encoded: 64 characters).
 const LOCAL_TOKEN_BYTES: usize = 32;
+/// Where the listen address of a run without `--config` comes from (for a bind error).
+const LOCAL_LISTEN_ORIGIN: &str = "the default of a run without --config; pass --config with \
+server.listen to choose another";
 
 /// The configuration of a run without `--config`: documented defaults, loopback only, and a
 /// one-off bearer token drawn from the OS entropy source (a secret, so deliberately not from
@@ -89,38 +92,48 @@ fn realsense_camera(_serial: Option<&str>) -> anyhow::Result<Box<dyn Camera>> {
     )
 }
 
-/// `glint serve`.
+/// `glint serve`: binds the listen address first (a port in use is the first and only
+/// message, naming `server.listen`), opens the store (a store in use names the other glint),
+/// starts the camera, then serves until SIGTERM. Shutdown is bounded: blocking work stuck on
+/// a failing disk is abandoned after `store.flush_timeout_s`, and so is the store's final
+/// flush, which then says what may not be on disk.
 pub fn serve(
     config_path: Option<&Path>,
     camera_spec: &str,
     store_override: Option<&Path>,
 ) -> anyhow::Result<()> {
+    let local = config_path.is_none();
     let mut config = match config_path {
         Some(path) => Config::load(path)?,
-        None => {
-            let config = local_config()?;
-            println!(
-                "no --config: local run on {LOCAL_LISTEN}, bearer token for capture and pick: {}",
-                config.server.auth_token
-            );
-            config
-        }
+        None => local_config()?,
     };
     if let Some(dir) = store_override {
         config.store.path = dir.to_path_buf();
     }
-    let camera = camera_from_spec(camera_spec)?;
-    let store = Store::open(&config.store.path, &StoreConfig::default())
-        .with_context(|| format!("opening the scene store at {}", config.store.path.display()))?;
-    let repo = Arc::new(SledRepository::new(store));
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .context("starting the runtime")?;
+    let origin = if local { LOCAL_LISTEN_ORIGIN } else { LISTEN_CONFIG_KEY };
+    let listener = runtime.block_on(bind(config.server.listen, origin))?;
+    let store = Store::open(&config.store.path, &config.store.store_settings())
+        .with_context(|| format!("opening the scene store at {}", config.store.path.display()))?;
+    let camera = camera_from_spec(camera_spec)?;
+    if local {
+        println!(
+            "no --config: local run on http://{LOCAL_LISTEN}/, bearer token for capture and \
+             pick: {}",
+            config.server.auth_token
+        );
+    }
     tracing::info!("glint {} starting: camera {camera_spec}", env!("CARGO_PKG_VERSION"));
-    runtime.block_on(async {
-        let listener = bind(config.server.listen).await?;
-        run_daemon(listener, &config, camera, repo, shutdown_signal()).await
-    })?;
+    let repo = Arc::new(SledRepository::new(store.clone()));
+    let served = runtime.block_on(run_daemon(listener, &config, camera, repo, shutdown_signal()));
+    // Requests stuck in the store (a full or failing disk) do not hold the exit up.
+    runtime.shutdown_timeout(config.store.flush_timeout);
+    let closed = store.close(config.store.flush_timeout);
+    served?;
+    closed.context("closing the scene store")?;
+    tracing::info!("store closed");
     Ok(())
 }

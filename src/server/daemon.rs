@@ -8,6 +8,12 @@
 //!     ──► new scene + pick record ──► SSE broadcast
 //! ```
 //!
+//! A pick is handed to the camera thread with a claim ([`CameraCommand::start`]): the
+//! requester waits `pick.frame_timeout` for the thread to take it, then withdraws it; once
+//! taken it waits for the result however long the pick takes. So a pick is either never
+//! acted out (and the client is told) or acted out and recorded, never acted out and lost
+//! (issue #16 item 1). HTTP runs on [`super::listen`] (connection limits and timeouts).
+//!
 //! The pipeline thread is where the reasoning worker pool will attach. Start-up binds the
 //! listener, then tells systemd `READY=1` (when `NOTIFY_SOCKET` is set) and pings the
 //! watchdog every `WATCHDOG_USEC / 2`. Shutdown (the `shutdown` future, normally
@@ -28,10 +34,10 @@
 
 use std::collections::VecDeque;
 use std::ffi::OsStr;
-use std::future::{Future, IntoFuture};
+use std::future::Future;
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -40,61 +46,110 @@ use std::time::{Duration, Instant};
 use tokio::net::TcpListener;
 
 use super::error::ErrorChain;
+use super::gate::ConnLimits;
+use super::listen::{self, ListenLimits};
 use super::live::LiveView;
 use super::picks::{CameraControl, CameraControlError, CameraPick, PickCapture};
 use super::repo::{FrameCapture, SceneRepository};
 use super::{app, AppState, HttpSettings, PickWiring};
 use crate::camera::{act_out_pick, Camera, CameraError, CameraState, Frame};
-use crate::config::{CaptureConfig, Config};
+use crate::config::{CaptureConfig, Config, ServerConfig};
 
 /// How often sleeping loops re-check the stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);
 /// Pause after a camera error before the next frame request (no busy loop on a bad device).
 pub const ERROR_BACKOFF: Duration = Duration::from_millis(100);
 
-/// Pick commands that may wait for the camera thread; more are refused as busy.
-pub const CAMERA_COMMAND_QUEUE: usize = 4;
+/// Pick commands that may wait for the camera thread; more are refused as busy (the API
+/// lets one pick through at a time, so one slot is enough).
+pub const CAMERA_COMMAND_QUEUE: usize = 1;
+
+/// A command not taken yet.
+const PENDING: u8 = 0;
+/// Taken by the camera thread: it will be acted out and answered.
+const STARTED: u8 = 1;
+/// Withdrawn by the requester before the camera thread took it.
+const WITHDRAWN: u8 = 2;
 
 /// A request to the camera thread, answered on `reply`.
 #[derive(Debug)]
 pub struct CameraCommand {
     /// The pick to act out.
     pub pick: CameraPick,
-    /// Where the result goes (the requester may have given up; then it is dropped).
+    /// Who has the command: pending, taken by the camera thread, or withdrawn.
+    claim: Arc<AtomicU8>,
+    /// Where the result goes.
     pub reply: SyncSender<Result<PickCapture, CameraControlError>>,
+}
+
+impl CameraCommand {
+    /// A command for `pick`, answered on `reply`.
+    pub fn new(
+        pick: CameraPick,
+        reply: SyncSender<Result<PickCapture, CameraControlError>>,
+    ) -> Self {
+        Self { pick, claim: Arc::new(AtomicU8::new(PENDING)), reply }
+    }
+
+    /// The camera thread takes the command; `false` when the requester withdrew it (then it
+    /// must not be acted out).
+    pub fn start(&self) -> bool {
+        self.claim.compare_exchange(PENDING, STARTED, Ordering::AcqRel, Ordering::Acquire).is_ok()
+    }
+}
+
+/// The requester withdraws a command; `false` when the camera thread already took it (then
+/// its result must be awaited).
+fn withdraw(claim: &AtomicU8) -> bool {
+    claim.compare_exchange(PENDING, WITHDRAWN, Ordering::AcqRel, Ordering::Acquire).is_ok()
 }
 
 /// [`CameraControl`] over the camera thread's command channel.
 #[derive(Debug)]
 pub struct CameraCommands {
     tx: SyncSender<CameraCommand>,
-    wait: Duration,
+    accept_wait: Duration,
 }
 
 impl CameraCommands {
     /// A channel to the camera thread (its receiving end goes to [`capture_loop`]); a
-    /// requester waits `wait` for the pick and the first frame after it.
-    pub fn channel(wait: Duration) -> (Self, Receiver<CameraCommand>) {
+    /// requester waits `accept_wait` for the thread to take a pick.
+    pub fn channel(accept_wait: Duration) -> (Self, Receiver<CameraCommand>) {
         let (tx, rx) = mpsc::sync_channel(CAMERA_COMMAND_QUEUE);
-        (Self { tx, wait }, rx)
+        (Self { tx, accept_wait }, rx)
     }
 }
 
 impl CameraControl for CameraCommands {
     fn pick_and_capture(&self, pick: CameraPick) -> Result<PickCapture, CameraControlError> {
         let (reply, rx) = mpsc::sync_channel(1);
-        self.tx.try_send(CameraCommand { pick, reply }).map_err(|e| {
-            CameraControlError::Unavailable(match e {
-                TrySendError::Full(_) => "the camera is busy with earlier picks".into(),
-                TrySendError::Disconnected(_) => "the camera thread stopped".into(),
-            })
+        let cmd = CameraCommand::new(pick, reply);
+        let claim = cmd.claim.clone();
+        self.tx.try_send(cmd).map_err(|e| match e {
+            TrySendError::Full(_) => CameraControlError::Busy,
+            TrySendError::Disconnected(_) => {
+                CameraControlError::Unavailable("the camera thread stopped".into())
+            }
         })?;
-        rx.recv_timeout(self.wait).map_err(|_| CameraControlError::NoFrame)?
+        let stopped = || CameraControlError::Unavailable("the camera thread stopped".into());
+        match rx.recv_timeout(self.accept_wait) {
+            Ok(result) => result,
+            Err(mpsc::RecvTimeoutError::Disconnected) => Err(stopped()),
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if withdraw(&claim) {
+                    return Err(CameraControlError::NotTaken);
+                }
+                // Taken: the camera thread bounds the pick and its frame wait; the result
+                // must be recorded, so wait for it.
+                rx.recv().map_err(|_| stopped())?
+            }
+        }
     }
 }
 
 /// Acts out one command on the camera thread: the pick, then the first frame after it
-/// (also queued for the live view), waiting at most `wait`.
+/// (also queued for the live view), waiting at most `wait` for it. A withdrawn command is
+/// dropped untouched.
 pub fn run_command(
     camera: &mut dyn Camera,
     cmd: CameraCommand,
@@ -102,6 +157,10 @@ pub fn run_command(
     live: &LiveView,
     wait: Duration,
 ) {
+    if !cmd.start() {
+        tracing::debug!("a pick was withdrawn before the camera took it");
+        return;
+    }
     let mut act = || -> Result<PickCapture, CameraControlError> {
         let outcome = match cmd.pick.request {
             Some(request) => match act_out_pick(camera, &request) {
@@ -111,39 +170,53 @@ pub fn run_command(
             },
             None => None,
         };
+        // From here on the pick happened: a missing frame is no error, it is recorded.
         let deadline = Instant::now() + wait;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(CameraControlError::NoFrame);
+                return Ok(PickCapture { outcome, frame: None });
             }
-            if let Some(frame) = camera.next_frame(left)? {
-                if queue.push(frame.clone()) {
-                    live.add_dropped(1);
+            match camera.next_frame(left) {
+                Ok(Some(frame)) => {
+                    if queue.push(frame.clone()) {
+                        live.add_dropped(1);
+                    }
+                    return Ok(PickCapture { outcome, frame: Some(frame) });
                 }
-                return Ok(PickCapture { outcome, frame });
+                Ok(None) => {}
+                Err(e) => {
+                    live.add_error();
+                    tracing::warn!("no frame after a pick: {}", ErrorChain(&e));
+                    return Ok(PickCapture { outcome, frame: None });
+                }
             }
         }
     };
     let result = act();
-    // The requester may have timed out and left; nothing to do then.
-    let _ = cmd.reply.send(result);
+    // The requester waits for a taken command; it is gone only if the server is stopping.
+    if cmd.reply.send(result).is_err() {
+        tracing::error!("a pick was acted out while the server stopped: not recorded");
+    }
 }
 
 /// Errors of the daemon.
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
     /// The listen address could not be bound.
-    #[error("cannot listen on {addr}: {source}")]
+    #[error("cannot listen on {addr} ({origin})")]
     Bind {
         /// The address.
         addr: SocketAddr,
+        /// Where the address comes from (the config key, or the local default).
+        origin: &'static str,
         /// The cause.
+        #[source]
         source: std::io::Error,
     },
     /// The HTTP server failed.
-    #[error("HTTP server failed: {0}")]
-    Serve(std::io::Error),
+    #[error("HTTP server failed")]
+    Serve(#[source] std::io::Error),
     /// A worker thread could not be started or panicked.
     #[error("{thread} thread: {problem}")]
     Thread {
@@ -391,12 +464,31 @@ pub async fn shutdown_signal() {
     }
 }
 
-/// Binds the listen address (`config.server.listen`) for [`serve`].
+/// Where a configured listen address comes from, for the bind error.
+pub const LISTEN_CONFIG_KEY: &str = "config key server.listen";
+
+/// Binds the listen address for [`serve`]; `origin` names where it comes from (e.g.
+/// [`LISTEN_CONFIG_KEY`]) so a port in use says what to change.
 ///
 /// # Errors
 /// [`DaemonError::Bind`].
-pub async fn bind(addr: SocketAddr) -> Result<TcpListener, DaemonError> {
-    TcpListener::bind(addr).await.map_err(|source| DaemonError::Bind { addr, source })
+pub async fn bind(addr: SocketAddr, origin: &'static str) -> Result<TcpListener, DaemonError> {
+    TcpListener::bind(addr).await.map_err(|source| DaemonError::Bind { addr, origin, source })
+}
+
+/// The accept loop's limits from the `[server]` config.
+pub fn listen_limits(c: &ServerConfig) -> ListenLimits {
+    ListenLimits {
+        max_connections: c.max_connections,
+        max_connections_per_client: c.max_connections_per_client,
+        conn: ConnLimits {
+            header_read_timeout: c.header_read_timeout,
+            idle_timeout: c.idle_timeout,
+            max_head_bytes: c.max_request_head_bytes,
+            max_headers: c.max_request_headers,
+            max_uri_bytes: c.max_uri_bytes,
+        },
+    }
 }
 
 fn spawn(
@@ -436,7 +528,7 @@ where
     let stop = Arc::new(AtomicBool::new(false));
     let queue = Arc::new(FrameQueue::new(config.capture.frame_queue));
 
-    let (commands, command_rx) = CameraCommands::channel(config.pick.frame_timeout * 2);
+    let (commands, command_rx) = CameraCommands::channel(config.pick.frame_timeout);
     let camera_thread = {
         let (queue, live, stop, cfg) =
             (queue.clone(), live.clone(), stop.clone(), config.capture.clone());
@@ -457,13 +549,14 @@ where
     state.set_picks(PickWiring { config: config.pick.clone(), camera: Arc::new(commands) });
 
     let addr = listener.local_addr().map_err(DaemonError::Serve)?;
-    let (drain_tx, mut drain_rx) = tokio::sync::watch::channel(false);
-    let server = axum::serve(listener, app(state.clone()))
-        .with_graceful_shutdown(async move {
-            // Resolves when the sender fires or is dropped.
-            let _ = drain_rx.changed().await;
-        })
-        .into_future();
+    let (drain_tx, drain_rx) = tokio::sync::watch::channel(false);
+    let server = listen::serve(
+        listener,
+        app(state.clone()),
+        listen_limits(&config.server),
+        state.http_metrics().clone(),
+        drain_rx,
+    );
     let mut server = tokio::spawn(server);
     notify_systemd("READY=1");
     tracing::info!("serving http://{addr} (dashboard at /)");
@@ -506,8 +599,7 @@ where
     join("pipeline", pipeline_thread).await?;
     tracing::info!("stopped");
     match result {
-        Some(Ok(Ok(()))) | None => Ok(()),
-        Some(Ok(Err(e))) => Err(DaemonError::Serve(e)),
+        Some(Ok(())) | None => Ok(()),
         Some(Err(e)) => Err(DaemonError::Thread { thread: "http", problem: e.to_string() }),
     }
 }

@@ -7,15 +7,17 @@ use std::time::Instant;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
-use axum::http::{header, StatusCode};
+use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use futures_util::stream::Stream;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast::error::RecvError;
 
 use super::export::bop_tar;
+use super::idempotency::{request_key, Begun, Stored};
 use super::images::{depth_colormap_png, rgb_png};
 use super::live::LiveStatus;
 use super::metrics::StoreFigures;
@@ -113,8 +115,8 @@ pub(crate) struct Status {
 
 async fn store_figures(state: &AppState) -> ApiResult<StoreFigures> {
     blocking(state, |r| {
-        let total = r.list(0, 0).map_err(ApiError::internal)?.total;
-        let bytes = r.size_bytes().map_err(ApiError::internal)?;
+        let total = r.list(0, 0)?.total;
+        let bytes = r.size_bytes()?;
         Ok(StoreFigures { scenes: total, bytes })
     })
     .await
@@ -149,27 +151,67 @@ pub(crate) fn read_body(body: Result<Bytes, BytesRejection>) -> ApiResult<Bytes>
     })
 }
 
+/// Parses a JSON object body into `T`. serde would also take a JSON array for a struct
+/// (its fields in order): `[9, true, null]` is not a pick, so anything but an object is a 400.
+///
+/// # Errors
+/// 400 naming `what`.
+pub(crate) fn json_object<T: DeserializeOwned>(body: &[u8], what: &str) -> ApiResult<T> {
+    if body.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(ApiError::BadRequest { message: format!("{what} must be a JSON object") });
+    }
+    serde_json::from_slice(body)
+        .map_err(|e| ApiError::BadRequest { message: format!("invalid {what}: {e}") })
+}
+
+/// A 201 with `value` as JSON, as an [`Stored`] result (for `Idempotency-Key` replays).
+pub(crate) fn created<T: Serialize>(value: &T) -> Stored {
+    // The records serialize infallibly (no maps with non-string keys, no failing impls).
+    Stored {
+        status: StatusCode::CREATED,
+        body: serde_json::to_vec(value).unwrap_or_default().into(),
+    }
+}
+
 pub(crate) async fn capture(
     State(state): State<AppState>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> ApiResult<Response> {
     let body = read_body(body)?;
     let request: CaptureRequest = if body.iter().all(u8::is_ascii_whitespace) {
         CaptureRequest::default()
     } else {
-        serde_json::from_slice(&body)
-            .map_err(|e| ApiError::BadRequest { message: format!("invalid JSON body: {e}") })?
+        json_object(&body, "capture body")?
     };
-    let trigger = state.inner.capture.clone();
-    let scene = tokio::task::spawn_blocking(move || trigger.capture(request))
-        .await
-        .map_err(ApiError::internal)?
-        .map_err(|e| match e {
-            CaptureError::NoFrame => ApiError::NoFrame,
-            CaptureError::Repo(e) => ApiError::internal(e),
-        })?;
-    state.publish(SceneEvent::Created { scene: scene.clone() });
-    Ok((StatusCode::CREATED, Json(scene)).into_response())
+    let key = request_key(&headers)?;
+    let ticket = match state.inner.idempotency.begin("capture", key, &body).await? {
+        Begun::Answered(r) => return Ok(r),
+        Begun::Run(t) => t,
+    };
+    // Detached from the request: one that times out (408) or whose client goes away still
+    // stores the scene, announces it on the event stream and keeps its result for a retry
+    // with the same key.
+    let task = tokio::spawn(async move {
+        let run = async {
+            let trigger = state.inner.capture.clone();
+            let scene = tokio::task::spawn_blocking(move || trigger.capture(request))
+                .await
+                .map_err(ApiError::internal)?
+                .map_err(|e| match e {
+                    CaptureError::NoFrame => ApiError::NoFrame,
+                    CaptureError::Repo(e) => ApiError::from(e),
+                })?;
+            state.publish(SceneEvent::Created { scene: scene.clone() });
+            let stored = created(&scene);
+            if let Some(t) = ticket {
+                t.finish(&stored);
+            }
+            Ok::<_, ApiError>(stored.response(false))
+        };
+        run.await.unwrap_or_else(IntoResponse::into_response)
+    });
+    task.await.map_err(ApiError::internal)
 }
 
 #[derive(Debug, Deserialize)]
@@ -264,7 +306,7 @@ pub(crate) async fn list_scenes(
     params: Result<Query<PageParams>, QueryRejection>,
 ) -> ApiResult<Json<Paged<Scenes>>> {
     let (offset, limit) = page_bounds(params)?;
-    let page = blocking(&state, move |r| r.list(offset, limit).map_err(ApiError::internal)).await?;
+    let page = blocking(&state, move |r| Ok(r.list(offset, limit)?)).await?;
     let items = Scenes { scenes: page.scenes };
     Ok(Json(Paged { items, total: page.total, offset, limit }))
 }
@@ -274,7 +316,7 @@ pub(crate) async fn get_scene(
     id: Result<Path<SceneId>, PathRejection>,
 ) -> ApiResult<Json<super::SceneSummary>> {
     let id = path_id(id)?;
-    let s = blocking(&state, move |r| r.get(id).map_err(ApiError::internal)).await?;
+    let s = blocking(&state, move |r| Ok(r.get(id)?)).await?;
     s.map(Json).ok_or_else(|| scene_missing(id))
 }
 
@@ -283,7 +325,7 @@ pub(crate) async fn delete_scene(
     id: Result<Path<SceneId>, PathRejection>,
 ) -> ApiResult<StatusCode> {
     let id = path_id(id)?;
-    let gone = blocking(&state, move |r| r.delete(id).map_err(ApiError::internal)).await?;
+    let gone = blocking(&state, move |r| Ok(r.delete(id)?)).await?;
     if !gone {
         return Err(scene_missing(id));
     }
@@ -301,7 +343,7 @@ async fn scene_png(
     let Query(p) = params.map_err(bad_query)?;
     let max_width = thumb_width(&p)?;
     let bytes = blocking(&state, move |r| {
-        let frame = r.frame(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
+        let frame = r.frame(id)?.ok_or_else(|| scene_missing(id))?;
         let png =
             if depth { depth_colormap_png(&frame, max_width) } else { rgb_png(&frame, max_width) };
         png.map_err(ApiError::internal)
@@ -332,9 +374,9 @@ pub(crate) async fn scene_bop(
 ) -> ApiResult<Response> {
     let id = path_id(id)?;
     let tar = blocking(&state, move |r| {
-        let summary = r.get(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
-        let frame = r.frame(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
-        let poses = r.pose_results(id).map_err(ApiError::internal)?;
+        let summary = r.get(id)?.ok_or_else(|| scene_missing(id))?;
+        let frame = r.frame(id)?.ok_or_else(|| scene_missing(id))?;
+        let poses = r.pose_results(id)?;
         bop_tar(&frame, poses.as_ref(), summary.captured_at_unix_ms / 1000)
             .map_err(ApiError::internal)
     })

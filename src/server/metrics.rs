@@ -15,6 +15,18 @@ pub const LATENCY_BUCKETS_S: [f64; 10] =
 /// Route label of requests that matched no route (keeps label cardinality bounded).
 pub const UNMATCHED_ROUTE: &str = "unmatched";
 
+/// Methods labelled by name; any other method is labelled [`OTHER_METHOD`], so a client
+/// cannot grow the exposition with made-up methods (issue #16 item 3).
+pub const KNOWN_METHODS: [&str; 7] = ["GET", "HEAD", "POST", "PUT", "DELETE", "PATCH", "OPTIONS"];
+
+/// Method label of every method not in [`KNOWN_METHODS`].
+pub const OTHER_METHOD: &str = "other";
+
+/// The method label of `method`: itself when known, else [`OTHER_METHOD`].
+pub fn method_label(method: &str) -> &'static str {
+    KNOWN_METHODS.iter().find(|m| **m == method).copied().unwrap_or(OTHER_METHOD)
+}
+
 #[derive(Debug, Default, Clone)]
 struct RouteStats {
     by_status: BTreeMap<u16, u64>,
@@ -26,7 +38,23 @@ struct RouteStats {
 /// Per-route HTTP counters.
 #[derive(Debug, Default)]
 pub struct HttpMetrics {
-    routes: Mutex<BTreeMap<(String, String), RouteStats>>,
+    routes: Mutex<BTreeMap<(&'static str, String), RouteStats>>,
+    connections: ConnectionCounters,
+}
+
+/// Connection counters of the accept loop ([`super::listen`]).
+#[derive(Debug, Default)]
+pub struct ConnectionCounters {
+    /// Connections open now.
+    pub open: std::sync::atomic::AtomicU64,
+    /// Connections accepted since start.
+    pub accepted: std::sync::atomic::AtomicU64,
+    /// Connections refused at the limits (total or per client).
+    pub refused: std::sync::atomic::AtomicU64,
+    /// Connections closed for a header-read, idle or write-stall timeout.
+    pub timed_out: std::sync::atomic::AtomicU64,
+    /// Requests refused by the connection guard as malformed or too large.
+    pub rejected_requests: std::sync::atomic::AtomicU64,
 }
 
 /// Store figures for `/metrics`.
@@ -44,15 +72,21 @@ fn label(v: &str) -> String {
 }
 
 impl HttpMetrics {
-    fn lock(&self) -> MutexGuard<'_, BTreeMap<(String, String), RouteStats>> {
+    fn lock(&self) -> MutexGuard<'_, BTreeMap<(&'static str, String), RouteStats>> {
         // Counters stay consistent even if a panic poisoned the lock.
         self.routes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Records one finished request.
+    /// The connection counters.
+    pub fn connections(&self) -> &ConnectionCounters {
+        &self.connections
+    }
+
+    /// Records one finished request. `route` must be a matched route template or
+    /// [`UNMATCHED_ROUTE`] (bounded); `method` is labelled with [`method_label`].
     pub fn record(&self, method: &str, route: &str, status: u16, elapsed: Duration) {
         let mut g = self.lock();
-        let s = g.entry((method.to_string(), route.to_string())).or_default();
+        let s = g.entry((method_label(method), route.to_string())).or_default();
         *s.by_status.entry(status).or_default() += 1;
         let secs = elapsed.as_secs_f64();
         for (b, le) in s.buckets.iter_mut().zip(LATENCY_BUCKETS_S) {
@@ -67,7 +101,7 @@ impl HttpMetrics {
     /// Requests recorded for `(method, route)` with `status`.
     pub fn count(&self, method: &str, route: &str, status: u16) -> u64 {
         let g = self.lock();
-        g.get(&(method.to_string(), route.to_string()))
+        g.get(&(method_label(method), route.to_string()))
             .and_then(|s| s.by_status.get(&status).copied())
             .unwrap_or(0)
     }
@@ -110,6 +144,39 @@ impl HttpMetrics {
         let gauge = |o: &mut String, name: &str, kind: &str, help: &str, v: String| {
             let _ = writeln!(o, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");
         };
+        let c = &self.connections;
+        let load = |a: &std::sync::atomic::AtomicU64| {
+            a.load(std::sync::atomic::Ordering::Relaxed).to_string()
+        };
+        gauge(&mut o, "glint_http_connections_open", "gauge", "Open connections.", load(&c.open));
+        gauge(
+            &mut o,
+            "glint_http_connections_accepted_total",
+            "counter",
+            "Connections accepted.",
+            load(&c.accepted),
+        );
+        gauge(
+            &mut o,
+            "glint_http_connections_refused_total",
+            "counter",
+            "Connections refused at the connection limits.",
+            load(&c.refused),
+        );
+        gauge(
+            &mut o,
+            "glint_http_connections_timed_out_total",
+            "counter",
+            "Connections closed for a header-read, idle or write-stall timeout.",
+            load(&c.timed_out),
+        );
+        gauge(
+            &mut o,
+            "glint_http_rejected_requests_total",
+            "counter",
+            "Requests refused before routing as malformed or too large.",
+            load(&c.rejected_requests),
+        );
         gauge(
             &mut o,
             "glint_camera_fps",
@@ -178,5 +245,23 @@ mod tests {
         assert!(text.contains("_bucket{method=\"GET\",route=\"/a\",le=\"+Inf\"} 2"));
         assert!(text.contains("glint_store_bytes 10"));
         assert_eq!(m.count("GET", "/a", 200), 1);
+    }
+
+    /// Issue #16 item 3: made-up methods share one label, so the exposition stays bounded.
+    #[test]
+    fn unknown_methods_share_one_label() {
+        let m = HttpMetrics::default();
+        let live = super::super::live::LiveView::new().status(std::time::Instant::now());
+        m.record("GET", UNMATCHED_ROUTE, 404, Duration::from_millis(1));
+        let before = m.render(&live, None).len();
+        for i in 0..50 {
+            let method = format!("X{}", "A".repeat(50_000 + i));
+            m.record(&method, UNMATCHED_ROUTE, 405, Duration::from_millis(1));
+        }
+        let text = m.render(&live, None);
+        assert!(text.contains(r#"method="other",route="unmatched",status="405"} 50"#), "{text}");
+        assert!(text.len() < before + 2048, "{} -> {}", before, text.len());
+        assert_eq!(method_label("DELETE"), "DELETE");
+        assert_eq!(method_label("get"), OTHER_METHOD);
     }
 }

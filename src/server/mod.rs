@@ -9,13 +9,18 @@
 //! comes from [`crate::picking`]; this layer only maps them to HTTP.
 //!
 //! Every mutating route needs `Authorization: Bearer <token>`; every error is
-//! `{"error": {"code", "message"}}` ([`ApiError`]).
+//! `{"error": {"code", "message"}}` ([`ApiError`]), also the ones about malformed HTTP, which
+//! the connection guard ([`gate`]) answers before the HTTP library sees the request. The
+//! daemon's accept loop ([`listen`]) bounds connections and their timeouts.
 
 pub mod daemon;
 pub mod error;
 pub mod export;
+pub mod gate;
 mod handlers;
+pub mod idempotency;
 pub mod images;
+pub mod listen;
 pub mod live;
 pub mod metrics;
 pub mod picks;
@@ -27,7 +32,7 @@ use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{broadcast, watch, Semaphore};
 
 pub use daemon::{serve, shutdown_signal, DaemonError};
 pub use error::ApiError;
@@ -41,6 +46,10 @@ pub use routes::{app, RouteSpec, ROUTES};
 
 use crate::config::{PickConfig, ServerConfig};
 use crate::store::{Pick, SceneId};
+
+/// Picks acted out at once (one camera, one tote: a second pick waits on the first's
+/// re-settle, so it is refused instead).
+pub const PICKS_AT_ONCE: usize = 1;
 
 /// The OpenAPI 3 description of every route, served at `/openapi.json`.
 pub const OPENAPI_JSON: &str = include_str!("../../web/openapi.json");
@@ -105,11 +114,14 @@ pub(crate) struct Shared {
     pub(crate) capture: Arc<dyn CaptureTrigger>,
     pub(crate) live: Arc<LiveView>,
     pub(crate) events: broadcast::Sender<SceneEvent>,
-    pub(crate) metrics: metrics::HttpMetrics,
+    pub(crate) metrics: Arc<metrics::HttpMetrics>,
     pub(crate) settings: HttpSettings,
     pub(crate) started: Instant,
     pub(crate) shutdown_tx: watch::Sender<bool>,
     pub(crate) pick: OnceLock<PickWiring>,
+    /// One permit: the pick under way.
+    pub(crate) pick_gate: Arc<Semaphore>,
+    pub(crate) idempotency: idempotency::IdempotencyCache,
 }
 
 /// Everything the handlers share; cheap to clone.
@@ -134,11 +146,13 @@ impl AppState {
                 capture,
                 live,
                 events,
-                metrics: metrics::HttpMetrics::default(),
+                metrics: Arc::new(metrics::HttpMetrics::default()),
                 settings,
                 started: Instant::now(),
                 shutdown_tx,
                 pick: OnceLock::new(),
+                pick_gate: Arc::new(Semaphore::new(PICKS_AT_ONCE)),
+                idempotency: idempotency::IdempotencyCache::default(),
             }),
         }
     }
@@ -167,7 +181,7 @@ impl AppState {
     }
 
     /// The request counters (for tests and the daemon).
-    pub fn http_metrics(&self) -> &metrics::HttpMetrics {
+    pub fn http_metrics(&self) -> &Arc<metrics::HttpMetrics> {
         &self.inner.metrics
     }
 

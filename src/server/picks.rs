@@ -8,19 +8,28 @@
 //!    results instance); the server asks the camera to act the pick out (the sim camera
 //!    removes the instance and re-settles the rest; a real camera only observes), captures
 //!    the next scene from the first frame after the pick and records the pick;
+//!
+//! Picks run one at a time: a second `POST picks` while one is under way is refused up front
+//! (429 `camera_busy` with `Retry-After`), before the camera does anything. Once the camera
+//! has taken a pick, the pick is recorded and announced whatever happens to the request (a
+//! timeout, a dropped connection): that part runs detached from it, and a retry with the same
+//! `Idempotency-Key` gets its result instead of a second pick (issue #16 items 1, 2, 7);
 //! 3. MoPR (when it lands) fills the new scene's results slot, and the loop goes on.
 
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
-use axum::http::StatusCode;
+use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
+use super::error::ErrorChain;
 use super::handlers::{
-    blocking, page_bounds, path_id, read_body, scene_missing, PageParams, Paged,
+    blocking, created, json_object, page_bounds, path_id, read_body, scene_missing, PageParams,
+    Paged,
 };
+use super::idempotency::{request_key, Begun};
 use super::repo::{captured_scene, SceneSummary};
 use super::{ApiError, AppState, SceneEvent};
 use crate::camera::{CameraError, Frame, PickOutcome, PickRefusal, PickRequest, PickTarget};
@@ -37,10 +46,13 @@ pub enum CameraControlError {
     /// The camera refused or failed the pick.
     #[error(transparent)]
     Camera(#[from] CameraError),
-    /// No frame arrived after the pick within the configured wait.
-    #[error("no camera frame after the pick")]
-    NoFrame,
-    /// The camera thread is gone or busy.
+    /// The camera is acting out another pick; nothing was done.
+    #[error("the camera is busy with another pick")]
+    Busy,
+    /// The camera thread did not take the pick within the wait; nothing was done.
+    #[error("the camera did not take the pick in time")]
+    NotTaken,
+    /// The camera thread is gone.
     #[error("camera control unavailable: {0}")]
     Unavailable(String),
 }
@@ -50,8 +62,9 @@ pub enum CameraControlError {
 pub struct PickCapture {
     /// The camera's account of the pick; `None` when it only observes.
     pub outcome: Option<PickOutcome>,
-    /// The first frame read after the pick.
-    pub frame: Frame,
+    /// The first frame read after the pick; `None` when none came within the wait (the pick
+    /// happened all the same and is recorded without a next scene).
+    pub frame: Option<Frame>,
 }
 
 /// A pick for the camera: what to act out, and whether a camera that cannot act picks out
@@ -67,7 +80,8 @@ pub struct CameraPick {
 /// The camera side of `POST picks`. The daemon implements it over its camera thread; tests
 /// may use fakes.
 pub trait CameraControl: Send + Sync {
-    /// Acts `pick` out and returns the first frame after it (blocking).
+    /// Acts `pick` out and returns the first frame after it (blocking). An error means the
+    /// camera did nothing: once it has acted a pick out, the result is `Ok`.
     ///
     /// # Errors
     /// See [`CameraControlError`].
@@ -110,14 +124,9 @@ pub(crate) async fn next_pick(
 ) -> Result<Json<NextPickReply>, ApiError> {
     let config = pick_config(&state);
     blocking(&state, move |r| {
-        let id = r
-            .latest_id()
-            .map_err(ApiError::internal)?
-            .ok_or_else(|| ApiError::NotFound { what: "captured scene".into() })?;
-        let poses = r
-            .pose_results(id)
-            .map_err(ApiError::internal)?
-            .ok_or(ApiError::NoPoseResults { scene_id: id })?;
+        let id =
+            r.latest_id()?.ok_or_else(|| ApiError::NotFound { what: "captured scene".into() })?;
+        let poses = r.pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })?;
         let pick = choose_next_pick(&poses, &config.policy).map_err(|e| picking_error(id, &e))?;
         Ok(Json(NextPickReply { scene_id: id, pick }))
     })
@@ -133,8 +142,8 @@ pub(crate) struct ScenePoses {
 }
 
 fn scene_results(r: &dyn super::SceneRepository, id: SceneId) -> Result<PoseResults, ApiError> {
-    r.get(id).map_err(ApiError::internal)?.ok_or_else(|| scene_missing(id))?;
-    r.pose_results(id).map_err(ApiError::internal)?.ok_or(ApiError::NoPoseResults { scene_id: id })
+    r.get(id)?.ok_or_else(|| scene_missing(id))?;
+    r.pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })
 }
 
 pub(crate) async fn scene_poses(
@@ -206,7 +215,9 @@ fn default_true() -> bool {
 #[derive(Debug, Serialize)]
 pub(crate) struct PickReply {
     pick: Pick,
-    scene: SceneSummary,
+    /// The scene captured after the pick; `null` when no frame came in time (or it could not
+    /// be stored): the pick is recorded all the same.
+    scene: Option<SceneSummary>,
 }
 
 fn unprocessable(code: &'static str, message: String) -> ApiError {
@@ -255,7 +266,7 @@ fn plan(
     })
 }
 
-fn camera_error(e: CameraControlError) -> ApiError {
+fn camera_error(e: CameraControlError, retry_after_s: u64) -> ApiError {
     match e {
         CameraControlError::Camera(CameraError::PickRefused(r)) => match r {
             PickRefusal::EmptyTote => {
@@ -269,34 +280,82 @@ fn camera_error(e: CameraControlError) -> ApiError {
             code: "pick_unsupported",
             message: format!("the camera cannot simulate {what}"),
         },
-        CameraControlError::NoFrame => ApiError::NoFrame,
+        CameraControlError::Busy => ApiError::CameraBusy { retry_after_s },
+        CameraControlError::NotTaken => ApiError::CameraNotReady { retry_after_s },
         other => ApiError::internal(other),
     }
 }
 
+/// Seconds a client should wait before retrying a pick the camera could not take now.
+fn pick_retry_after_s(config: &PickConfig) -> u64 {
+    config.frame_timeout.as_secs_f64().ceil().max(1.0) as u64
+}
+
 pub(crate) async fn post_pick(
     State(state): State<AppState>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ApiError> {
-    let body = read_body(body)?;
-    let body: PickBody = serde_json::from_slice(&body)
-        .map_err(|e| ApiError::BadRequest { message: format!("invalid pick body: {e}") })?;
+    let raw = read_body(body)?;
+    let body: PickBody = json_object(&raw, "pick body")?;
     let wiring = state.inner.pick.get().cloned().ok_or(ApiError::CameraUnavailable)?;
+    let retry_after_s = pick_retry_after_s(&wiring.config);
+    let key = request_key(&headers)?;
+    let ticket = match state.inner.idempotency.begin("picks", key, &raw).await? {
+        Begun::Answered(r) => return Ok(r),
+        Begun::Run(t) => t,
+    };
+    // One pick at a time, refused up front: a queued pick would wait on another's re-settle
+    // and could be acted out after its client gave up.
+    let permit = state
+        .inner
+        .pick_gate
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ApiError::CameraBusy { retry_after_s })?;
+    // Detached: once the camera acts the pick out, recording it does not depend on the request.
+    let task = tokio::spawn(async move {
+        let _permit = permit;
+        let outcome = run_pick(&state, &wiring, &body, retry_after_s).await;
+        match outcome {
+            Ok(reply) => {
+                let stored = created(&reply);
+                if let Some(t) = ticket {
+                    t.finish(&stored);
+                }
+                stored.response(false)
+            }
+            Err(e) => e.into_response(),
+        }
+    });
+    task.await.map_err(ApiError::internal)
+}
+
+/// Validates a pick, has the camera act it out, records it with the scene after it.
+async fn run_pick(
+    state: &AppState,
+    wiring: &super::PickWiring,
+    body: &PickBody,
+    retry_after_s: u64,
+) -> Result<PickReply, ApiError> {
     let config = wiring.config.clone();
     let id = body.scene_id;
-    let results = blocking(&state, move |r| {
-        if r.get(id).map_err(ApiError::internal)?.is_none() {
+    let results = blocking(state, move |r| {
+        if r.get(id)?.is_none() {
             return Err(unprocessable("unknown_scene", format!("scene {id} does not exist")));
         }
-        r.pose_results(id).map_err(ApiError::internal)
+        // The scene after the pick must fit: refuse before the camera acts (507).
+        r.ensure_room_for_scene()?;
+        Ok(r.pose_results(id)?)
     })
     .await?;
-    let planned = plan(&body, results.as_ref(), &config)?;
+    let planned = plan(body, results.as_ref(), &config)?;
     let camera = wiring.camera.clone();
     let capture = tokio::task::spawn_blocking(move || camera.pick_and_capture(planned.pick))
         .await
         .map_err(ApiError::internal)?
-        .map_err(camera_error)?;
+        .map_err(|e| camera_error(e, retry_after_s))?;
+    // The camera acted: from here on the pick is recorded, whatever else fails.
     let record = Pick {
         scene_id: id,
         time_unix_ms: now_unix_ms(),
@@ -307,18 +366,46 @@ pub(crate) async fn post_pick(
         outcome: capture.outcome,
     };
     let note = Some(format!("after pick on scene {id}"));
-    let (record, scene) = blocking(&state, move |r| {
-        let scene = r.insert(captured_scene(capture.frame, note)).map_err(ApiError::internal)?;
-        let record = Pick { next_scene_id: Some(scene.id), ..record };
-        if !r.add_pick(record.clone()).map_err(ApiError::internal)? {
-            return Err(unprocessable("unknown_scene", format!("scene {id} was deleted")));
+    let frame = capture.frame;
+    let (record, scene) = blocking(state, move |r| {
+        let scene = match frame.map(|f| r.insert(captured_scene(f, note))) {
+            Some(Ok(s)) => Some(s),
+            Some(Err(e)) => {
+                tracing::error!(
+                    "pick on scene {id} acted out; the scene after it could not be stored \
+                     ({}): recording the pick without it",
+                    ErrorChain(&e)
+                );
+                None
+            }
+            None => {
+                tracing::warn!(
+                    "pick on scene {id}: no camera frame after it; recorded without a next scene"
+                );
+                None
+            }
+        };
+        let record = Pick { next_scene_id: scene.as_ref().map(|s| s.id), ..record };
+        match r.add_pick(record.clone()) {
+            Ok(true) => Ok((record, scene)),
+            Ok(false) => {
+                tracing::error!(
+                    "pick acted out but not recorded: scene {id} was deleted meanwhile: {record:?}"
+                );
+                Err(unprocessable("unknown_scene", format!("scene {id} was deleted")))
+            }
+            Err(e) => {
+                tracing::error!("pick acted out but not recorded (the store failed): {record:?}");
+                Err(ApiError::from(e))
+            }
         }
-        Ok((record, scene))
     })
     .await?;
-    state.publish(SceneEvent::Created { scene: scene.clone() });
+    if let Some(scene) = &scene {
+        state.publish(SceneEvent::Created { scene: scene.clone() });
+    }
     state.publish(SceneEvent::Picked { pick: record.clone() });
-    Ok((StatusCode::CREATED, Json(PickReply { pick: record, scene })).into_response())
+    Ok(PickReply { pick: record, scene })
 }
 
 /// `GET picks` items.
@@ -332,8 +419,7 @@ pub(crate) async fn list_picks(
     params: Result<Query<PageParams>, QueryRejection>,
 ) -> Result<Json<Paged<Picks>>, ApiError> {
     let (offset, limit) = page_bounds(params)?;
-    let page =
-        blocking(&state, move |r| r.picks(offset, limit).map_err(ApiError::internal)).await?;
+    let page = blocking(&state, move |r| Ok(r.picks(offset, limit)?)).await?;
     let items = Picks { picks: page.picks };
     Ok(Json(Paged { items, total: page.total, offset, limit }))
 }

@@ -32,6 +32,13 @@ impl RepoError {
     pub fn backend(context: &'static str) -> impl Fn(StoreError) -> Self {
         move |source| Self::Backend { context, source }
     }
+
+    /// The store's error behind this one.
+    pub fn store_error(&self) -> Option<&StoreError> {
+        match self {
+            Self::Backend { source, .. } => Some(source),
+        }
+    }
 }
 
 /// Camera name recorded for scenes captured through the server.
@@ -137,6 +144,14 @@ pub trait SceneRepository: Send + Sync {
     /// # Errors
     /// Backend failure.
     fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError>;
+    /// Refuses up front what [`SceneRepository::insert`] of a scene like the newest one would
+    /// refuse for lack of disk space (a pick checks before the camera acts it out).
+    ///
+    /// # Errors
+    /// The store's [`StoreError::InsufficientSpace`].
+    fn ensure_room_for_scene(&self) -> Result<(), RepoError> {
+        Ok(())
+    }
 }
 
 /// Errors of a capture trigger.

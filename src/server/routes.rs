@@ -1,10 +1,11 @@
 //! The route table (single source of truth for the router and the OpenAPI check) and the
-//! middleware: bearer auth, request timeout, metrics, body limit, JSON fallbacks.
+//! middleware: bearer auth, request timeout, metrics, body limit, JSON fallbacks, and the
+//! security headers of every response.
 
 use std::time::Instant;
 
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
-use axum::http::header;
+use axum::http::{header, HeaderName, HeaderValue};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{delete, get, post, MethodRouter};
@@ -196,14 +197,24 @@ pub fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     std::hint::black_box(diff) == 0
 }
 
+/// The credentials of an `Authorization: Bearer <token>` value. The scheme is
+/// case-insensitive (RFC 7235 §2.1: `bearer`, `BEARER` are `Bearer`), separated from the
+/// token by one or more spaces.
+pub fn bearer_token(value: &str) -> Option<&str> {
+    let (scheme, rest) = value.trim_start().split_once(' ')?;
+    if !scheme.eq_ignore_ascii_case("bearer") {
+        return None;
+    }
+    Some(rest.trim())
+}
+
 async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let expected = state.inner.settings.auth_token.as_bytes();
     let given = req
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim);
+        .and_then(bearer_token);
     match given {
         Some(t) if constant_time_eq(t.as_bytes(), expected) => next.run(req).await,
         _ => ApiError::Unauthorized.into_response(),
@@ -223,6 +234,30 @@ async fn track(State(state): State<AppState>, req: Request, next: Next) -> Respo
         Err(_) => ApiError::Timeout.into_response(),
     };
     state.inner.metrics.record(&method, &route, resp.status().as_u16(), started.elapsed());
+    resp
+}
+
+/// `Content-Security-Policy` of every response: the dashboard loads its script, style and
+/// images from this origin only (live images as `blob:` URLs), talks to this origin only, and
+/// may not be framed (it keeps the token in `localStorage` and has delete buttons).
+pub const CONTENT_SECURITY_POLICY: &str = "default-src 'none'; script-src 'self'; \
+style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; base-uri 'none'; \
+form-action 'none'; frame-ancestors 'none'";
+
+/// Headers every response carries (issue #16 item 11): no framing (clickjacking), no MIME
+/// sniffing, no referrer, the CSP above.
+pub const SECURITY_HEADERS: [(&str, &str); 4] = [
+    ("x-frame-options", "DENY"),
+    ("content-security-policy", CONTENT_SECURITY_POLICY),
+    ("x-content-type-options", "nosniff"),
+    ("referrer-policy", "no-referrer"),
+];
+
+async fn security_headers(mut resp: Response) -> Response {
+    let h = resp.headers_mut();
+    for (name, value) in SECURITY_HEADERS {
+        h.insert(HeaderName::from_static(name), HeaderValue::from_static(value));
+    }
     resp
 }
 
@@ -250,6 +285,7 @@ pub fn app(state: AppState) -> Router {
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
         .layer(middleware::from_fn_with_state(state.clone(), track))
+        .layer(middleware::map_response(security_headers))
         .with_state(state)
 }
 
@@ -265,6 +301,17 @@ mod tests {
         assert!(!constant_time_eq(b"abcd", b"abc"));
         assert!(!constant_time_eq(b"", b"a"));
         assert!(constant_time_eq(b"", b""));
+    }
+
+    /// Issue #16 item 11: the scheme is case-insensitive, the token is what follows it.
+    #[test]
+    fn bearer_scheme_is_case_insensitive() {
+        for v in ["Bearer abc", "bearer abc", "BEARER  abc ", " bEaReR abc"] {
+            assert_eq!(bearer_token(v), Some("abc"), "{v:?}");
+        }
+        for v in ["Basic abc", "Bearerabc", "Bearer", "abc"] {
+            assert_eq!(bearer_token(v).filter(|t| !t.is_empty()), None, "{v:?}");
+        }
     }
 
     #[test]

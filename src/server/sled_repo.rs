@@ -83,8 +83,10 @@ impl SceneRepository for SledRepository {
         let total = ids.len();
         let mut scenes = Vec::with_capacity(limit.min(total));
         for id in ids.iter().rev().skip(offset).take(limit) {
-            let rec = self.store.scene(*id).map_err(RepoError::backend("reading a scene"))?;
-            scenes.push(self.summary(&rec)?);
+            // A scene deleted since the ids were listed is left out, not an error.
+            if let Some(rec) = self.record(*id)? {
+                scenes.push(self.summary(&rec)?);
+            }
         }
         Ok(ScenePage { scenes, total })
     }
@@ -96,10 +98,17 @@ impl SceneRepository for SledRepository {
     fn frame(&self, id: SceneId) -> Result<Option<Frame>, RepoError> {
         let Some(rec) = self.record(id)? else { return Ok(None) };
         let Some(fr) = rec.frames.first() else { return Ok(None) };
-        let decoding = RepoError::backend("decoding a frame");
-        let rgb = self.store.frame_rgb(id, 0).map_err(&decoding)?;
-        let depth = self.store.frame_depth(id, 0).map_err(&decoding)?;
-        let aligned = self.store.frame_depth_aligned(id, 0).map_err(&decoding)?;
+        // Each read may find the scene deleted meanwhile: that is "not found", not a failure.
+        let decoding = "reading a frame";
+        let Some(rgb) = unless_missing(self.store.frame_rgb(id, 0), decoding)? else {
+            return Ok(None);
+        };
+        let Some(depth) = unless_missing(self.store.frame_depth(id, 0), decoding)? else {
+            return Ok(None);
+        };
+        let Some(aligned) = unless_missing(self.store.frame_depth_aligned(id, 0), decoding)? else {
+            return Ok(None);
+        };
         Ok(Some(Frame {
             rgb: rgb.into_raw(),
             depth_m: depth.depth_m,
@@ -139,5 +148,11 @@ impl SceneRepository for SledRepository {
         let (picks, total) =
             self.store.all_picks(offset, limit).map_err(RepoError::backend("listing picks"))?;
         Ok(PickPage { picks, total })
+    }
+
+    fn ensure_room_for_scene(&self) -> Result<(), RepoError> {
+        let typical =
+            self.store.newest_scene_bytes().map_err(RepoError::backend("reading sizes"))?;
+        self.store.ensure_room(typical).map_err(RepoError::backend("checking free space"))
     }
 }

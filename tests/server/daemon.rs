@@ -194,6 +194,10 @@ fn example_config_is_valid_and_matches_defaults() {
     assert_eq!(c.capture.frame_queue, config::DEFAULT_FRAME_QUEUE);
     assert_eq!(c.capture.camera_retry, Duration::from_millis(config::DEFAULT_CAMERA_RETRY_MS));
     assert_eq!(c.store.path, std::path::PathBuf::from(config::DEFAULT_STORE_PATH));
+    let defaults = Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\n")).unwrap();
+    assert_eq!(c.server, defaults.server);
+    assert_eq!(c.store, defaults.store);
+    assert_eq!(c.capture, defaults.capture);
 }
 
 #[test]
@@ -213,6 +217,8 @@ fn service_unit_has_the_hardening_asked_for() {
         "SupplementaryGroups=video plugdev",
         "StateDirectory=glint",
         "WatchdogSec=",
+        "LimitNOFILE=",
+        "RestartPreventExitStatus=65",
     ] {
         assert!(unit.lines().any(|l| l.trim().starts_with(line)), "missing {line}");
     }
