@@ -8,8 +8,10 @@
 //! - **Ballast** ([`super::StoreConfig::ballast_bytes`], at most [`MAX_BALLAST_FRACTION`]): a
 //!   pre-allocated file [`BALLAST_FILE`] in the store folder. When less is free than it holds
 //!   (another process filled the disk), it is deleted before the index writes, so a delete
-//!   (which frees a scene's files at once) and opening the store still work; it is
-//!   re-allocated once the reserve and the ballast fit again.
+//!   (which frees a scene's files at once) and opening the store still work. It grows back
+//!   from what later deletes free: half of the free space, up to its size, once that is at
+//!   least [`MIN_PARTIAL_BALLAST_BYTES`], so after the disk is filled again (by the same
+//!   other program) a restart still finds room for the index (found by `bench/full_disk.py`).
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -29,6 +31,9 @@ pub const MAX_RESERVE_FRACTION: f64 = 0.10;
 pub const DEFAULT_BALLAST_BYTES: u64 = 16 * 1024 * 1024;
 /// The ballast is at most this fraction of the file system.
 pub const MAX_BALLAST_FRACTION: f64 = 0.05;
+/// Smallest ballast worth allocating after a release, bytes: 1 MiB (two sled segments, what
+/// the index needs to open and to log a few deletes).
+pub const MIN_PARTIAL_BALLAST_BYTES: u64 = 1024 * 1024;
 /// The ballast file's name in the store folder.
 pub const BALLAST_FILE: &str = "ballast";
 
@@ -135,20 +140,37 @@ impl DiskGuard {
         }
     }
 
-    /// Allocates the ballast when it is missing and it fits beside the reserve.
+    /// The ballast size to hold, of `pool` bytes it may take (free plus what it holds): all
+    /// of it when there is room beside it, else half of the pool (the other half stays
+    /// free), when that is worth holding; 0 otherwise.
+    fn ballast_target(s: &DiskSpace, pool: u64) -> u64 {
+        let size = s.ballast.min(pool / 2);
+        if size < MIN_PARTIAL_BALLAST_BYTES.min(s.ballast) {
+            0
+        } else {
+            size
+        }
+    }
+
+    /// Allocates the ballast when it is missing, or grows one that a full disk left small
+    /// ([`Self::ballast_target`]).
     pub(crate) fn refill(&self) {
         let Some(s) = self.space() else { return };
         let path = self.ballast_path();
-        if s.ballast == 0 || path.exists() {
+        let held = std::fs::metadata(&path).map_or(0, |m| m.len());
+        let target = Self::ballast_target(&s, s.available.saturating_add(held));
+        if target <= held {
             return;
         }
-        if s.available < s.reserve.saturating_add(s.ballast.saturating_mul(2)) {
-            return;
-        }
-        let made = File::create(&path).and_then(|f| {
-            f.allocate(s.ballast)?;
-            f.sync_all()
-        });
+        let made = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .and_then(|f| {
+                f.allocate(target)?;
+                f.sync_all()
+            });
         if let Err(e) = made {
             // A file system without fallocate: no ballast, nothing else changes.
             tracing::debug!("allocating the ballast {}: {e}", path.display());
@@ -199,5 +221,32 @@ mod tests {
         g.simulate_available(None);
         g.refill();
         assert!(ballast.exists());
+    }
+
+    /// Issue #16 item 6 (found by `bench/full_disk.py`): after a release, deletes that free
+    /// less than the ballast still grow a partial one (half of what is free), so a restart on
+    /// a disk filled again finds room; it grows to full size once there is room.
+    #[test]
+    fn a_released_ballast_grows_back_from_half_of_what_is_free() {
+        let dir = tempfile::tempdir().unwrap();
+        let full = 4 * MIN_PARTIAL_BALLAST_BYTES;
+        let g = DiskGuard::new(dir.path(), 0, full);
+        let ballast = dir.path().join(BALLAST_FILE);
+        let len = || std::fs::metadata(&ballast).map_or(0, |m| m.len());
+        // Less than twice the minimum free: nothing worth holding.
+        g.simulate_available(Some(MIN_PARTIAL_BALLAST_BYTES));
+        g.refill();
+        assert_eq!(len(), 0);
+        // A delete freed 3 MiB: half of it becomes ballast.
+        g.simulate_available(Some(3 * MIN_PARTIAL_BALLAST_BYTES));
+        g.refill();
+        assert_eq!(len(), 3 * MIN_PARTIAL_BALLAST_BYTES / 2);
+        // Low again: released before the next index write.
+        assert!(g.release_if_low());
+        assert_eq!(len(), 0);
+        // Room again: the full size.
+        g.simulate_available(None);
+        g.refill();
+        assert_eq!(len(), full);
     }
 }
