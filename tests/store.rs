@@ -364,3 +364,49 @@ fn sigkilled_writer_loses_no_acknowledged_scene_and_leaves_no_half_scene() {
         assert_eq!(check.frame_files, 3 * params.frames as u64 * check.scenes, "{check:?}");
     }
 }
+
+/// Runs `glint store <sub> --store DIR`; (exit status, stdout + stderr).
+fn glint_store(sub: &str, dir: &Path) -> (Option<i32>, String) {
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_glint")).args(["store", sub, "--store"]).arg(dir).output();
+    let out = out.unwrap();
+    let text =
+        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    (out.status.code(), text)
+}
+
+/// Issue #16 item 9 through the binary: one bit-flipped frame file is named by
+/// `glint store check` (exit 1, with the way forward), `glint store salvage` keeps every other
+/// scene, and the daemon's store opens and reads them afterwards.
+#[test]
+fn store_check_names_a_flipped_blob_and_salvage_keeps_the_readable_scenes() {
+    let dir = tempfile::tempdir().unwrap();
+    let ids: Vec<SceneId> = {
+        let s = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+        (0..3).map(|k| s.commit_scene(synthetic_scene(k, &small())).unwrap()).collect()
+    };
+    assert_eq!(glint_store("check", dir.path()).0, Some(0));
+    let depth = dir
+        .path()
+        .join(glint::store::files::SCENES_DIR)
+        .join(ids[1].0.to_string())
+        .join("0.depth.png");
+    let mut bytes = std::fs::read(&depth).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x01;
+    std::fs::write(&depth, &bytes).unwrap();
+
+    let (code, text) = glint_store("check", dir.path());
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains(&depth.display().to_string()), "names the file: {text}");
+    assert!(text.contains("glint store salvage"), "says what to do: {text}");
+    let (code, text) = glint_store("salvage", dir.path());
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("2 scenes kept"), "{text}");
+    assert_eq!(glint_store("check", dir.path()).0, Some(0));
+    let s = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+    assert_eq!(s.scene_ids().unwrap(), [ids[0], ids[2]]);
+    for rec in s.list_scenes(0, 10).unwrap() {
+        verify_scene(&s, &rec, &small());
+    }
+}

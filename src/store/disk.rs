@@ -13,7 +13,6 @@
 //!   least [`MIN_PARTIAL_BALLAST_BYTES`], so after the disk is filled again (by the same
 //!   other program) a restart still finds room for the index (found by `bench/full_disk.py`).
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
