@@ -322,6 +322,8 @@ fn http_bodies() -> Result<Fuzzer, String> {
 
 /// Every target.
 pub fn all() -> Vec<Target> {
+    // Extended by the V4L2 targets only with the RealSense backend.
+    #[cfg_attr(not(all(feature = "realsense", target_os = "linux")), allow(unused_mut))]
     let mut t = vec![
         Target {
             name: "ply",
