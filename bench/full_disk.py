@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from load import REPO, TOKEN, free_port, one_request as request  # noqa: E402
+from load import TOKEN, free_port, glint_binary, one_request as request  # noqa: E402
 
 STARTUP_TIMEOUT_S = 120.0
 # Captures tried before giving up on reaching the reserve.
@@ -205,10 +205,7 @@ def main():
     ap.add_argument("--stop-bound-s", type=float, default=25.0, help="SIGTERM exit bound")
     ap.add_argument("--binary", default=None, help="glint binary (default target/release/glint)")
     args = ap.parse_args()
-    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    binary = Path(args.binary) if args.binary else target / "release" / "glint"
-    if not binary.is_file():
-        ap.error(f"no binary at {binary}: cargo build --release --bin glint")
+    binary = glint_binary(ap, args.binary)
     if os.geteuid() != 0:
         ap.error("needs root to mount a tmpfs")
     workdir = Path(tempfile.mkdtemp(prefix="glint-full-disk-"))

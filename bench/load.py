@@ -51,6 +51,15 @@ REQUEST_TIMEOUT_S = 10.0
 RSS_PERIOD_S = 0.25
 
 
+def glint_binary(ap, given):
+    """The glint binary: `given`, else release/glint under $CARGO_TARGET_DIR or target."""
+    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    binary = Path(given) if given else target / "release" / "glint"
+    if not binary.is_file():
+        ap.error(f"no binary at {binary}: cargo build --release --bin glint")
+    return binary
+
+
 def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -215,10 +224,7 @@ def main():
         ap.error(f"unknown route {e}; choose from {', '.join(ROUTES)}")
     if not paths or args.rate <= 0 or args.duration <= 0 or args.connections < 1:
         ap.error("need at least one route, a positive rate and duration, and one connection")
-    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    binary = Path(args.binary) if args.binary else target / "release" / "glint"
-    if not binary.is_file():
-        ap.error(f"no binary at {binary}: cargo build --release --bin glint")
+    binary = glint_binary(ap, args.binary)
 
     workdir = Path(tempfile.mkdtemp(prefix="glint-load-"))
     proc, port = start_server(binary, args.camera, workdir)

@@ -37,7 +37,7 @@ import uuid
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from load import (REPO, REQUEST_TIMEOUT_S, TOKEN, free_port, one_request as request,  # noqa: E402
+from load import (REQUEST_TIMEOUT_S, TOKEN, free_port, glint_binary, one_request as request,  # noqa: E402
                   percentile)
 
 # Seconds to wait for a restarted daemon's first live frame.
@@ -261,10 +261,7 @@ def main():
     ap.add_argument("--seed", type=int, default=16, help="seed of the read mix")
     args = ap.parse_args()
     random.seed(args.seed)
-    target = Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    binary = Path(args.binary) if args.binary else target / "release" / "glint"
-    if not binary.is_file():
-        ap.error(f"no binary at {binary}: cargo build --release --bin glint")
+    binary = glint_binary(ap, args.binary)
 
     workdir = Path(tempfile.mkdtemp(prefix="glint-soak-"))
     daemon = Daemon(binary, workdir, free_port())
