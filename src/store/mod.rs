@@ -232,6 +232,28 @@ pub(crate) fn open_index(path: &Path, config: &StoreConfig) -> Result<Db, StoreE
         })
 }
 
+/// The file sled holds an exclusive lock on while the index is open.
+const SLED_LOCK_FILE: &str = "db";
+/// How often [`wait_unlocked`] tries the lock.
+const UNLOCK_POLL: Duration = Duration::from_millis(10);
+
+/// Waits until nobody holds `lock_file`'s lock (sled's background threads let go of a
+/// closed index shortly after it is dropped), at most until `deadline`; whether it is free.
+fn wait_unlocked(lock_file: &Path, deadline: std::time::Instant) -> bool {
+    use fs2::FileExt;
+    loop {
+        let free = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(lock_file)
+            .is_ok_and(|f| f.try_lock_exclusive().is_ok_and(|()| f.unlock().is_ok()));
+        if free || std::time::Instant::now() >= deadline {
+            return free;
+        }
+        std::thread::sleep(UNLOCK_POLL);
+    }
+}
+
 /// What the schema key says.
 enum Schema {
     /// The current layout.
@@ -427,6 +449,7 @@ impl Store {
     /// # Errors
     /// [`StoreError::FlushTimeout`] naming what may not be on disk, or the flush's error.
     pub fn close(self, timeout: Duration) -> Result<(), StoreError> {
+        let started = std::time::Instant::now();
         let db = self.db.clone();
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let spawned =
@@ -458,7 +481,18 @@ impl Store {
             }
         };
         match outcome {
-            Some(Ok(_)) => Ok(()),
+            Some(Ok(_)) => {
+                let lock_file = self.path.join(SLED_LOCK_FILE);
+                drop(self);
+                // sled's flusher thread holds the index (and its lock) a moment longer.
+                if !wait_unlocked(&lock_file, started + timeout) {
+                    tracing::warn!(
+                        "{}: flushed and closed, but its lock is still held",
+                        lock_file.display()
+                    );
+                }
+                Ok(())
+            }
             Some(Err(source)) => {
                 let path = self.path.clone();
                 // The index is in sled's error state: dropping it would flush again and hang.
