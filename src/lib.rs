@@ -24,8 +24,9 @@
 //! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
 //! | 4 | [`sim`] | simulated totes (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |
-//! | 6 | [`store`], [`config`] | sled scene store and its records ([`store::SceneId`], [`store::NewScene`], [`store::Pick`]), the one set the server uses; daemon config |
-//! | 7 | [`server`], [`experiments`] | HTTP API, daemon and dashboard (logs through `tracing`); measurement harnesses used by the CLI |
+//! | 6 | [`store`] | scene store (sled index, one folder per scene) and its records ([`store::SceneId`], [`store::NewScene`], [`store::Pick`]), the one set the server uses |
+//! | 7 | [`config`] | daemon config; its `[store]` section becomes a [`store::StoreConfig`] (retention, disk reserve) |
+//! | 8 | [`server`], [`experiments`] | HTTP API, daemon and dashboard (logs through `tracing`); measurement harnesses used by the CLI |
 //!
 //! Algorithm modules know nothing of HTTP, storage or devices.
 //!

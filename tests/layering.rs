@@ -25,10 +25,10 @@ const LAYERS: &[(&str, u32)] = &[
     ("picking", 3),
     ("sim", 4),
     ("camera", 5),
-    ("config", 6),
     ("store", 6),
-    ("server", 7),
-    ("experiments", 7),
+    ("config", 7),
+    ("server", 8),
+    ("experiments", 8),
 ];
 
 fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
