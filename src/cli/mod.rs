@@ -18,6 +18,7 @@ mod parts;
 mod reason;
 mod scene_args;
 mod serve;
+mod store;
 mod synth;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
@@ -26,6 +27,7 @@ pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART
 pub use reason::{analyze_reason, reason, AnalyzeReasonArgs, ReasonArgs};
 pub use scene_args::SceneArgs;
 pub use serve::serve;
+pub use store::{store_check, store_salvage};
 pub use synth::{part_sources, sequence_params, synth, PartSource, PickOrderArg, SynthJob};
 
 /// `glint mesh FILE`.
