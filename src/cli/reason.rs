@@ -177,6 +177,10 @@ pub struct ReasonArgs {
     /// L_D threshold, mm (default: the paper's 5).
     #[arg(long)]
     pub depth_threshold_mm: Option<f64>,
+    /// Re-run every object in every outer iteration, as Algorithm 1 is written, instead of
+    /// skipping objects whose context has not changed (`MoprParams::skip_settled`).
+    #[arg(long)]
+    pub no_skip_settled: bool,
 }
 
 /// The user cache folder of glint (`$XDG_CACHE_HOME/glint`, else `~/.cache/glint`).
@@ -250,6 +254,9 @@ fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     }
     if let Some(mm) = args.depth_threshold_mm {
         p.depth_threshold_m = mm / 1000.0;
+    }
+    if args.no_skip_settled {
+        p.skip_settled = false;
     }
     p
 }

@@ -208,6 +208,11 @@ pub const DEFAULT_BOUND_TRANSLATION_SIGMA_M: f64 = 0.002;
 /// Default minimum score of a reported pose; lower ones are reported as
 /// [`crate::results::NoPoseReason::LowScore`].
 pub const DEFAULT_MIN_SCORE: f64 = 0.0;
+/// An object's context counts as unchanged when every neighbour's T' moved less than this
+/// since the object was last reasoned, m.
+pub const DEFAULT_SETTLE_TRANSLATION_M: f64 = 0.0005;
+/// … and turned less than this, rad (0.5°).
+pub const DEFAULT_SETTLE_ROTATION_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 
 /// All parameters of MoPR, with the paper's values as defaults.
 #[derive(Debug, Clone, PartialEq)]
@@ -273,6 +278,17 @@ pub struct MoprParams {
     pub keep_incumbent: bool,
     /// Poses scoring below this are reported as unposed ([`DEFAULT_MIN_SCORE`]).
     pub min_score: f64,
+    /// Skip an object in an outer iteration when its context has not changed since it was
+    /// last reasoned: the same expected occluders, and every neighbour posed as before
+    /// (within [`Self::settle_translation_m`] and [`Self::settle_rotation_rad`]), the same
+    /// neighbours. Its steps 3–8 would then draw from the same distributions again, so its
+    /// T' stays; the paper re-runs every object N times. Default `true`; `false` reproduces
+    /// Algorithm 1 literally.
+    pub skip_settled: bool,
+    /// See [`Self::skip_settled`] ([`DEFAULT_SETTLE_TRANSLATION_M`]).
+    pub settle_translation_m: f64,
+    /// See [`Self::skip_settled`] ([`DEFAULT_SETTLE_ROTATION_RAD`]).
+    pub settle_rotation_rad: f64,
     /// Ablation switches.
     pub ablation: Ablation,
     /// Seed of every random draw.
@@ -315,6 +331,9 @@ impl Default for MoprParams {
             window_margin_px: DEFAULT_WINDOW_MARGIN_PX,
             keep_incumbent: true,
             min_score: DEFAULT_MIN_SCORE,
+            skip_settled: true,
+            settle_translation_m: DEFAULT_SETTLE_TRANSLATION_M,
+            settle_rotation_rad: DEFAULT_SETTLE_ROTATION_RAD,
             ablation: Ablation::default(),
             seed: 0,
         }

@@ -111,6 +111,13 @@ pub struct Terms {
     pub linemod: Option<f64>,
     /// Rendered visible pixels of the candidate inside the window.
     pub visible_px: usize,
+    /// Silhouette agreement of the visible render with the instance mask, 0–1:
+    /// `|R ∩ M| / (|M| + |R on background|)`, R the candidate's visible pixels, M the mask;
+    /// render pixels on another instance's mask count neither way (a mask merge, a neighbour
+    /// posed wrong). Not a term of Ẽ: it enters the reliability score only (module docs of
+    /// [`super::reason`]), because L_D, restricted to the mask, does not see a candidate whose
+    /// silhouette leaves it.
+    pub silhouette: f64,
 }
 
 /// A candidate with its objective.
@@ -311,13 +318,22 @@ impl<'a> Context<'a> {
     }
 
     /// L_D of the candidate rendered last (module docs of [`super::depth`]).
-    fn depth_term(&self, ws: &mut Workspace) -> (Chamfer, usize) {
+    fn depth_term(&self, ws: &mut Workspace) -> (Chamfer, usize, f64) {
         let t = Instant::now();
         let inst = self.instance();
         let win = inst.window;
         let k = &self.scene.intrinsics;
         let s = inst.stride;
         let visible = ws.ids.iter().filter(|&&id| id == CANDIDATE_ID).count();
+        let (mut inside, mut on_background) = (0usize, 0usize);
+        for ((&id, &m), &fg) in ws.ids.iter().zip(&inst.mask_window).zip(&inst.foreground_window) {
+            if id == CANDIDATE_ID {
+                inside += usize::from(m);
+                on_background += usize::from(!fg);
+            }
+        }
+        let denominator = inst.mask_window_px + on_background;
+        let silhouette = if denominator == 0 { 0.0 } else { inside as f64 / denominator as f64 };
         let (x0, y0) = inst.observed.pixel(0, 0);
         ws.rendered.reset(
             k,
@@ -344,7 +360,7 @@ impl<'a> Context<'a> {
         }
         let c = chamfer(&ws.rendered, &inst.observed, self.params.chamfer_clip_m);
         ws.seconds.depth += t.elapsed().as_secs_f64();
-        (c, visible)
+        (c, visible, silhouette)
     }
 
     /// Σ_j L_B(i, j) of the candidate rendered last.
@@ -455,7 +471,8 @@ impl<'a> Context<'a> {
             }
         }
         self.render(cam_t_obj, ws)?;
-        let (c, visible) = self.depth_term(ws);
+        let (c, visible, silhouette) = self.depth_term(ws);
+        terms.silhouette = silhouette;
         terms.depth_m = c.loss_m();
         terms.visible_px = visible;
         if terms.depth_m > p.depth_threshold_m {

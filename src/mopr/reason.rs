@@ -20,7 +20,12 @@
 //! The score of a pose in [0, 1] orders poses by reliability: the agreement of the final
 //! candidate set (the Boltzmann weight `exp(Ẽ − Ẽ_best)` of the candidates within 0.1·d
 //! ADD-S of T', over all of them: a second, equally good but different pose halves it) times
-//! the depth fit `exp(−L_D / threshold)`.
+//! the depth fit `exp(−L_D / threshold)`, times the silhouette agreement of T' with its mask
+//! ([`super::objective::Terms::silhouette`]: a pose whose outline leaves the mask onto the
+//! background, which L_D restricted to the mask cannot see, scores low).
+//!
+//! An object whose context has not changed since it was last reasoned (the same expected
+//! occluders, its neighbours where they were) is not re-run ([`MoprParams::skip_settled`]).
 
 use std::time::Instant;
 
@@ -148,6 +153,39 @@ fn neighbours_of<'a>(
         }
     }
     v
+}
+
+/// What object i's steps 3–8 depended on: its expected occluders and its neighbours' T'.
+#[derive(Debug, Clone, PartialEq)]
+struct ContextKey {
+    occluders: Vec<usize>,
+    neighbours: Vec<(usize, Isometry3<f64>)>,
+}
+
+impl ContextKey {
+    fn of(
+        scene: &Scene,
+        i: usize,
+        parts: &[&PartModel],
+        states: &[Option<State>],
+        latents: &OcclusionLatents,
+    ) -> Self {
+        let neighbours =
+            neighbours_of(scene, i, parts, states).iter().map(|n| (n.index, n.cam_t_obj)).collect();
+        Self { occluders: latents.occluders_of(i), neighbours }
+    }
+
+    /// The same occluders and neighbours, each posed within the settle tolerances.
+    fn settled(&self, before: &ContextKey, params: &MoprParams) -> bool {
+        self.occluders == before.occluders
+            && self.neighbours.len() == before.neighbours.len()
+            && self.neighbours.iter().zip(&before.neighbours).all(|((a, pa), (b, pb))| {
+                let d = pa.inverse() * pb;
+                a == b
+                    && d.translation.vector.norm() < params.settle_translation_m
+                    && d.rotation.angle() < params.settle_rotation_rad
+            })
+    }
 }
 
 /// Step 3's output for one object and part, reused while the expected occlusion mask (the
@@ -300,7 +338,7 @@ fn score(candidates: &[Scored], part: &PartModel, params: &MoprParams) -> f64 {
         }
     }
     let agreement = if all > 0.0 { near / all } else { 0.0 };
-    agreement * (-best.terms.depth_m / params.depth_threshold_m).exp()
+    agreement * (-best.terms.depth_m / params.depth_threshold_m).exp() * best.terms.silhouette
 }
 
 /// Removes collisions between final poses (module docs): returns the chosen candidate index
@@ -384,6 +422,7 @@ pub fn reason(
     let mut passed = vec![0usize; n];
     let mut rejections = vec![RejectionTally::default(); n];
     let mut caches: Vec<Vec<Option<Hypotheses>>> = vec![vec![None; parts.len()]; n];
+    let mut last_keys: Vec<Option<ContextKey>> = vec![None; n];
     for t1 in 1..=params.outer_iterations {
         if t1 > 1 && params.ablation.occlusion_em {
             let t = Instant::now();
@@ -394,15 +433,33 @@ pub fn reason(
             stages.linemod_scores += t.elapsed().as_secs_f64();
         }
         history.push(latents.to_records(mask_id));
+        let keys: Vec<ContextKey> =
+            (0..n).map(|i| ContextKey::of(&scene, i, parts, &states, &latents)).collect();
+        let run: Vec<bool> = (0..n)
+            .map(|i| {
+                let settled = params.skip_settled
+                    && states[i].is_some()
+                    && last_keys[i].as_ref().is_some_and(|before| keys[i].settled(before, params));
+                !settled
+            })
+            .collect();
         let results: Vec<Result<(Option<State>, StageSeconds), MoprError>> = caches
             .par_iter_mut()
             .enumerate()
             .map_init(Workspace::new, |ws, (i, cache)| {
+                if !run[i] {
+                    return Ok((None, StageSeconds::default()));
+                }
                 ws.seconds = StageSeconds::default();
                 let r = reason_object(&scene, i, parts, &states, &latents, t1, params, cache, ws)?;
                 Ok((r, ws.seconds))
             })
             .collect();
+        for (i, key) in keys.into_iter().enumerate() {
+            if run[i] {
+                last_keys[i] = Some(key);
+            }
+        }
         let mut next = Vec::with_capacity(n);
         for (i, r) in results.into_iter().enumerate() {
             let (s, secs) = r?;

@@ -65,6 +65,10 @@ pub struct Instance {
     pub window: CropWindow,
     /// The mask in window coordinates.
     pub mask_window: Vec<bool>,
+    /// Pixels of `mask_window`.
+    pub mask_window_px: usize,
+    /// Any instance's mask in window coordinates (the observed foreground).
+    pub foreground_window: Vec<bool>,
     /// Pixel stride of the Chamfer subsample (same lattice for observed and rendered points).
     pub stride: usize,
     /// The observed points of the Chamfer distance on the lattice (camera frame, m): every
@@ -284,11 +288,15 @@ impl Scene {
             let target =
                 IcpTarget::with_lattice(observe(grid_stride(valid, params.icp_target_points)))?;
             let mut mask_window = vec![false; g.width * g.height];
+            let mut foreground_window = vec![false; g.width * g.height];
             for y in 0..g.height {
                 for x in 0..g.width {
-                    mask_window[y * g.width + x] = frame.masks[(g.y + y) * w + g.x + x] == s.id;
+                    let id = frame.masks[(g.y + y) * w + g.x + x];
+                    mask_window[y * g.width + x] = id == s.id;
+                    foreground_window[y * g.width + x] = id != NO_INSTANCE;
                 }
             }
+            let mask_window_px = mask_window.iter().filter(|&&m| m).count();
             let lm =
                 instance_linemod(frame, &rgb, &detector, s.id, roi, max_template_side, params)?;
             instances.push(Instance {
@@ -297,6 +305,8 @@ impl Scene {
                 roi,
                 window,
                 mask_window,
+                mask_window_px,
+                foreground_window,
                 stride,
                 observed,
                 target,
