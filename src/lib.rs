@@ -23,7 +23,7 @@
 //! | 3 | [`mopr`] | MoPR (paper §III-B, Algorithm 1): constraints, occlusion latents, SaL-BGMM inside the CEM with local ICP, the outer loop, baselines |
 //! | 3 | [`metric`] | the learned perceptual metric: training-data generation, the pinned model I/O (ONNX via `ort` later) |
 //! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
-//! | 4 | [`sim`] | simulated totes (the testbed and the sim camera's engine) |
+//! | 4 | [`sim`] | simulated totes, mixed totes and pick sequences (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |
 //! | 6 | [`store`], [`config`] | sled scene store and its records ([`store::SceneId`], [`store::NewScene`], [`store::Pick`]), the one set the server uses; daemon config |
 //! | 7 | [`server`], [`experiments`] | HTTP API, daemon and dashboard (logs through `tracing`); measurement harnesses used by the CLI |

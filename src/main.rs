@@ -46,15 +46,31 @@ enum Command {
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
         /// Parts of the embedded library, comma-separated, or `all` (see `glint parts list`);
-        /// `--scenes` scenes each, with consecutive scene ids.
+        /// `--scenes` scenes each, with consecutive scene ids (with `--mixed`: `--scenes`
+        /// totes that each hold all of them).
         #[arg(long, value_delimiter = ',', conflicts_with = "models")]
         parts: Vec<String>,
         /// A BOP models folder instead (with --obj-id).
         #[arg(long, requires = "obj_id")]
         models: Option<PathBuf>,
-        /// Object id in --models.
+        /// Object id(s) in --models, comma-separated (like several --parts).
+        #[arg(long, value_delimiter = ',')]
+        obj_id: Vec<u32>,
+        /// Mixed totes (issue #14): every tote holds instances of all the given parts, split
+        /// between them (seeded); `scene_gt.json` carries each instance's obj_id.
         #[arg(long)]
-        obj_id: Option<u32>,
+        mixed: bool,
+        /// Pick sequences: each scene is one tote imaged N + 1 times, each image after one
+        /// more part is picked and the rest re-settle (`pick_sequence.json` names the picks).
+        #[arg(long, value_name = "N")]
+        pick_sequence: Option<usize>,
+        /// Which part each pick of --pick-sequence takes.
+        #[arg(long, value_enum, default_value_t = cli::PickOrderArg::Top, requires = "pick_sequence")]
+        pick_order: cli::PickOrderArg,
+        /// Offset the camera of every image after the first by a small seeded jitter (up to
+        /// 5 mm, 0.5°) instead of keeping it fixed.
+        #[arg(long, requires = "pick_sequence")]
+        camera_jitter: bool,
         /// Number of scenes.
         #[arg(long, default_value_t = 3)]
         scenes: u32,
@@ -154,6 +170,10 @@ fn run(args: Args) -> anyhow::Result<()> {
             parts,
             models,
             obj_id,
+            mixed,
+            pick_sequence,
+            pick_order,
+            camera_jitter,
             scenes,
             seed,
             out,
@@ -161,12 +181,10 @@ fn run(args: Args) -> anyhow::Result<()> {
             first_scene_id,
             scene,
         } => {
-            let sources = match (models, obj_id) {
-                (Some(dir), Some(obj_id)) => vec![cli::PartSource::Models { dir, obj_id }],
-                (Some(_), None) => anyhow::bail!("--models needs --obj-id"),
-                (None, _) => cli::library_sources(&parts)?,
-            };
+            let sources = cli::part_sources(&parts, models, obj_id)?;
             let params = scene.scene_params()?;
+            let sequence =
+                pick_sequence.map(|picks| cli::sequence_params(picks, pick_order, camera_jitter));
             cli::synth(&cli::SynthJob {
                 sources,
                 scenes,
@@ -175,6 +193,8 @@ fn run(args: Args) -> anyhow::Result<()> {
                 preview,
                 first_scene_id,
                 params,
+                mixed,
+                sequence,
             })
         }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),

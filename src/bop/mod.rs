@@ -8,6 +8,7 @@ pub mod evaluate;
 pub mod frame;
 pub mod images;
 pub mod models;
+pub mod pick_sequence;
 pub mod png;
 pub mod pose;
 pub mod scene;

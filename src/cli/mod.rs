@@ -26,7 +26,7 @@ pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART
 pub use reason::{analyze_reason, reason, AnalyzeReasonArgs, ReasonArgs};
 pub use scene_args::SceneArgs;
 pub use serve::serve;
-pub use synth::{library_sources, synth, PartSource, SynthJob};
+pub use synth::{part_sources, sequence_params, synth, PartSource, PickOrderArg, SynthJob};
 
 /// `glint mesh FILE`.
 pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {

@@ -210,6 +210,8 @@ pub fn demo(out: &Path) -> anyhow::Result<()> {
         preview: true,
         first_scene_id: 0,
         params: SceneParams::default(),
+        mixed: false,
+        sequence: None,
     })?;
     println!("done: open {0}/renders/*.png and {0}/totes/preview/*.png", out.display());
     Ok(())

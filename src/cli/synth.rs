@@ -1,5 +1,6 @@
 //! `glint synth`: simulated totes as a BOP dataset, with previews: one or several parts, sparse
-//! or dense piles, the `realistic` or `holes` LC model, appendable (`--first-scene-id`).
+//! or dense piles, the `realistic` or `holes` LC model, appendable (`--first-scene-id`); mixed
+//! totes of several part types (`--mixed`) and pick sequences (`--pick-sequence N`, issue #14).
 
 use std::path::{Path, PathBuf};
 
@@ -15,9 +16,13 @@ use glint::parts::{by_name, library};
 use super::DEFAULT_SYNTH_PART;
 use glint::sim::drop::DropError;
 use glint::sim::scene::{SceneError, SceneGenerator, SceneParams, SimFrame};
+use glint::sim::sequence::{
+    CameraJitterParams, PickOrder, SequenceCamera, SequenceError, SequenceParams,
+};
 use glint::sim::synth::{
-    write_bop_scene, write_depth_error_preview, write_preview, write_scene_sim_info, SceneSimInfo,
-    DEFAULT_DEPTH_SCALE_MM, PREVIEW_ERROR_RANGE_M,
+    write_depth_error_preview, write_pick_sequence_scene, write_preview, write_scene_sim_info,
+    SceneSimInfo, SceneTarget, SceneWriter, SynthError, DEFAULT_DEPTH_SCALE_MM, IMAGE_ID,
+    PREVIEW_ERROR_RANGE_M,
 };
 
 /// BOP split the scenes are written to.
@@ -35,6 +40,15 @@ pub enum PartSource {
         /// The object.
         obj_id: u32,
     },
+}
+
+/// `--pick-order`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PickOrderArg {
+    /// The part whose highest point is highest.
+    Top,
+    /// A seeded random part.
+    Random,
 }
 
 fn load_part(source: &PartSource) -> anyhow::Result<(u32, TriMesh, ModelInfoMm)> {
@@ -61,9 +75,10 @@ fn load_part(source: &PartSource) -> anyhow::Result<(u32, TriMesh, ModelInfoMm)>
 /// What `glint synth` makes.
 #[derive(Debug, Clone)]
 pub struct SynthJob {
-    /// The parts, one after the other (`scenes` scenes each, consecutive scene ids).
+    /// The parts: one after the other (`scenes` scenes each, consecutive scene ids), or with
+    /// `mixed` all of them in every tote.
     pub sources: Vec<PartSource>,
-    /// Scenes per part.
+    /// Scenes per part (mixed: scenes in all).
     pub scenes: u32,
     /// Scene `id` uses seed `seed + id`.
     pub seed: u64,
@@ -76,11 +91,37 @@ pub struct SynthJob {
     pub first_scene_id: u32,
     /// Simulation parameters (pile, LC model, …).
     pub params: SceneParams,
+    /// Mixed totes (issue #14): every tote holds instances of all `sources`, split between
+    /// them ([`glint::sim::drop::drop_mixed`]). With one source this changes nothing.
+    pub mixed: bool,
+    /// Pick sequences: each scene is one tote imaged `picks + 1` times.
+    pub sequence: Option<SequenceParams>,
 }
 
 /// Further seeds tried when a dense pile finds no valid resting pose (`seed + id` first, then
 /// these offsets added: deterministic, and recorded in `scene_sim.json`).
 const RETRY_SEED_OFFSETS: [u64; 3] = [1 << 32, 2 << 32, 3 << 32];
+
+/// The part sources of `--parts` (see [`library_sources`]) or `--models DIR --obj-id 1,2`.
+///
+/// # Errors
+/// `--models` without `--obj-id`, or a bad `--parts` list.
+pub fn part_sources(
+    parts: &[String],
+    models: Option<PathBuf>,
+    obj_ids: Vec<u32>,
+) -> anyhow::Result<Vec<PartSource>> {
+    match models {
+        Some(dir) => {
+            anyhow::ensure!(!obj_ids.is_empty(), "--models needs --obj-id");
+            Ok(obj_ids
+                .into_iter()
+                .map(|obj_id| PartSource::Models { dir: dir.clone(), obj_id })
+                .collect())
+        }
+        None => library_sources(parts),
+    }
+}
 
 /// `--parts` names as sources: none → the default part, `all` → the whole library.
 ///
@@ -106,6 +147,22 @@ pub fn library_sources(names: &[String]) -> anyhow::Result<Vec<PartSource>> {
 
 /// `--parts` value meaning every library part.
 const ALL_PARTS: &str = "all";
+
+/// The pick sequence of `--pick-sequence N --pick-order … [--camera-jitter]`.
+pub fn sequence_params(picks: usize, order: PickOrderArg, camera_jitter: bool) -> SequenceParams {
+    SequenceParams {
+        picks,
+        order: match order {
+            PickOrderArg::Top => PickOrder::Top,
+            PickOrderArg::Random => PickOrder::Random,
+        },
+        camera: if camera_jitter {
+            SequenceCamera::Jitter(CameraJitterParams::default())
+        } else {
+            SequenceCamera::Fixed
+        },
+    }
+}
 
 fn part_name(source: &PartSource) -> String {
     match source {
@@ -135,6 +192,39 @@ fn write_models(dir: &Path, parts: &[(u32, TriMesh, ModelInfoMm)]) -> anyhow::Re
     Ok(())
 }
 
+/// The part types of one tote: their names (joined with `+` in `scene_sim.json`), object ids
+/// and meshes.
+struct ToteParts<'a> {
+    names: Vec<String>,
+    obj_ids: Vec<u32>,
+    meshes: Vec<&'a TriMesh>,
+}
+
+/// The totes a job makes: one group per part, or with `mixed` one group of all parts.
+fn tote_groups<'a>(job: &SynthJob, parts: &'a [(u32, TriMesh, ModelInfoMm)]) -> Vec<ToteParts<'a>> {
+    let all: Vec<(String, &'a (u32, TriMesh, ModelInfoMm))> =
+        job.sources.iter().map(part_name).zip(parts).collect();
+    let group = |members: &[(String, &'a (u32, TriMesh, ModelInfoMm))]| ToteParts {
+        names: members.iter().map(|(n, _)| n.clone()).collect(),
+        obj_ids: members.iter().map(|(_, p)| p.0).collect(),
+        meshes: members.iter().map(|(_, p)| &p.1).collect(),
+    };
+    if job.mixed {
+        vec![group(&all)]
+    } else {
+        all.chunks(1).map(group).collect()
+    }
+}
+
+/// What was written, for the summary.
+#[derive(Default)]
+struct Tally {
+    written: usize,
+    retried: Vec<String>,
+    skipped: Vec<String>,
+    unsettled: usize,
+}
+
 /// `glint synth`.
 pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     let parts: Vec<(u32, TriMesh, ModelInfoMm)> =
@@ -147,7 +237,8 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
         std::fs::create_dir_all(&preview_dir)
             .with_context(|| format!("creating {}", preview_dir.display()))?;
     }
-    let total = u64::from(job.scenes) * parts.len() as u64;
+    let groups = tote_groups(job, &parts);
+    let total = u64::from(job.scenes) * groups.len() as u64;
     let bar = ProgressBar::new(total);
     bar.set_style(
         ProgressStyle::with_template(
@@ -157,70 +248,59 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     );
     bar.set_prefix("synth");
     let mut scene_id = job.first_scene_id;
-    let mut retried = Vec::new();
-    let mut skipped = Vec::new();
-    for (source, (obj_id, mesh, _)) in job.sources.iter().zip(&parts) {
-        let name = part_name(source);
-        let mut generator = SceneGenerator::new(mesh, params)
+    let mut tally = Tally::default();
+    for group in &groups {
+        let name = group.names.join("+");
+        let mut generator = SceneGenerator::new_mixed(&group.meshes, params)
             .with_context(|| format!("preparing {name} for simulation"))?;
         for _ in 0..job.scenes {
-            let base_seed = job.seed.wrapping_add(u64::from(scene_id));
-            let Some((frame, seed)) = generate_with_retries(&mut generator, params, base_seed)
-                .with_context(|| format!("{name}: scene {scene_id}"))?
-            else {
-                // Dense piles of some parts find no valid rest: that scene id stays empty.
-                skipped.push(format!("{name}: scene {scene_id} (seed {base_seed})"));
-                bar.inc(1);
-                scene_id += 1;
-                continue;
+            let target = SceneTarget {
+                split_dir: &split_dir,
+                scene_id,
+                part_obj_ids: &group.obj_ids,
+                depth_scale_mm: DEFAULT_DEPTH_SCALE_MM,
+                preview_dir: job.preview.then_some(preview_dir.as_path()),
             };
-            if seed != base_seed {
-                retried.push(format!("{scene_id} (seed {seed})"));
-            }
-            let dir =
-                write_bop_scene(&split_dir, scene_id, *obj_id, &frame, DEFAULT_DEPTH_SCALE_MM)?;
-            let info = SceneSimInfo {
-                part: name.clone(),
-                obj_id: *obj_id,
-                seed,
-                lc_model: params.lc_model().name().to_string(),
-                instances: frame.cam_t_obj.len(),
-                instance_range: [params.drop.instance_count_min, params.drop.instance_count_max],
-                spawn_region_fraction: params.drop.spawn_region_fraction,
-            };
-            write_scene_sim_info(&dir, &info)?;
-            if job.preview {
-                write_preview(&preview_dir.join(format!("{scene_id:06}.png")), &frame)?;
-                let error_path = preview_dir.join(format!("{scene_id:06}_depth_error.png"));
-                write_depth_error_preview(&error_path, &frame)?;
-            }
+            write_scene(job, &target, &mut generator, &name, &mut tally)
+                .with_context(|| format!("{name}: scene {scene_id}"))?;
             bar.inc(1);
             scene_id += 1;
         }
     }
     bar.finish();
+    let what = match &job.sequence {
+        Some(seq) => format!("pick sequences of {} images", seq.picks + 1),
+        None => "scenes".to_string(),
+    };
     println!(
-        "wrote {} scenes, ids {}..{} ({} part(s), LC model {}, {}-{} instances, spawn fraction \
-         {}) to {}",
-        total as usize - skipped.len(),
+        "wrote {} {what}, ids {}..{} ({} part(s){}, LC model {}, {}-{} instances, spawn \
+         fraction {}) to {}",
+        tally.written,
         job.first_scene_id,
         scene_id,
         parts.len(),
+        if job.mixed { " in every tote" } else { "" },
         params.lc_model(),
         params.drop.instance_count_min,
         params.drop.instance_count_max,
         params.drop.spawn_region_fraction,
         split_dir.display()
     );
-    if !retried.is_empty() {
-        println!("no valid resting pile at the first seed, retried: {}", retried.join(", "));
+    if !tally.retried.is_empty() {
+        println!("no valid resting pile at the first seed, retried: {}", tally.retried.join(", "));
     }
-    if !skipped.is_empty() {
+    if !tally.skipped.is_empty() {
         println!(
             "{} scene(s) not written, no valid resting pile at any of {} seeds: {}",
-            skipped.len(),
+            tally.skipped.len(),
             1 + RETRY_SEED_OFFSETS.len(),
-            skipped.join(", ")
+            tally.skipped.join(", ")
+        );
+    }
+    if tally.unsettled > 0 {
+        println!(
+            "note: {} re-settle(s) hit the step cap (`at_rest: false` in pick_sequence.json)",
+            tally.unsettled
         );
     }
     if job.preview {
@@ -234,20 +314,97 @@ pub fn synth(job: &SynthJob) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// [`SceneGenerator::generate`] at `seed`, then at the [`RETRY_SEED_OFFSETS`] when the drop
-/// finds no valid resting pile (dense piles); the frame and the seed that made it, or `None`
-/// when no seed gave a valid pile.
-fn generate_with_retries(
+/// One scene of the job (a single image, or a pick sequence) with its `scene_sim.json`, at the
+/// scene's seed or a retry seed ([`RETRY_SEED_OFFSETS`]) when the pile finds no valid rest; a
+/// scene no seed makes is left out and tallied.
+fn write_scene(
+    job: &SynthJob,
+    target: &SceneTarget<'_>,
+    generator: &mut SceneGenerator,
+    name: &str,
+    tally: &mut Tally,
+) -> anyhow::Result<()> {
+    let params = &job.params;
+    let scene_id = target.scene_id;
+    let base_seed = job.seed.wrapping_add(u64::from(scene_id));
+    let mut written = None;
+    for s in seeds_to_try(base_seed) {
+        let outcome = match &job.sequence {
+            Some(seq) => write_pick_sequence_scene(target, generator, params, seq, s).map(|f| {
+                let unsettled =
+                    f.frames.iter().filter_map(|f| f.pick.as_ref()).filter(|p| !p.at_rest).count();
+                (f.frames.first().map_or(0, |f| f.inst_ids.len()), unsettled)
+            }),
+            None => write_single_image(target, generator, params, s).map(|n| (n, 0)),
+        };
+        match outcome {
+            Ok(done) => {
+                written = Some((s, done));
+                break;
+            }
+            Err(e) if no_valid_rest(&e) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let Some((seed, (instances, unsettled))) = written else {
+        // Dense piles of some parts find no valid rest: that scene id stays empty.
+        tally.skipped.push(format!("{name}: scene {scene_id} (seed {base_seed})"));
+        return Ok(());
+    };
+    if seed != base_seed {
+        tally.retried.push(format!("{scene_id} (seed {seed})"));
+    }
+    tally.written += 1;
+    tally.unsettled += unsettled;
+    let info = SceneSimInfo {
+        part: name.to_string(),
+        obj_id: target.part_obj_ids.first().copied().unwrap_or_default(),
+        mixed_obj_ids: if target.part_obj_ids.len() > 1 {
+            target.part_obj_ids.to_vec()
+        } else {
+            Vec::new()
+        },
+        seed,
+        lc_model: params.lc_model().name().to_string(),
+        instances,
+        instance_range: [params.drop.instance_count_min, params.drop.instance_count_max],
+        spawn_region_fraction: params.drop.spawn_region_fraction,
+        pick_sequence: job.sequence.as_ref().map(|s| s.picks),
+    };
+    let dir = target.split_dir.join(format!("{scene_id:06}"));
+    write_scene_sim_info(&dir, &info)?;
+    Ok(())
+}
+
+/// The scene seed, then the retry seeds.
+fn seeds_to_try(seed: u64) -> impl Iterator<Item = u64> {
+    std::iter::once(seed).chain(RETRY_SEED_OFFSETS.iter().map(move |o| seed.wrapping_add(*o)))
+}
+
+/// The drop found no valid resting pile (a dense pile; another seed may).
+fn no_valid_rest(e: &SynthError) -> bool {
+    let scene = match e {
+        SynthError::Simulation(s) | SynthError::Sequence(SequenceError::Scene(s)) => s,
+        _ => return false,
+    };
+    matches!(scene, SceneError::Drop(DropError::NoValidScene { .. }))
+}
+
+/// One tote, one image (the plain `glint synth` scene) with its previews; the instance count.
+fn write_single_image(
+    target: &SceneTarget<'_>,
     generator: &mut SceneGenerator,
     params: &SceneParams,
     seed: u64,
-) -> Result<Option<(SimFrame, u64)>, SceneError> {
-    for s in std::iter::once(seed).chain(RETRY_SEED_OFFSETS.iter().map(|o| seed.wrapping_add(*o))) {
-        match generator.generate(params, s) {
-            Ok(frame) => return Ok(Some((frame, s))),
-            Err(SceneError::Drop(DropError::NoValidScene { .. })) => {}
-            Err(e) => return Err(e),
-        }
+) -> Result<usize, SynthError> {
+    let frame: SimFrame = generator.generate(params, seed)?;
+    let mut scene = SceneWriter::create(target.split_dir, target.scene_id, target.depth_scale_mm)?;
+    scene.add_image(IMAGE_ID, target.part_obj_ids, &frame, false)?;
+    scene.finish()?;
+    if let Some(dir) = target.preview_dir {
+        let id = target.scene_id;
+        write_preview(&dir.join(format!("{id:06}.png")), &frame)?;
+        write_depth_error_preview(&dir.join(format!("{id:06}_depth_error.png")), &frame)?;
     }
-    Ok(None)
+    Ok(frame.cam_t_obj.len())
 }

@@ -23,7 +23,8 @@ pub use connectors::{
     din_connector, dsub_connector, tube_fitting, DinParams, DsubParams, TubeFittingParams,
 };
 pub use fasteners::{
-    eye_bolt, hex_nut, screw, washer, EyeBoltParams, HexNutParams, ScrewParams, WasherParams,
+    dowel_pin, eye_bolt, hex_bolt, hex_nut, screw, washer, DowelPinParams, EyeBoltParams,
+    HexBoltParams, HexNutParams, ScrewParams, WasherParams,
 };
 pub use gear::{gear, GearParams, KeywayParams};
 pub use sheet::{spoon, zigzag, SpoonParams, ZigzagParams};
@@ -296,6 +297,16 @@ impl Check {
         } else {
             Err(self.bad(field, format!("{value} must be in {lo}..={hi}")))
         }
+    }
+
+    /// A ring resolution `segments` of a part with hexagonal features: 12..=720 and a
+    /// multiple of 6 (hex corners on samples).
+    fn hex_segments(&self, segments: usize) -> Result<(), PartsError> {
+        self.count("segments", segments, 12, 720)?;
+        if !segments.is_multiple_of(6) {
+            return Err(self.bad("segments", format!("{segments} must be a multiple of 6")));
+        }
+        Ok(())
     }
 
     fn bad(&self, field: &'static str, problem: String) -> PartsError {
