@@ -13,6 +13,9 @@ use serde::Deserialize;
 use crate::camera::pick::DEFAULT_PICK_TOLERANCE_M;
 use crate::picking::PickPolicy;
 
+mod reason;
+pub use reason::*;
+
 /// Default listen address: all interfaces, port 8080. The appliance sits on the cell network
 /// and robot controllers must reach it, so a configured daemon listens on every interface;
 /// mutating routes need the token, reads do not, so bind `server.listen` to the cell
@@ -229,6 +232,18 @@ pub struct RawPick {
     pub match_tolerance_m: Option<f64>,
     /// Wait for the frame after a pick, ms.
     pub frame_timeout_ms: Option<u64>,
+    /// The tote interior in the base frame (issue 15).
+    pub bin_box: Option<RawBinBox>,
+    /// The gripper cylinder.
+    pub gripper: Option<RawGripper>,
+    /// Largest rotation σ of a next pick, radians.
+    pub max_rotation_sigma_rad: Option<f64>,
+    /// Largest translation σ of a next pick, metres.
+    pub max_translation_sigma_m: Option<f64>,
+    /// Largest tilt of the approach axis from straight down, degrees.
+    pub max_approach_tilt_deg: Option<f64>,
+    /// Scores within this count as equal (the topmost wins).
+    pub score_tie: Option<f64>,
 }
 
 /// The whole file as written (phase 1).
@@ -247,6 +262,9 @@ pub struct RawConfig {
     /// `[pick]`.
     #[serde(default)]
     pub pick: RawPick,
+    /// `[reason]`.
+    #[serde(default)]
+    pub reason: RawReason,
 }
 
 /// Validated HTTP server settings.
@@ -357,6 +375,8 @@ pub struct Config {
     pub store: StoreConfig,
     /// `[pick]`.
     pub pick: PickConfig,
+    /// `[reason]`.
+    pub reason: ReasonConfig,
 }
 
 impl Config {
@@ -529,7 +549,15 @@ impl RawPick {
             let t = transform("pick.part.obj_t_grasp", Some(&p.obj_t_grasp), MAX_GRASP_OFFSET_M)?;
             by_obj.push((p.obj_id, t));
         }
-        let policy = PickPolicy {
+        let geometry = RawPickGeometry {
+            bin_box: self.bin_box,
+            gripper: self.gripper,
+            max_rotation_sigma_rad: self.max_rotation_sigma_rad,
+            max_translation_sigma_m: self.max_translation_sigma_m,
+            max_approach_tilt_deg: self.max_approach_tilt_deg,
+            score_tie: self.score_tie,
+        };
+        let mut policy = PickPolicy {
             base_t_cam: transform(
                 "pick.base_t_cam",
                 self.base_t_cam.as_ref(),
@@ -552,7 +580,9 @@ impl RawPick {
                 self.min_visible_fraction,
                 dp.min_visible_fraction,
             )?,
+            ..PickPolicy::default()
         };
+        geometry.apply(&mut policy)?;
         Ok(PickConfig {
             policy,
             match_tolerance_m: metres(
@@ -711,6 +741,7 @@ impl RawConfig {
         };
         let store = self.store.validate()?;
         let pick = self.pick.validate()?;
+        let reason = self.reason.validate()?;
         if capture.frame_timeout >= pick.frame_timeout {
             return Err(ConfigError::Invalid {
                 key: "pick.frame_timeout_ms",
@@ -732,7 +763,7 @@ impl RawConfig {
                 ),
             });
         }
-        Ok(Config { server, capture, store, pick })
+        Ok(Config { server, capture, store, pick, reason })
     }
 }
 

@@ -479,6 +479,17 @@ impl SceneRepository for BrokenRepo {
     fn picks(&self, _: usize, _: usize) -> Result<PickPage, RepoError> {
         Err(broken())
     }
+    fn scene_picks(&self, _: SceneId) -> Result<Vec<Pick>, RepoError> {
+        Err(broken())
+    }
+    fn set_pick_feedback(
+        &self,
+        _: SceneId,
+        _: usize,
+        _: glint::store::PickFeedback,
+    ) -> Result<Option<Pick>, RepoError> {
+        Err(broken())
+    }
 }
 
 #[tokio::test]

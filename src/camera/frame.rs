@@ -26,6 +26,12 @@ pub struct Frame {
     pub device_timestamp_us: u64,
     /// Device frame counter of the depth stream.
     pub frame_counter: u64,
+    /// Instance masks of the colour image (row-major ids, [`crate::geometry::NO_INSTANCE`]
+    /// = background), when the camera delivers them: the sim camera hands out its simulated
+    /// segmenter's output (DESIGN §4 "segmentation input"); a real camera has none until
+    /// `segment/` lands, and the reasoning worker then reports the scene as unposed. Shared,
+    /// so frames stay cheap to clone; not stored with the scene.
+    pub instance_masks: Option<std::sync::Arc<Vec<u32>>>,
 }
 
 impl Frame {
@@ -66,6 +72,7 @@ impl Frame {
             depth_intrinsics: StreamIntrinsics::undistorted(k),
             device_timestamp_us: 0,
             frame_counter: 0,
+            instance_masks: None,
         }
     }
 

@@ -145,6 +145,7 @@ impl ReplayCamera {
             depth_intrinsics: k,
             device_timestamp_us: self.served.saturating_mul(interval_us),
             frame_counter: self.served,
+            instance_masks: None,
         })
     }
 }

@@ -114,6 +114,7 @@ fn to_frame(frame: &SimFrame, counter: u64, interval: Duration) -> Frame {
         depth_intrinsics: s,
         device_timestamp_us: counter.saturating_mul(interval.as_micros() as u64),
         frame_counter: counter,
+        instance_masks: Some(std::sync::Arc::new(frame.pred_ids.clone())),
     }
 }
 

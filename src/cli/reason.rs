@@ -181,11 +181,7 @@ pub struct ReasonArgs {
 
 /// The user cache folder of glint (`$XDG_CACHE_HOME/glint`, else `~/.cache/glint`).
 pub fn cache_dir() -> PathBuf {
-    std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(|| PathBuf::from(".cache"))
-        .join("glint")
+    glint::config::user_cache_dir()
 }
 
 fn template_distances(zmin: f64, zmax: f64) -> Vec<f64> {

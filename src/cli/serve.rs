@@ -10,7 +10,8 @@ use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::camera::Camera;
 use glint::config::Config;
 use glint::parts::by_name;
-use glint::server::daemon::{bind, serve as run_daemon, shutdown_signal, LISTEN_CONFIG_KEY};
+use glint::parts::Part;
+use glint::server::daemon::{bind, serve_with_parts, shutdown_signal, LISTEN_CONFIG_KEY};
 use glint::server::sled_repo::SledRepository;
 use glint::store::Store;
 
@@ -43,21 +44,23 @@ fn local_config() -> anyhow::Result<Config> {
     Config::from_toml_str(&text).context("building the local configuration")
 }
 
-/// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`.
-fn camera_from_spec(spec: &str) -> anyhow::Result<Box<dyn Camera>> {
+/// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`, with the parts it shows
+/// (the sim camera's part; none for the others, which the reasoning worker then skips).
+fn camera_from_spec(spec: &str) -> anyhow::Result<(Box<dyn Camera>, Vec<Part>)> {
     let (kind, arg) = spec.split_once(':').map_or((spec, None), |(k, a)| (k, Some(a)));
     match kind {
         "sim" => {
             let name = arg.unwrap_or(DEFAULT_SIM_PART);
             let part = by_name(name)?;
-            Ok(Box::new(SimCamera::new(part.mesh, name, SimCameraParams::default())))
+            let camera = SimCamera::new(part.mesh.clone(), name, SimCameraParams::default());
+            Ok((Box::new(camera), vec![part]))
         }
         "replay" => {
             let dir = arg.context("replay needs a BOP folder: --camera replay:DIR")?;
             let config = ReplayConfig { looping: true, ..ReplayConfig::new(DEFAULT_REPLAY_SPLIT) };
-            Ok(Box::new(ReplayCamera::new(PathBuf::from(dir), config)))
+            Ok((Box::new(ReplayCamera::new(PathBuf::from(dir), config)), Vec::new()))
         }
-        "realsense" => realsense_camera(arg.filter(|s| !s.is_empty())),
+        "realsense" => Ok((realsense_camera(arg.filter(|s| !s.is_empty()))?, Vec::new())),
         other => anyhow::bail!(
             "unknown camera `{other}`: use sim[:PART], replay:DIR or realsense[:SERIAL]"
         ),
@@ -118,7 +121,10 @@ pub fn serve(
     let listener = runtime.block_on(bind(config.server.listen, origin))?;
     let store = Store::open(&config.store.path, &config.store.store_settings())
         .with_context(|| format!("opening the scene store at {}", config.store.path.display()))?;
-    let camera = camera_from_spec(camera_spec)?;
+    let (camera, parts) = camera_from_spec(camera_spec)?;
+    if parts.is_empty() {
+        tracing::warn!("camera {camera_spec}: no known part, so scenes are stored but not posed");
+    }
     if local {
         println!(
             "no --config: local run on http://{LOCAL_LISTEN}/, bearer token for capture and \
@@ -128,7 +134,14 @@ pub fn serve(
     }
     tracing::info!("glint {} starting: camera {camera_spec}", env!("CARGO_PKG_VERSION"));
     let repo = Arc::new(SledRepository::new(store.clone()));
-    let served = runtime.block_on(run_daemon(listener, &config, camera, repo, shutdown_signal()));
+    let served = runtime.block_on(serve_with_parts(
+        listener,
+        &config,
+        camera,
+        parts,
+        repo,
+        shutdown_signal(),
+    ));
     // Requests stuck in the store (a full or failing disk) do not hold the exit up.
     runtime.shutdown_timeout(config.store.flush_timeout);
     let closed = store.close(config.store.flush_timeout);

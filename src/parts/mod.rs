@@ -12,6 +12,7 @@ mod builders;
 mod connectors;
 mod fasteners;
 mod gear;
+pub mod grasp;
 mod sheet;
 
 use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion, Vector3};

@@ -4,14 +4,20 @@
 //! pre-grasp in the robot base frame.
 //!
 //! Pure: it knows results and geometry, nothing of HTTP, the store or cameras. The server
-//! maps [`PickingError`] to HTTP statuses; the daemon's reasoning worker (issue 15) will
-//! rank with the same policy. Frames follow `a_t_b` = pose of `b` in frame `a`:
+//! maps [`PickingError`] to HTTP statuses. The rule is documented in [`policy`]; the gripper
+//! and bin checks are in [`approach`]. Frames follow `a_t_b` = pose of `b` in frame `a`:
 //! `base_t_obj = base_t_cam · cam_t_obj`, `base_t_grasp = base_t_obj · obj_t_grasp`.
+
+pub mod approach;
+pub mod policy;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
-use crate::results::{ObjectPose, PoseResults, PoseSource, StoredPose};
+pub use approach::{BinBox, Gripper};
+pub use policy::{PartGeometry, PartLibrary, RejectReason, Rejections};
+
+use crate::results::{ObjectPose, PoseResults, PoseSource, PoseUncertainty, StoredPose};
 
 /// Default distance of the pre-pick pose behind the grasp along the gripper's approach axis
 /// (grasp frame +z), metres.
@@ -20,23 +26,28 @@ pub const DEFAULT_APPROACH_DISTANCE_M: f64 = 0.10;
 pub const DEFAULT_MIN_PICK_SCORE: f64 = 0.0;
 /// Default lowest visible fraction of a next pick (when the results give one).
 pub const DEFAULT_MIN_VISIBLE_FRACTION: f64 = 0.5;
-/// Scores closer than this count as equal in [`choose_next_pick`]; the topmost wins then.
-pub const SCORE_TIE_EPS: f64 = 1e-9;
+/// Default: scores closer than this count as equal in [`choose_next_pick`]; the topmost
+/// wins then.
+pub const DEFAULT_SCORE_TIE: f64 = 0.02;
+/// Default largest rotation σ of a next pick, radians (10°).
+pub const DEFAULT_MAX_ROTATION_SIGMA_RAD: f64 = 0.1745;
+/// Default largest translation σ of a next pick, metres.
+pub const DEFAULT_MAX_TRANSLATION_SIGMA_M: f64 = 0.005;
+/// Default largest angle between a grasp's approach axis and straight down, radians (60°).
+pub const DEFAULT_MAX_APPROACH_TILT_RAD: f64 = 1.0472;
 /// Name of the robot base frame in [`NextPick::frame`].
 pub const BASE_FRAME: &str = "base";
 
 /// Errors of the pick policy.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PickingError {
-    /// No pose passes the rule of [`choose_next_pick`].
-    #[error(
-        "no pose passes the pick rule (score >= {min_score}, visible >= {min_visible_fraction})"
-    )]
-    NoCandidate {
-        /// [`PickPolicy::min_score`].
-        min_score: f64,
-        /// [`PickPolicy::min_visible_fraction`].
-        min_visible_fraction: f64,
+    /// No pose passes the rule of [`policy`].
+    #[error("none of the {poses} poses is pickable ({})", reasons(rejected))]
+    NothingPickable {
+        /// Poses in the results.
+        poses: usize,
+        /// Why each was rejected, counted per reason.
+        rejected: Rejections,
     },
     /// A reported instance is not an index of the results.
     #[error("there are {poses} poses, no instance {instance}")]
@@ -49,6 +60,21 @@ pub enum PickingError {
     /// A reported position has a non-finite coordinate.
     #[error("`position_m` must be finite")]
     NonFinitePosition,
+}
+
+/// `reason: count, …` of a rejection tally.
+fn reasons(r: &Rejections) -> String {
+    let parts: Vec<String> = r
+        .iter()
+        .map(|(k, n)| {
+            let name = serde_json::to_value(k)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default();
+            format!("{name}: {n}")
+        })
+        .collect();
+    parts.join(", ")
 }
 
 /// How the next pick is chosen and where the robot goes (validated by `config`'s `[pick]`).
@@ -71,6 +97,21 @@ pub struct PickPolicy {
     /// Lowest visible fraction a next pick may have (results that give one); default
     /// [`DEFAULT_MIN_VISIBLE_FRACTION`].
     pub min_visible_fraction: f64,
+    /// Largest rotation σ (results that give one); default
+    /// [`DEFAULT_MAX_ROTATION_SIGMA_RAD`].
+    pub max_rotation_sigma_rad: f64,
+    /// Largest translation σ; default [`DEFAULT_MAX_TRANSLATION_SIGMA_M`].
+    pub max_translation_sigma_m: f64,
+    /// Largest angle between the approach axis and straight down (base −z); default
+    /// [`DEFAULT_MAX_APPROACH_TILT_RAD`].
+    pub max_approach_tilt_rad: f64,
+    /// Scores within this count as equal (the topmost wins); default [`DEFAULT_SCORE_TIE`].
+    pub score_tie: f64,
+    /// The tote interior in the base frame; `None` (default): no bin check (configure it
+    /// for a real cell).
+    pub bin_box: Option<BinBox>,
+    /// The gripper cylinder checked along the approach.
+    pub gripper: Gripper,
 }
 
 impl Default for PickPolicy {
@@ -82,6 +123,12 @@ impl Default for PickPolicy {
             approach_distance_m: DEFAULT_APPROACH_DISTANCE_M,
             min_score: DEFAULT_MIN_PICK_SCORE,
             min_visible_fraction: DEFAULT_MIN_VISIBLE_FRACTION,
+            max_rotation_sigma_rad: DEFAULT_MAX_ROTATION_SIGMA_RAD,
+            max_translation_sigma_m: DEFAULT_MAX_TRANSLATION_SIGMA_M,
+            max_approach_tilt_rad: DEFAULT_MAX_APPROACH_TILT_RAD,
+            score_tie: DEFAULT_SCORE_TIE,
+            bin_box: None,
+            gripper: Gripper::default(),
         }
     }
 }
@@ -109,15 +156,6 @@ impl PickPolicy {
     /// `base_t_obj = base_t_cam · cam_t_obj` of a pose.
     pub fn base_t_obj(&self, pose: &ObjectPose) -> Isometry3<f64> {
         self.base_t_cam * pose.cam_t_obj()
-    }
-
-    /// Whether a pose may be picked: a finite score of at least [`PickPolicy::min_score`]
-    /// and, when the estimator gives one, a visible fraction of at least
-    /// [`PickPolicy::min_visible_fraction`] (occluded parts are poor picks).
-    pub fn admits(&self, pose: &ObjectPose) -> bool {
-        pose.score.is_finite()
-            && pose.score >= self.min_score
-            && pose.visib_fract.is_none_or(|v| v >= self.min_visible_fraction)
     }
 
     /// A reported object position in the camera frame, metres.
@@ -168,6 +206,12 @@ pub struct NextPick {
     pub obj_id: u32,
     /// The pose's score.
     pub score: f64,
+    /// The pose's spread, when the estimator gives one.
+    pub uncertainty: Option<PoseUncertainty>,
+    /// Its visible fraction, when the estimator gives one.
+    pub visib_fract: Option<f64>,
+    /// Why the other poses were not chosen, counted per reason.
+    pub rejected: Rejections,
     /// Whether the part is symmetric (the pose is one representative).
     pub symmetric: bool,
     /// Who produced the pose.
@@ -186,44 +230,30 @@ pub struct NextPick {
     pub cam_t_obj: PoseJson,
 }
 
-/// The next pick among `results` (documented rule): candidates pass
-/// [`PickPolicy::admits`]; the highest score wins, and scores within [`SCORE_TIE_EPS`] go to
-/// the topmost object (largest base-frame z of its origin, i.e. the one nothing lies on).
+/// The next pick among `results` by the rule of [`policy`], with the grasps and voxels of
+/// `library` (parts missing there use the configured grasp and are no obstacle).
 ///
 /// # Errors
-/// [`PickingError::NoCandidate`] when no pose passes.
+/// [`PickingError::NothingPickable`] with the counts per reason.
 pub fn choose_next_pick(
     results: &PoseResults,
     policy: &PickPolicy,
+    library: &PartLibrary,
 ) -> Result<NextPick, PickingError> {
-    let candidates = results
-        .objects
-        .iter()
-        .enumerate()
-        .filter_map(|(i, o)| Some((u32::try_from(i).ok()?, o)))
-        .filter(|(_, o)| policy.admits(o));
-    let height = |o: &ObjectPose| (policy.base_t_cam * Point3::from(o.cam_t_obj_m)).z;
-    let (instance, best) = candidates
-        .max_by(|(_, a), (_, b)| {
-            if (a.score - b.score).abs() <= SCORE_TIE_EPS {
-                height(a).total_cmp(&height(b))
-            } else {
-                a.score.total_cmp(&b.score)
-            }
-        })
-        .ok_or(PickingError::NoCandidate {
-            min_score: policy.min_score,
-            min_visible_fraction: policy.min_visible_fraction,
-        })?;
+    let chosen = policy.choose(results, library)?;
+    let best = &results.objects[chosen.instance as usize];
     let cam = best.cam_t_obj();
     let base_t_obj = policy.base_t_cam * cam;
-    let base_t_grasp = base_t_obj * policy.obj_t_grasp(best.obj_id);
+    let base_t_grasp = base_t_obj * chosen.obj_t_grasp;
     let back = Translation3::new(0.0, 0.0, -policy.approach_distance_m);
     let base_t_pregrasp = base_t_grasp * Isometry3::from_parts(back, UnitQuaternion::identity());
     Ok(NextPick {
-        instance,
+        instance: chosen.instance,
         obj_id: best.obj_id,
         score: best.score,
+        uncertainty: best.uncertainty,
+        visib_fract: best.visib_fract,
+        rejected: chosen.rejected,
         symmetric: best.symmetric,
         source: best.source,
         frame: BASE_FRAME,
@@ -281,16 +311,24 @@ mod tests {
             pose(0.95, 0.5, Some(0.2)),
             pose(f64::NAN, 0.4, None),
         ]);
-        let p = choose_next_pick(&r, &policy).unwrap();
+        let p = choose_next_pick(&r, &policy, &PartLibrary::new()).unwrap();
         assert_eq!(p.instance, 1, "tie on score → topmost; 2 is occluded; 3 has no score");
+        assert_eq!(p.rejected.get(&RejectReason::Occluded), Some(&1));
+        assert_eq!(p.rejected.get(&RejectReason::LowScore), Some(&1));
+        assert_eq!(p.rejected.get(&RejectReason::Outranked), Some(&1));
         assert!((p.base_t_obj.t_m[2] - 0.4).abs() < 1e-12);
         // Pre-grasp 10 cm back along the grasp z, which points down in the base frame.
         assert!((p.base_t_pregrasp.t_m[2] - 0.5).abs() < 1e-12, "{:?}", p.base_t_pregrasp);
         let none = PoseResults::new(vec![pose(0.9, 0.5, Some(0.1))]);
+        let e = choose_next_pick(&none, &policy, &PartLibrary::new()).unwrap_err();
         assert_eq!(
-            choose_next_pick(&none, &policy),
-            Err(PickingError::NoCandidate { min_score: 0.0, min_visible_fraction: 0.5 })
+            e,
+            PickingError::NothingPickable {
+                poses: 1,
+                rejected: [(RejectReason::Occluded, 1)].into_iter().collect()
+            }
         );
+        assert!(e.to_string().contains("occluded: 1"), "{e}");
     }
 
     #[test]
@@ -300,7 +338,8 @@ mod tests {
         policy.obj_t_grasp_by_obj.push((1, offset));
         assert_eq!(policy.obj_t_grasp(1), offset);
         assert_eq!(policy.obj_t_grasp(2), Isometry3::identity());
-        let p = choose_next_pick(&PoseResults::new(vec![pose(0.5, 0.6, None)]), &policy).unwrap();
+        let r = PoseResults::new(vec![pose(0.5, 0.6, None)]);
+        let p = choose_next_pick(&r, &policy, &PartLibrary::new()).unwrap();
         // The grasp z points down in the base frame: 2 cm below the object origin (base z 0.4).
         assert!((p.base_t_grasp.t_m[2] - 0.38).abs() < 1e-12, "{:?}", p.base_t_grasp);
         let cam = policy.cam_position([0.1, 0.2, 0.4], PositionFrame::Base).unwrap();

@@ -296,6 +296,11 @@ pub struct PoseResults {
     /// How the poses were found (schema 2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diagnostics: Option<ReasoningDiagnostics>,
+    /// Instances (indices into `objects`) whose pose is doubtful: a grasp failed on the part
+    /// there in the previous scene, so the next-pick policy does not offer them again until
+    /// they are re-reasoned from a new view (issue 15 item 4; schema 2, optional).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub doubtful: Vec<u32>,
 }
 
 impl PoseResults {
@@ -306,6 +311,7 @@ impl PoseResults {
             objects,
             unposed: Vec::new(),
             diagnostics: None,
+            doubtful: Vec::new(),
         }
     }
 

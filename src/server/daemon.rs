@@ -14,7 +14,8 @@
 //! acted out (and the client is told) or acted out and recorded, never acted out and lost
 //! (issue #16 item 1). HTTP runs on [`super::listen`] (connection limits and timeouts).
 //!
-//! The pipeline thread is where the reasoning worker pool will attach. Start-up binds the
+//! Stored scenes (captures and the scene after each pick) go to the reasoning worker thread
+//! ([`super::reasoner`]) when the daemon knows the camera's parts ([`serve_with_parts`]). Start-up binds the
 //! listener, then tells systemd `READY=1` (when `NOTIFY_SOCKET` is set) and pings the
 //! watchdog every `WATCHDOG_USEC / 2`. Shutdown (the `shutdown` future, normally
 //! [`shutdown_signal`]) sends `STOPPING=1`, ends event streams, lets open requests drain
@@ -50,10 +51,12 @@ use super::gate::ConnLimits;
 use super::listen::{self, ListenLimits};
 use super::live::LiveView;
 use super::picks::{CameraControl, CameraControlError, CameraPick, PickCapture};
-use super::repo::{FrameCapture, SceneRepository};
+use super::reasoner::{Reasoner, ReasoningCapture};
+use super::repo::SceneRepository;
 use super::{app, AppState, HttpSettings, PickWiring};
 use crate::camera::{act_out_pick, Camera, CameraError, CameraState, Frame};
 use crate::config::{CaptureConfig, Config, ServerConfig};
+use crate::parts::Part;
 
 /// How often sleeping loops re-check the stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);
@@ -524,6 +527,25 @@ pub async fn serve<F>(
 where
     F: Future<Output = ()> + Send + 'static,
 {
+    serve_with_parts(listener, config, camera, Vec::new(), repo, shutdown).await
+}
+
+/// [`serve`] with the parts the camera sees: with `[reason] enabled` and at least one part,
+/// a reasoning worker thread prepares their templates and poses every stored scene.
+///
+/// # Errors
+/// As [`serve`].
+pub async fn serve_with_parts<F>(
+    listener: TcpListener,
+    config: &Config,
+    camera: Box<dyn Camera>,
+    parts: Vec<Part>,
+    repo: Arc<dyn SceneRepository>,
+    shutdown: F,
+) -> Result<(), DaemonError>
+where
+    F: Future<Output = ()> + Send + 'static,
+{
     let live = Arc::new(LiveView::new());
     let stop = Arc::new(AtomicBool::new(false));
     let queue = Arc::new(FrameQueue::new(config.capture.frame_queue));
@@ -542,11 +564,32 @@ where
         spawn("pipeline", move || pipeline_loop(&queue, &live, &stop))?
     };
 
+    let reasoner = (config.reason.enabled && !parts.is_empty())
+        .then(|| Arc::new(Reasoner::new(config.reason.queue, parts.len())));
     let slot = live.clone();
-    let trigger = FrameCapture::new(move || slot.latest().map(|f| (*f).clone()), repo.clone());
-    let state =
-        AppState::new(HttpSettings::from(&config.server), repo, Arc::new(trigger), live.clone());
+    let trigger = ReasoningCapture::new(
+        move || slot.latest().map(|f| (*f).clone()),
+        repo.clone(),
+        reasoner.clone(),
+    );
+    let state = AppState::new(
+        HttpSettings::from(&config.server),
+        repo.clone(),
+        Arc::new(trigger),
+        live.clone(),
+    );
     state.set_picks(PickWiring { config: config.pick.clone(), camera: Arc::new(commands) });
+    let reasoner_thread = match &reasoner {
+        Some(r) => {
+            state.set_reasoner(r.clone());
+            let (r, stop, cfg, events) =
+                (r.clone(), stop.clone(), config.reason.clone(), state.clone());
+            Some(spawn("reasoner", move || {
+                r.run(&parts, &cfg, repo.as_ref(), &|e| events.publish(e), &stop);
+            })?)
+        }
+        None => None,
+    };
 
     let addr = listener.local_addr().map_err(DaemonError::Serve)?;
     let (drain_tx, drain_rx) = tokio::sync::watch::channel(false);
@@ -597,6 +640,17 @@ where
     queue.close();
     join("camera", camera_thread).await?;
     join("pipeline", pipeline_thread).await?;
+    if let (Some(r), Some(handle)) = (&reasoner, reasoner_thread) {
+        r.close();
+        // A scene under way (or a template build) may take a while: bounded, then detached.
+        match tokio::time::timeout(config.server.drain_timeout, join("reasoner", handle)).await {
+            Ok(joined) => joined?,
+            Err(_) => tracing::warn!(
+                "the reasoning worker is still busy after {:?}; leaving it",
+                config.server.drain_timeout
+            ),
+        }
+    }
     tracing::info!("stopped");
     match result {
         Some(Ok(())) | None => Ok(()),

@@ -111,6 +111,8 @@ pub(crate) struct Status {
     uptime_s: f64,
     camera: LiveStatus,
     store: StoreStatus,
+    /// The reasoning worker (`null` when the daemon runs none).
+    reasoning: Option<super::reasoner::ReasoningStatus>,
 }
 
 async fn store_figures(state: &AppState) -> ApiResult<StoreFigures> {
@@ -129,6 +131,7 @@ pub(crate) async fn status(State(state): State<AppState>) -> ApiResult<Json<Stat
         uptime_s: state.inner.started.elapsed().as_secs_f64(),
         camera: state.inner.live.status(Instant::now()),
         store: StoreStatus { scenes: s.scenes, bytes: s.bytes },
+        reasoning: state.reasoner().map(|r| r.status()),
     }))
 }
 
@@ -136,7 +139,10 @@ pub(crate) async fn metrics(State(state): State<AppState>) -> Response {
     let camera = state.inner.live.status(Instant::now());
     // A failing store leaves its gauges out rather than failing the scrape.
     let store = store_figures(&state).await.ok();
-    let text = state.inner.metrics.render(&camera, store);
+    let mut text = state.inner.metrics.render(&camera, store);
+    if let Some(r) = state.reasoner() {
+        text.push_str(&r.metrics_text());
+    }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
 }
 
@@ -412,6 +418,8 @@ pub(crate) async fn events(
                         SceneEvent::Created { .. } => "scene_created",
                         SceneEvent::Deleted { .. } => "scene_deleted",
                         SceneEvent::Picked { .. } => "pick",
+                        SceneEvent::PosesReady { .. } => "poses_ready",
+                        SceneEvent::PickResult { .. } => "pick_result",
                     };
                     match Event::default().event(name).json_data(&e) {
                         Ok(ev) => ev,

@@ -16,6 +16,7 @@
 pub mod daemon;
 pub mod error;
 pub mod export;
+pub mod feedback;
 pub mod gate;
 mod handlers;
 pub mod idempotency;
@@ -24,6 +25,8 @@ pub mod listen;
 pub mod live;
 pub mod metrics;
 pub mod picks;
+pub mod reasoner;
+pub mod reasoning_metrics;
 pub mod repo;
 pub mod routes;
 pub mod sled_repo;
@@ -71,6 +74,24 @@ pub enum SceneEvent {
     /// A pick was recorded (SSE event `pick`).
     Picked {
         /// The record.
+        pick: Pick,
+    },
+    /// The reasoning worker stored a scene's pose results (SSE event `poses_ready`).
+    PosesReady {
+        /// The scene.
+        scene_id: SceneId,
+        /// Poses found.
+        poses: usize,
+        /// Instances without a pose.
+        unposed: usize,
+        /// Wall time of the reasoning, seconds.
+        seconds: f64,
+    },
+    /// Robot feedback on a pick was stored (SSE event `pick_result`).
+    PickResult {
+        /// The pick's id.
+        pick_id: String,
+        /// The record with its feedback.
         pick: Pick,
     },
 }
@@ -122,6 +143,8 @@ pub(crate) struct Shared {
     /// One permit: the pick under way.
     pub(crate) pick_gate: Arc<Semaphore>,
     pub(crate) idempotency: idempotency::IdempotencyCache,
+    /// The reasoning worker, when the daemon runs one.
+    pub(crate) reasoner: OnceLock<Arc<reasoner::Reasoner>>,
 }
 
 /// Everything the handlers share; cheap to clone.
@@ -153,6 +176,7 @@ impl AppState {
                 pick: OnceLock::new(),
                 pick_gate: Arc::new(Semaphore::new(PICKS_AT_ONCE)),
                 idempotency: idempotency::IdempotencyCache::default(),
+                reasoner: OnceLock::new(),
             }),
         }
     }
@@ -162,6 +186,17 @@ impl AppState {
     /// hand-eye transform).
     pub fn set_picks(&self, wiring: PickWiring) -> bool {
         self.inner.pick.set(wiring).is_ok()
+    }
+
+    /// Attaches the reasoning worker (once; later calls return `false`): stored scenes go to
+    /// it, `/status` and `/metrics` show it, `next-pick` uses its part library.
+    pub fn set_reasoner(&self, reasoner: Arc<reasoner::Reasoner>) -> bool {
+        self.inner.reasoner.set(reasoner).is_ok()
+    }
+
+    /// The reasoning worker, if attached.
+    pub fn reasoner(&self) -> Option<&Arc<reasoner::Reasoner>> {
+        self.inner.reasoner.get()
     }
 
     /// Publishes a scene event (no-op without subscribers).

@@ -14,7 +14,9 @@
 //! has taken a pick, the pick is recorded and announced whatever happens to the request (a
 //! timeout, a dropped connection): that part runs detached from it, and a retry with the same
 //! `Idempotency-Key` gets its result instead of a second pick (issue #16 items 1, 2, 7);
-//! 3. MoPR (when it lands) fills the new scene's results slot, and the loop goes on.
+//! 3. the reasoning worker ([`super::reasoner`]) fills the new scene's results slot (SSE
+//!    `poses_ready`), and the loop goes on; the robot reports each grasp's outcome with
+//!    `POST picks/{id}/result` ([`super::feedback`]).
 
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
@@ -100,13 +102,9 @@ pub(crate) struct NextPickReply {
 /// The HTTP answer to a policy error about scene `id`.
 fn picking_error(id: SceneId, e: &PickingError) -> ApiError {
     match *e {
-        PickingError::NoCandidate { min_score, min_visible_fraction } => ApiError::Conflict {
-            code: "no_pick_candidate",
-            message: format!(
-                "no pose of scene {id} passes the pick rule (score >= {min_score}, \
-                 visible >= {min_visible_fraction})"
-            ),
-        },
+        PickingError::NothingPickable { .. } => {
+            ApiError::Conflict { code: "nothing_pickable", message: format!("scene {id}: {e}") }
+        }
         PickingError::UnknownInstance { instance, poses } => unprocessable(
             "unknown_instance",
             format!("scene {id} has {poses} poses, no instance {instance}"),
@@ -123,11 +121,13 @@ pub(crate) async fn next_pick(
     State(state): State<AppState>,
 ) -> Result<Json<NextPickReply>, ApiError> {
     let config = pick_config(&state);
+    let library = state.reasoner().map(|r| r.library()).unwrap_or_default();
     blocking(&state, move |r| {
         let id =
             r.latest_id()?.ok_or_else(|| ApiError::NotFound { what: "captured scene".into() })?;
         let poses = r.pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        let pick = choose_next_pick(&poses, &config.policy).map_err(|e| picking_error(id, &e))?;
+        let pick = choose_next_pick(&poses, &config.policy, &library)
+            .map_err(|e| picking_error(id, &e))?;
         Ok(Json(NextPickReply { scene_id: id, pick }))
     })
     .await
@@ -214,6 +214,8 @@ fn default_true() -> bool {
 /// `POST picks` reply.
 #[derive(Debug, Serialize)]
 pub(crate) struct PickReply {
+    /// The pick's id for `POST picks/{id}/result` (`SCENE-INDEX`).
+    pick_id: String,
     pick: Pick,
     /// The scene captured after the pick; `null` when no frame came in time (or it could not
     /// be stored): the pick is recorded all the same.
@@ -364,10 +366,12 @@ async fn run_pick(
         cam_t_obj_m: planned.cam_t_obj_m,
         next_scene_id: None,
         outcome: capture.outcome,
+        feedback: None,
     };
     let note = Some(format!("after pick on scene {id}"));
     let frame = capture.frame;
-    let (record, scene) = blocking(state, move |r| {
+    let for_reasoner = state.reasoner().and(frame.clone());
+    let (record, scene, index) = blocking(state, move |r| {
         let scene = match frame.map(|f| r.insert(captured_scene(f, note))) {
             Some(Ok(s)) => Some(s),
             Some(Err(e)) => {
@@ -386,8 +390,10 @@ async fn run_pick(
             }
         };
         let record = Pick { next_scene_id: scene.as_ref().map(|s| s.id), ..record };
+        // Picks run one at a time, so the index is the list's length before this one.
+        let index = r.scene_picks(id)?.len();
         match r.add_pick(record.clone()) {
-            Ok(true) => Ok((record, scene)),
+            Ok(true) => Ok((record, scene, index)),
             Ok(false) => {
                 tracing::error!(
                     "pick acted out but not recorded: scene {id} was deleted meanwhile: {record:?}"
@@ -403,9 +409,12 @@ async fn run_pick(
     .await?;
     if let Some(scene) = &scene {
         state.publish(SceneEvent::Created { scene: scene.clone() });
+        if let (Some(reasoner), Some(frame)) = (state.reasoner(), for_reasoner) {
+            reasoner.submit(scene.id, frame, true);
+        }
     }
     state.publish(SceneEvent::Picked { pick: record.clone() });
-    Ok(PickReply { pick: record, scene })
+    Ok(PickReply { pick_id: super::feedback::pick_id(id, index), pick: record, scene })
 }
 
 /// `GET picks` items.

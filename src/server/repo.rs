@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Frame;
 use crate::results::PoseResults;
-use crate::store::{note_of, now_unix_ms, NewScene, Pick, SceneId, StoreError};
+use crate::store::{note_of, now_unix_ms, NewScene, Pick, PickFeedback, SceneId, StoreError};
 
 /// Errors of a repository. The server maps every variant to a 500 without details.
 #[derive(Debug, thiserror::Error)]
@@ -144,6 +144,22 @@ pub trait SceneRepository: Send + Sync {
     /// # Errors
     /// Backend failure.
     fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError>;
+    /// The picks of scene `id` in the order they were added (empty for an unknown scene).
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn scene_picks(&self, id: SceneId) -> Result<Vec<Pick>, RepoError>;
+    /// Stores robot feedback with pick `index` of scene `id`; `None` when there is no such
+    /// pick.
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn set_pick_feedback(
+        &self,
+        id: SceneId,
+        index: usize,
+        feedback: PickFeedback,
+    ) -> Result<Option<Pick>, RepoError>;
     /// Refuses up front what [`SceneRepository::insert`] of a scene like the newest one would
     /// refuse for lack of disk space (a pick checks before the camera acts it out).
     ///
@@ -301,6 +317,24 @@ impl SceneRepository for MemoryRepository {
             }
             None => false,
         })
+    }
+
+    fn scene_picks(&self, id: SceneId) -> Result<Vec<Pick>, RepoError> {
+        Ok(self.lock().scenes.get(&id).map(|s| s.picks.clone()).unwrap_or_default())
+    }
+
+    fn set_pick_feedback(
+        &self,
+        id: SceneId,
+        index: usize,
+        feedback: PickFeedback,
+    ) -> Result<Option<Pick>, RepoError> {
+        let mut inner = self.lock();
+        let pick = inner.scenes.get_mut(&id).and_then(|s| s.picks.get_mut(index));
+        Ok(pick.map(|p| {
+            p.feedback = Some(feedback);
+            p.clone()
+        }))
     }
 
     fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError> {

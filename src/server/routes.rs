@@ -172,6 +172,13 @@ pub const ROUTES: &[RouteSpec] = &[
         make: || post(p::post_pick),
     },
     RouteSpec {
+        method: "POST",
+        path: "/api/v1/picks/{id}/result",
+        auth: true,
+        summary: "Report whether a pick's grasp held (success or failure)",
+        make: || post(super::feedback::post_result),
+    },
+    RouteSpec {
         method: "GET",
         path: "/api/v1/picks",
         auth: false,

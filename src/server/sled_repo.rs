@@ -4,7 +4,9 @@
 
 use crate::camera::Frame;
 use crate::results::PoseResults;
-use crate::store::{note_of, NewScene, Pick, SceneId, SceneRecord, Store, StoreError};
+use crate::store::{
+    note_of, NewScene, Pick, PickFeedback, SceneId, SceneRecord, Store, StoreError,
+};
 
 use super::repo::{PickPage, RepoError, ScenePage, SceneRepository, SceneSummary};
 
@@ -117,6 +119,7 @@ impl SceneRepository for SledRepository {
             depth_intrinsics: fr.depth_intrinsics,
             device_timestamp_us: fr.device_timestamp_us,
             frame_counter: fr.frame_counter,
+            instance_masks: None,
         }))
     }
 
@@ -142,6 +145,20 @@ impl SceneRepository for SledRepository {
 
     fn add_pick(&self, pick: Pick) -> Result<bool, RepoError> {
         Ok(unless_missing(self.store.add_pick(&pick), "recording a pick")?.is_some())
+    }
+
+    fn scene_picks(&self, id: SceneId) -> Result<Vec<Pick>, RepoError> {
+        Ok(unless_missing(self.store.picks(id), "reading picks")?.unwrap_or_default())
+    }
+
+    fn set_pick_feedback(
+        &self,
+        id: SceneId,
+        index: usize,
+        feedback: PickFeedback,
+    ) -> Result<Option<Pick>, RepoError> {
+        let stored = self.store.set_pick_feedback(id, index, &feedback);
+        Ok(unless_missing(stored, "storing pick feedback")?.flatten())
     }
 
     fn picks(&self, offset: usize, limit: usize) -> Result<PickPage, RepoError> {

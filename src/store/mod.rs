@@ -32,6 +32,7 @@
 pub mod check;
 pub mod disk;
 mod error;
+mod feedback;
 pub mod files;
 mod migrate;
 mod mutate;
@@ -49,6 +50,7 @@ use sled::transaction::TransactionError;
 use sled::{Db, Tree};
 
 pub use error::{StoreError, SALVAGE_HINT};
+pub use feedback::{GraspResult, PickFeedback};
 pub use record::{
     note_of, BlobRef, FrameRef, NewScene, Pick, SceneId, SceneRecord, StoreStats, NOTE_TAG_PREFIX,
 };

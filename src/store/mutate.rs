@@ -194,7 +194,7 @@ impl Store {
     /// Replaces the value of `tree[id]` (scene `id` must exist) and its mirror file `mirror`
     /// in the scene folder, and adjusts the scene's size. `update` maps the old value to the
     /// new one. The mirror is written first, so it is never older than the index.
-    fn update_scene_blob<F>(
+    pub(super) fn update_scene_blob<F>(
         &self,
         id: SceneId,
         tree: &sled::Tree,

@@ -177,6 +177,9 @@ pub struct Pick {
     /// only observes.
     #[serde(default)]
     pub outcome: Option<crate::camera::PickOutcome>,
+    /// The robot's feedback on the grasp (`POST picks/{id}/result`), once given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedback: Option<super::PickFeedback>,
 }
 
 impl Pick {
@@ -190,6 +193,7 @@ impl Pick {
             cam_t_obj_m: None,
             next_scene_id: None,
             outcome: None,
+            feedback: None,
         }
     }
 }

@@ -83,6 +83,7 @@ pub fn synthetic_scene(seed: u64, params: &SyntheticSceneParams) -> NewScene {
                 depth_intrinsics: k,
                 device_timestamp_us: seed * 1_000_000 + f * 33_333,
                 frame_counter: seed * 1000 + f,
+                instance_masks: None,
             }
         })
         .collect();

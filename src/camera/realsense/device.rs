@@ -522,6 +522,7 @@ impl<T: UvcTransport> RealSenseCamera<T> {
             depth_intrinsics: depth_k,
             device_timestamp_us: depth.device_timestamp_us,
             frame_counter: depth.frame_counter,
+            instance_masks: None,
         }))
     }
 }

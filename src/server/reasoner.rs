@@ -1,0 +1,489 @@
+//! The daemon's reasoning worker (issue 15 item 2): every stored scene goes to one worker
+//! thread (a plain OS thread, never the async runtime) that runs MoPR ([`crate::mopr`]) on
+//! the in-memory frame and writes the typed [`PoseResults`] into the scene's results slot
+//! (one store write: it appears whole or not at all), then announces SSE `poses_ready`.
+//!
+//! ```text
+//! capture / pick ──► ReasonQueue (1–2 scenes; full: the OLDEST waiting scene is dropped)
+//!     ──► worker thread: templates (once, at start) ──► MoPR ──► results slot ──► SSE
+//! ```
+//!
+//! Queue policy: submitting never blocks the capture path. When the queue is full the
+//! oldest waiting scene is dropped (counted in `/status` `reasoning.dropped`): a robot asks
+//! about the newest scene, and an old one would only delay it. A dropped scene keeps an
+//! empty results slot (`next-pick` on it answers 409 `no_pose_results`).
+//!
+//! Templates of the camera's part are loaded from (or built into) the template cache at
+//! start-up on the worker thread; `/status` shows the progress, and scenes queued meanwhile
+//! wait. Incremental MoPR (DESIGN §5.5) does not exist yet: every scene, also the one after
+//! a pick, is reasoned in full, and the status and the results' diagnostics say so.
+//! Pick feedback: a failed grasp marks the pose near it doubtful in the next results
+//! ([`Reasoner::doubt`]), so the next-pick policy does not offer it again.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Point3, Vector3};
+use serde::Serialize;
+
+use super::error::ErrorChain;
+use super::reasoning_metrics::ReasoningMetrics;
+use super::repo::SceneSummary;
+use super::repo::{captured_scene, CaptureError, CaptureRequest, CaptureTrigger, SceneRepository};
+use super::SceneEvent;
+use crate::camera::Frame;
+use crate::config::ReasonConfig;
+use crate::geometry::model::{ModelParams, ObjectModel};
+use crate::linemod::templates::TemplateSet;
+use crate::mopr::{self, MoprFrame, PartModel, PartParams};
+use crate::parts::grasp::grasp_points;
+use crate::parts::Part;
+use crate::picking::{PartGeometry, PartLibrary};
+use crate::results::{PoseResults, ReasoningMode};
+use crate::store::{now_unix_ms, SceneId};
+
+/// How often the idle worker re-checks the stop flag.
+pub const WORKER_POLL: Duration = Duration::from_millis(50);
+/// A failed grasp marks a pose doubtful when its origin is this close to the failed
+/// instance's position, metres.
+pub const DOUBT_RADIUS_M: f64 = 0.02;
+
+/// Errors of the reasoning worker (each is logged once by the worker and counted).
+#[derive(Debug, thiserror::Error)]
+pub enum ReasonerError {
+    /// A part's model or templates could not be prepared.
+    #[error("preparing part {part} for reasoning")]
+    Part {
+        /// The part's name.
+        part: String,
+        /// The cause.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The frame cannot be reasoned about.
+    #[error("scene {scene}: {problem}")]
+    Frame {
+        /// The scene.
+        scene: SceneId,
+        /// What is missing.
+        problem: String,
+    },
+    /// MoPR failed.
+    #[error("scene {scene}: MoPR failed")]
+    Mopr {
+        /// The scene.
+        scene: SceneId,
+        /// The cause.
+        #[source]
+        source: mopr::MoprError,
+    },
+    /// The results could not be stored.
+    #[error("scene {scene}: storing the results")]
+    Store {
+        /// The scene.
+        scene: SceneId,
+        /// The cause.
+        #[source]
+        source: super::RepoError,
+    },
+}
+
+/// One scene for the worker.
+#[derive(Debug, Clone)]
+pub struct ReasonJob {
+    /// The stored scene.
+    pub scene_id: SceneId,
+    /// Its frame, as captured (with the camera's instance masks).
+    pub frame: Frame,
+    /// Captured right after a pick (incremental MoPR would start from the previous result).
+    pub after_pick: bool,
+}
+
+/// Bounded queue of waiting scenes; a push into a full queue drops the oldest.
+#[derive(Debug)]
+struct ReasonQueue {
+    inner: Mutex<(VecDeque<ReasonJob>, bool)>,
+    ready: Condvar,
+    capacity: usize,
+}
+
+impl ReasonQueue {
+    fn new(capacity: usize) -> Self {
+        Self {
+            inner: Mutex::new((VecDeque::new(), false)),
+            ready: Condvar::new(),
+            capacity: capacity.max(1),
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, (VecDeque<ReasonJob>, bool)> {
+        self.inner.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Appends `job`; returns the scene dropped to make room.
+    fn push(&self, job: ReasonJob) -> Option<SceneId> {
+        let mut g = self.lock();
+        let dropped = (g.0.len() >= self.capacity).then(|| g.0.pop_front()).flatten();
+        g.0.push_back(job);
+        self.ready.notify_one();
+        dropped.map(|j| j.scene_id)
+    }
+
+    fn pop(&self, timeout: Duration) -> Option<ReasonJob> {
+        let mut g = self.lock();
+        if g.0.is_empty() && !g.1 {
+            g = match self.ready.wait_timeout(g, timeout) {
+                Ok((g, _)) => g,
+                Err(p) => p.into_inner().0,
+            };
+        }
+        g.0.pop_front()
+    }
+
+    fn len(&self) -> usize {
+        self.lock().0.len()
+    }
+
+    fn close(&self) {
+        self.lock().1 = true;
+        self.ready.notify_all();
+    }
+}
+
+/// State of the templates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TemplatesState {
+    /// Being loaded or built.
+    Preparing,
+    /// Ready: scenes are reasoned.
+    Ready,
+    /// Failed (the reason is in the log and in `error`): scenes are not reasoned.
+    Failed,
+}
+
+/// `/status` → `reasoning`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReasoningStatus {
+    /// Templates of the camera's part(s).
+    pub templates: TemplatesState,
+    /// Parts whose templates are ready, of `parts_total`.
+    pub parts_ready: usize,
+    /// Parts to prepare.
+    pub parts_total: usize,
+    /// Why preparing failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Stage in progress: `templates`, `reasoning`, `storing`, or `null` when idle.
+    pub stage: Option<&'static str>,
+    /// Scene being reasoned about.
+    pub scene_in_progress: Option<SceneId>,
+    /// How scenes are reasoned: always `full` (incremental MoPR does not exist yet).
+    pub mode: ReasoningMode,
+    /// Scenes waiting.
+    pub queued: usize,
+    /// Scenes dropped from a full queue.
+    pub dropped: u64,
+    /// Scenes reasoned.
+    pub reasoned: u64,
+    /// Scenes that failed (frame without masks, MoPR or store errors).
+    pub failed: u64,
+    /// The last reasoned scene.
+    pub last_scene_id: Option<SceneId>,
+    /// Its wall time, seconds.
+    pub last_seconds: Option<f64>,
+    /// When it finished, ms since the Unix epoch.
+    pub last_finished_unix_ms: Option<u64>,
+}
+
+/// The worker's shared side: queue, status, part library, metrics, doubts.
+pub struct Reasoner {
+    queue: ReasonQueue,
+    status: Mutex<ReasoningStatus>,
+    library: OnceLock<PartLibrary>,
+    metrics: ReasoningMetrics,
+    /// Camera-frame positions of failed grasps not yet applied to a result.
+    doubts: Mutex<Vec<[f64; 3]>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+impl Reasoner {
+    /// A reasoner with a queue of `queue` scenes for `parts` parts.
+    pub fn new(queue: usize, parts: usize) -> Self {
+        Self {
+            queue: ReasonQueue::new(queue),
+            status: Mutex::new(ReasoningStatus {
+                templates: TemplatesState::Preparing,
+                parts_ready: 0,
+                parts_total: parts,
+                error: None,
+                stage: Some("templates"),
+                scene_in_progress: None,
+                mode: ReasoningMode::Full,
+                queued: 0,
+                dropped: 0,
+                reasoned: 0,
+                failed: 0,
+                last_scene_id: None,
+                last_seconds: None,
+                last_finished_unix_ms: None,
+            }),
+            library: OnceLock::new(),
+            metrics: ReasoningMetrics::default(),
+            doubts: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Queues a stored scene; never blocks (a full queue drops the oldest waiting scene).
+    pub fn submit(&self, scene_id: SceneId, frame: Frame, after_pick: bool) {
+        if let Some(old) = self.queue.push(ReasonJob { scene_id, frame, after_pick }) {
+            tracing::info!("reasoning queue full: scene {old} dropped for scene {scene_id}");
+            lock(&self.status).dropped += 1;
+        }
+    }
+
+    /// The status, with the queue length.
+    pub fn status(&self) -> ReasoningStatus {
+        let mut s = lock(&self.status).clone();
+        s.queued = self.queue.len();
+        s
+    }
+
+    /// Grasps and voxels of the prepared parts (empty until the templates are ready).
+    pub fn library(&self) -> PartLibrary {
+        self.library.get().cloned().unwrap_or_default()
+    }
+
+    /// The Prometheus text of the reasoning histograms.
+    pub fn metrics_text(&self) -> String {
+        self.metrics.render()
+    }
+
+    /// A grasp failed on the part at `cam_t_obj_m` (camera frame): the pose there is doubtful
+    /// in the next result.
+    pub fn doubt(&self, cam_t_obj_m: [f64; 3]) {
+        lock(&self.doubts).push(cam_t_obj_m);
+    }
+
+    /// Stops the worker once the current scene is done.
+    pub fn close(&self) {
+        self.queue.close();
+    }
+
+    fn set_stage(&self, stage: Option<&'static str>, scene: Option<SceneId>) {
+        let mut s = lock(&self.status);
+        s.stage = stage;
+        s.scene_in_progress = scene;
+    }
+
+    fn fail(&self, e: &ReasonerError) {
+        tracing::warn!("reasoning: {}", ErrorChain(e));
+        lock(&self.status).failed += 1;
+    }
+
+    /// Prepares the parts (models, templates from the cache or built, grasps, voxels).
+    fn prepare(&self, parts: &[Part], cfg: &ReasonConfig) -> Result<Vec<PartModel>, ReasonerError> {
+        let mp = ModelParams::default();
+        let mut models = Vec::new();
+        let mut library = PartLibrary::new();
+        for part in parts {
+            let err = |source: Box<dyn std::error::Error + Send + Sync>| ReasonerError::Part {
+                part: part.name.to_string(),
+                source,
+            };
+            let symmetries =
+                part.symmetry_set(mp.continuous_symmetry_step_rad).map_err(|e| err(e.into()))?;
+            let model = ObjectModel::new(part.obj_id, part.mesh.clone(), symmetries, &mp)
+                .map_err(|e| err(e.into()))?;
+            let started = Instant::now();
+            let templates =
+                TemplateSet::load_or_build(&part.mesh, &cfg.templates, &cfg.template_cache_dir)
+                    .map_err(|e| err(e.into()))?;
+            tracing::info!(
+                "templates of {} ready in {:.1} s (cache {})",
+                part.name,
+                started.elapsed().as_secs_f64(),
+                cfg.template_cache_dir.display()
+            );
+            let v = &model.voxels;
+            let voxels = (0..v.occupied.len())
+                .filter(|&i| v.occupied[i])
+                .map(|i| {
+                    let (yz, k) = (i / v.dims[2], i % v.dims[2]);
+                    let (x, y) = (yz / v.dims[1], yz % v.dims[1]);
+                    v.origin_m + Vector3::new(x as f64, y as f64, k as f64) * v.pitch_m
+                })
+                .collect::<Vec<Point3<f64>>>();
+            library.insert(
+                part.obj_id,
+                PartGeometry { obj_t_grasps: grasp_points(part), voxels_obj_m: voxels },
+            );
+            models.push(
+                PartModel::new(model, templates, &PartParams::default())
+                    .map_err(|e| err(e.into()))?,
+            );
+            lock(&self.status).parts_ready += 1;
+        }
+        let _ = self.library.set(library);
+        Ok(models)
+    }
+
+    /// The worker thread: prepares the parts, then reasons about queued scenes until
+    /// `stop` (or [`Reasoner::close`]).
+    pub fn run(
+        &self,
+        parts: &[Part],
+        cfg: &ReasonConfig,
+        repo: &dyn SceneRepository,
+        publish: &dyn Fn(SceneEvent),
+        stop: &AtomicBool,
+    ) {
+        let models = match self.prepare(parts, cfg) {
+            Ok(m) => {
+                let mut s = lock(&self.status);
+                s.templates = TemplatesState::Ready;
+                s.stage = None;
+                m
+            }
+            Err(e) => {
+                tracing::error!("reasoning disabled: {}", ErrorChain(&e));
+                let mut s = lock(&self.status);
+                s.templates = TemplatesState::Failed;
+                s.error = Some(ErrorChain(&e).to_string());
+                s.stage = None;
+                return;
+            }
+        };
+        let refs: Vec<&PartModel> = models.iter().collect();
+        while !stop.load(Ordering::Relaxed) {
+            let Some(job) = self.queue.pop(WORKER_POLL) else {
+                continue;
+            };
+            if let Err(e) = self.reason_one(&job, &refs, cfg, repo, publish) {
+                self.fail(&e);
+            }
+            self.set_stage(None, None);
+        }
+    }
+
+    fn reason_one(
+        &self,
+        job: &ReasonJob,
+        parts: &[&PartModel],
+        cfg: &ReasonConfig,
+        repo: &dyn SceneRepository,
+        publish: &dyn Fn(SceneEvent),
+    ) -> Result<(), ReasonerError> {
+        let scene = job.scene_id;
+        self.set_stage(Some("reasoning"), Some(scene));
+        let f = &job.frame;
+        let k = f.color_intrinsics.pinhole;
+        let bad = |problem: &str| ReasonerError::Frame { scene, problem: problem.to_string() };
+        let masks = f.instance_masks.as_ref().ok_or_else(|| {
+            bad("the camera gives no instance masks (no segmenter yet): not reasoned")
+        })?;
+        let depth = match &f.depth_aligned_to_color {
+            Some(d) => d,
+            None if f.depth_intrinsics.pinhole.width == k.width
+                && f.depth_intrinsics.pinhole.height == k.height =>
+            {
+                &f.depth_m
+            }
+            None => return Err(bad("depth is not registered to the colour image")),
+        };
+        let frame = MoprFrame { intrinsics: k, rgb: &f.rgb, depth_m: depth, masks };
+        let started = Instant::now();
+        let out = mopr::reason(&frame, parts, &cfg.mopr)
+            .map_err(|source| ReasonerError::Mopr { scene, source })?;
+        let seconds = started.elapsed().as_secs_f64();
+        let mut results = out.results;
+        if let Some(d) = results.diagnostics.as_mut() {
+            d.mode = ReasoningMode::Full;
+            if job.after_pick {
+                d.note = "after a pick: reasoned in full (incremental MoPR not available)".into();
+            }
+        }
+        self.apply_doubts(&mut results);
+        self.metrics.observe(&results, seconds);
+        self.set_stage(Some("storing"), Some(scene));
+        let posed = results.objects.len();
+        let unposed = results.unposed.len();
+        let stored = repo
+            .set_pose_results(scene, results)
+            .map_err(|source| ReasonerError::Store { scene, source })?;
+        if !stored {
+            tracing::info!("scene {scene} was deleted while it was reasoned about");
+            return Ok(());
+        }
+        {
+            let mut s = lock(&self.status);
+            s.reasoned += 1;
+            s.last_scene_id = Some(scene);
+            s.last_seconds = Some(seconds);
+            s.last_finished_unix_ms = Some(now_unix_ms());
+        }
+        tracing::info!("scene {scene}: {posed} poses, {unposed} unposed in {seconds:.2} s");
+        publish(SceneEvent::PosesReady { scene_id: scene, poses: posed, unposed, seconds });
+        Ok(())
+    }
+
+    /// Marks the poses near the pending failed grasps doubtful, then forgets them.
+    fn apply_doubts(&self, results: &mut PoseResults) {
+        let doubts = std::mem::take(&mut *lock(&self.doubts));
+        mark_doubtful(results, &doubts);
+    }
+}
+
+/// Marks the poses of `results` within [`DOUBT_RADIUS_M`] of any of `cam_positions_m`
+/// doubtful; returns whether any was marked.
+pub fn mark_doubtful(results: &mut PoseResults, cam_positions_m: &[[f64; 3]]) -> bool {
+    let mut marked = false;
+    for (i, o) in results.objects.iter().enumerate() {
+        let near = cam_positions_m
+            .iter()
+            .any(|p| (Vector3::from(*p) - Vector3::from(o.cam_t_obj_m)).norm() <= DOUBT_RADIUS_M);
+        let Ok(i) = u32::try_from(i) else { continue };
+        if near && !results.doubtful.contains(&i) {
+            results.doubtful.push(i);
+            marked = true;
+        }
+    }
+    marked
+}
+
+/// A [`CaptureTrigger`] that stores the latest frame and hands it to the reasoner.
+pub struct ReasoningCapture<F> {
+    source: F,
+    repo: Arc<dyn SceneRepository>,
+    reasoner: Option<Arc<Reasoner>>,
+}
+
+impl<F> ReasoningCapture<F>
+where
+    F: Fn() -> Option<Frame> + Send + Sync,
+{
+    /// Stores frames from `source` into `repo`, then queues them on `reasoner`.
+    pub fn new(source: F, repo: Arc<dyn SceneRepository>, reasoner: Option<Arc<Reasoner>>) -> Self {
+        Self { source, repo, reasoner }
+    }
+}
+
+impl<F> CaptureTrigger for ReasoningCapture<F>
+where
+    F: Fn() -> Option<Frame> + Send + Sync,
+{
+    fn capture(&self, request: CaptureRequest) -> Result<SceneSummary, CaptureError> {
+        let frame = (self.source)().ok_or(CaptureError::NoFrame)?;
+        let Some(reasoner) = &self.reasoner else {
+            return Ok(self.repo.insert(captured_scene(frame, request.note))?);
+        };
+        let summary = self.repo.insert(captured_scene(frame.clone(), request.note))?;
+        reasoner.submit(summary.id, frame, false);
+        Ok(summary)
+    }
+}
