@@ -6,6 +6,7 @@ mod connections;
 mod daemon;
 mod hardening;
 mod picks;
+mod reasoning;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;

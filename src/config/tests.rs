@@ -137,3 +137,39 @@ fn unknown_keys_and_types_are_parse_errors() {
         Config::from_toml_str(&format!("[server]\nauth_token = \"{TOKEN}\"\nevent_buffer = \"x\""));
     assert!(matches!(e, Err(ConfigError::Parse { .. })), "{e:?}");
 }
+
+#[test]
+fn reason_and_pick_geometry_keys_validate() {
+    let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
+    let c = Config::from_toml_str(&base).unwrap();
+    assert_eq!(c.reason, ReasonConfig::default());
+    assert_eq!(c.reason.queue, DEFAULT_REASON_QUEUE);
+    assert!(c.pick.policy.bin_box.is_none());
+    let c = Config::from_toml_str(&format!(
+        "{base}[reason]\nqueue = 2\ntemplate_subdivisions = 1\ntemplate_in_plane_step_deg = 30.0\n\
+         template_distances_m = [0.57]\nsamples = 20\n\
+         [pick]\nbin_box = {{ min_m = [-0.2, -0.1, 0.0], max_m = [0.2, 0.1, 0.15] }}\n\
+         gripper = {{ radius_m = 0.02 }}\nmax_approach_tilt_deg = 30.0\n"
+    ))
+    .unwrap();
+    assert_eq!(c.reason.queue, 2);
+    assert_eq!(c.reason.templates.subdivisions, 1);
+    assert_eq!(c.reason.templates.distances_m, vec![0.57]);
+    assert_eq!((c.reason.mopr.samples, c.reason.mopr.hypothesis_pool), (20, 20));
+    assert_eq!(c.pick.policy.bin_box.map(|b| b.max_m[2]), Some(0.15));
+    assert_eq!(c.pick.policy.gripper.radius_m, 0.02);
+    assert!((c.pick.policy.max_approach_tilt_rad - 30f64.to_radians()).abs() < 1e-12);
+    for (bad, key) in [
+        ("[reason]\nqueue = 3\n", "reason.queue"),
+        ("[reason]\nqueue = 0\n", "reason.queue"),
+        ("[reason]\ntemplate_distances_m = []\n", "reason.template_distances_m"),
+        ("[reason]\nsamples = 0\n", "reason.samples"),
+        ("[pick]\nbin_box = { min_m = [0.2, 0.0, 0.0], max_m = [0.1, 0.1, 0.1] }\n", "pick.bin_box"),
+        ("[pick]\ngripper = { length_m = -1.0 }\n", "pick.gripper.length_m"),
+    ] {
+        match Config::from_toml_str(&format!("{base}{bad}")) {
+            Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, key, "{bad}"),
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+}

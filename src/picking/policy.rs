@@ -229,3 +229,99 @@ pub fn bin_around(points: &[Point3<f64>], margin_m: f64) -> Option<BinBox> {
         max_m: [hi.x + margin_m, hi.y + margin_m, hi.z + margin_m],
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::results::{PoseSource, PoseUncertainty};
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// Base frame = camera frame flipped: the camera 1 m up, looking down.
+    fn policy() -> PickPolicy {
+        let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        PickPolicy {
+            base_t_cam: Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), flip),
+            bin_box: Some(BinBox { min_m: [-0.2, -0.2, 0.0], max_m: [0.2, 0.2, 0.2] }),
+            ..PickPolicy::default()
+        }
+    }
+
+    fn at(x: f64, y: f64, base_z: f64, score: f64) -> ObjectPose {
+        let cam = Isometry3::translation(x, -y, 1.0 - base_z);
+        let mut o = ObjectPose::new(1, &cam, score, PoseSource::Mopr);
+        o.uncertainty =
+            Some(PoseUncertainty { rotation_sigma_rad: 0.01, translation_sigma_m: 0.001 });
+        o
+    }
+
+    fn library() -> PartLibrary {
+        // A 2 cm cube of voxels around the origin; grasps straight along ±z.
+        let mut voxels = Vec::new();
+        for i in -2..=2 {
+            for j in -2..=2 {
+                for k in -2..=2 {
+                    voxels.push(Point3::new(f64::from(i), f64::from(j), f64::from(k)) * 0.004);
+                }
+            }
+        }
+        let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let grasps = vec![Isometry3::identity(), Isometry3::from_parts(Translation3::identity(), flip)];
+        [(1, PartGeometry { obj_t_grasps: grasps, voxels_obj_m: voxels })].into_iter().collect()
+    }
+
+    #[test]
+    fn each_filter_rejects_with_its_reason_and_the_best_is_offered() {
+        let p = policy();
+        let mut uncertain = at(0.0, 0.1, 0.05, 0.99);
+        uncertain.uncertainty =
+            Some(PoseUncertainty { rotation_sigma_rad: 1.0, translation_sigma_m: 0.001 });
+        let mut results = PoseResults::new(vec![
+            at(0.0, 0.0, 0.05, 0.9),    // 0: the pick
+            at(0.5, 0.0, 0.05, 0.95),   // 1: outside the bin box
+            at(0.195, 0.0, 0.05, 0.95), // 2: the gripper hits the wall
+            at(0.1, 0.1, 0.05, 0.95),   // 3: doubtful
+            uncertain,                  // 4: uncertain
+            at(-0.1, 0.0, 0.02, 0.95),  // 5: under 6: the gripper hits it
+            at(-0.1, 0.0, 0.06, 0.5),   // 6: pickable, outranked
+        ]);
+        results.doubtful.push(3);
+        let c = p.choose(&results, &library()).unwrap();
+        assert_eq!(c.instance, 0);
+        let want: Rejections = [
+            (RejectReason::OutsideBin, 1),
+            (RejectReason::ApproachHitsWall, 1),
+            (RejectReason::Doubtful, 1),
+            (RejectReason::Uncertain, 1),
+            (RejectReason::ApproachHitsNeighbour, 1),
+            (RejectReason::Outranked, 1),
+        ]
+        .into_iter()
+        .collect();
+        assert_eq!(c.rejected, want);
+        // The grasp used approaches downwards.
+        let approach = (p.base_t_obj(&results.objects[0]) * c.obj_t_grasp).rotation * Vector3::z();
+        assert!(approach.angle(&down()) < 1e-9, "{approach:?}");
+        // Without the winner and the one on top, the one below becomes pickable; doubting it
+        // too leaves nothing, and the answer says why for each.
+        results.objects.remove(6);
+        results.objects.remove(0);
+        results.doubtful = vec![2];
+        assert_eq!(p.choose(&results, &library()).unwrap().instance, 4);
+        results.doubtful = vec![2, 4];
+        match p.choose(&results, &library()) {
+            Err(PickingError::NothingPickable { poses: 5, rejected }) => {
+                assert_eq!(rejected.values().sum::<usize>(), 5, "{rejected:?}");
+                assert_eq!(rejected.get(&RejectReason::Doubtful), Some(&2));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn bin_around_encloses_the_points_with_the_margin() {
+        let b = bin_around(&[Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.2, 0.3)], 0.01).unwrap();
+        assert_eq!(b.min_m, [-0.01, -0.01, -0.01]);
+        assert!((b.max_m[2] - 0.31).abs() < 1e-12);
+        assert!(bin_around(&[], 0.01).is_none());
+    }
+}
