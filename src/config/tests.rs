@@ -164,7 +164,10 @@ fn reason_and_pick_geometry_keys_validate() {
         ("[reason]\nqueue = 0\n", "reason.queue"),
         ("[reason]\ntemplate_distances_m = []\n", "reason.template_distances_m"),
         ("[reason]\nsamples = 0\n", "reason.samples"),
-        ("[pick]\nbin_box = { min_m = [0.2, 0.0, 0.0], max_m = [0.1, 0.1, 0.1] }\n", "pick.bin_box"),
+        (
+            "[pick]\nbin_box = { min_m = [0.2, 0.0, 0.0], max_m = [0.1, 0.1, 0.1] }\n",
+            "pick.bin_box",
+        ),
         ("[pick]\ngripper = { length_m = -1.0 }\n", "pick.gripper.length_m"),
     ] {
         match Config::from_toml_str(&format!("{base}{bad}")) {

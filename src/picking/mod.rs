@@ -34,7 +34,7 @@ pub const DEFAULT_MAX_ROTATION_SIGMA_RAD: f64 = 0.1745;
 /// Default largest translation σ of a next pick, metres.
 pub const DEFAULT_MAX_TRANSLATION_SIGMA_M: f64 = 0.005;
 /// Default largest angle between a grasp's approach axis and straight down, radians (60°).
-pub const DEFAULT_MAX_APPROACH_TILT_RAD: f64 = 1.0472;
+pub const DEFAULT_MAX_APPROACH_TILT_RAD: f64 = std::f64::consts::FRAC_PI_3;
 /// Name of the robot base frame in [`NextPick::frame`].
 pub const BASE_FRAME: &str = "base";
 

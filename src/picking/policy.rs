@@ -265,7 +265,8 @@ mod tests {
             }
         }
         let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-        let grasps = vec![Isometry3::identity(), Isometry3::from_parts(Translation3::identity(), flip)];
+        let grasps =
+            vec![Isometry3::identity(), Isometry3::from_parts(Translation3::identity(), flip)];
         [(1, PartGeometry { obj_t_grasps: grasps, voxels_obj_m: voxels })].into_iter().collect()
     }
 
@@ -319,7 +320,8 @@ mod tests {
 
     #[test]
     fn bin_around_encloses_the_points_with_the_margin() {
-        let b = bin_around(&[Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.2, 0.3)], 0.01).unwrap();
+        let b =
+            bin_around(&[Point3::new(0.0, 0.0, 0.0), Point3::new(0.1, 0.2, 0.3)], 0.01).unwrap();
         assert_eq!(b.min_m, [-0.01, -0.01, -0.01]);
         assert!((b.max_m[2] - 0.31).abs() < 1e-12);
         assert!(bin_around(&[], 0.01).is_none());

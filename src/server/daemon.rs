@@ -642,13 +642,19 @@ where
     join("pipeline", pipeline_thread).await?;
     if let (Some(r), Some(handle)) = (&reasoner, reasoner_thread) {
         r.close();
-        // A scene under way (or a template build) may take a while: bounded, then detached.
-        match tokio::time::timeout(config.server.drain_timeout, join("reasoner", handle)).await {
-            Ok(joined) => joined?,
-            Err(_) => tracing::warn!(
+        // A scene under way (or a template build) may take a while: bounded, then detached
+        // (polled, so no blocking task holds the runtime's shutdown up).
+        let until = Instant::now() + config.server.drain_timeout;
+        while !handle.is_finished() && Instant::now() < until {
+            tokio::time::sleep(STOP_POLL).await;
+        }
+        if handle.is_finished() {
+            join("reasoner", handle).await?;
+        } else {
+            tracing::warn!(
                 "the reasoning worker is still busy after {:?}; leaving it",
                 config.server.drain_timeout
-            ),
+            );
         }
     }
     tracing::info!("stopped");

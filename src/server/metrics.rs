@@ -12,6 +12,30 @@ use super::live::LiveStatus;
 pub const LATENCY_BUCKETS_S: [f64; 10] =
     [0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 5.0];
 
+/// One histogram's series for [`write_histogram`]: cumulative counts per upper bound.
+pub struct Histogram<'a> {
+    /// Upper bounds, seconds (`+Inf` implied).
+    pub bounds: &'a [f64],
+    /// Observations at or below each bound.
+    pub buckets: &'a [u64],
+    /// Sum of the observations.
+    pub sum: f64,
+    /// Observations.
+    pub count: u64,
+}
+
+/// Writes the `_bucket`, `_sum` and `_count` lines of histogram `name` with `labels`
+/// (`key="value",…`, without braces).
+pub fn write_histogram(o: &mut String, name: &str, labels: &str, h: &Histogram<'_>) {
+    // Writing into a String cannot fail; the results are ignored deliberately.
+    for (n, le) in h.buckets.iter().zip(h.bounds) {
+        let _ = writeln!(o, "{name}_bucket{{{labels},le=\"{le}\"}} {n}");
+    }
+    let _ = writeln!(o, "{name}_bucket{{{labels},le=\"+Inf\"}} {}", h.count);
+    let _ = writeln!(o, "{name}_sum{{{labels}}} {}", h.sum);
+    let _ = writeln!(o, "{name}_count{{{labels}}} {}", h.count);
+}
+
 /// Route label of requests that matched no route (keeps label cardinality bounded).
 pub const UNMATCHED_ROUTE: &str = "unmatched";
 
@@ -127,19 +151,13 @@ impl HttpMetrics {
         o.push_str("# TYPE glint_http_request_duration_seconds histogram\n");
         for ((m, r), s) in &routes {
             let l = format!("method=\"{}\",route=\"{}\"", label(m), label(r));
-            for (n, le) in s.buckets.iter().zip(LATENCY_BUCKETS_S) {
-                let _ = writeln!(
-                    o,
-                    "glint_http_request_duration_seconds_bucket{{{l},le=\"{le}\"}} {n}"
-                );
-            }
-            let _ = writeln!(
-                o,
-                "glint_http_request_duration_seconds_bucket{{{l},le=\"+Inf\"}} {}",
-                s.count
-            );
-            let _ = writeln!(o, "glint_http_request_duration_seconds_sum{{{l}}} {}", s.sum_s);
-            let _ = writeln!(o, "glint_http_request_duration_seconds_count{{{l}}} {}", s.count);
+            let h = Histogram {
+                bounds: &LATENCY_BUCKETS_S,
+                buckets: &s.buckets,
+                sum: s.sum_s,
+                count: s.count,
+            };
+            write_histogram(&mut o, "glint_http_request_duration_seconds", &l, &h);
         }
         let gauge = |o: &mut String, name: &str, kind: &str, help: &str, v: String| {
             let _ = writeln!(o, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");

@@ -3,9 +3,9 @@
 //! (thread-seconds for the parallel stages; [`crate::results::StageTiming`]).
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::sync::Mutex;
 
+use super::metrics::{write_histogram, Histogram};
 use crate::results::PoseResults;
 
 /// Upper bounds of the reasoning-time buckets, seconds (`+Inf` is implied).
@@ -15,13 +15,13 @@ pub const REASONING_BUCKETS_S: [f64; 11] =
 pub const TOTAL_STAGE: &str = "total";
 
 #[derive(Debug, Default, Clone)]
-struct Histogram {
+struct Counts {
     buckets: [u64; REASONING_BUCKETS_S.len()],
     count: u64,
     sum: f64,
 }
 
-impl Histogram {
+impl Counts {
     fn observe(&mut self, s: f64) {
         for (n, le) in self.buckets.iter_mut().zip(REASONING_BUCKETS_S) {
             if s <= le {
@@ -36,7 +36,7 @@ impl Histogram {
 /// Histograms by stage.
 #[derive(Debug, Default)]
 pub struct ReasoningMetrics {
-    by_stage: Mutex<BTreeMap<String, Histogram>>,
+    by_stage: Mutex<BTreeMap<String, Counts>>,
 }
 
 impl ReasoningMetrics {
@@ -61,21 +61,19 @@ impl ReasoningMetrics {
         let mut o = String::new();
         o.push_str("# HELP glint_reasoning_seconds Reasoning time per scene and MoPR stage.\n");
         o.push_str("# TYPE glint_reasoning_seconds histogram\n");
-        // Writing into a String cannot fail.
         for (stage, h) in &m {
-            for (n, le) in h.buckets.iter().zip(REASONING_BUCKETS_S) {
-                let _ = writeln!(
-                    o,
-                    "glint_reasoning_seconds_bucket{{stage=\"{stage}\",le=\"{le}\"}} {n}"
-                );
-            }
-            let _ = writeln!(
-                o,
-                "glint_reasoning_seconds_bucket{{stage=\"{stage}\",le=\"+Inf\"}} {}",
-                h.count
+            let series = Histogram {
+                bounds: &REASONING_BUCKETS_S,
+                buckets: &h.buckets,
+                sum: h.sum,
+                count: h.count,
+            };
+            write_histogram(
+                &mut o,
+                "glint_reasoning_seconds",
+                &format!("stage=\"{stage}\""),
+                &series,
             );
-            let _ = writeln!(o, "glint_reasoning_seconds_sum{{stage=\"{stage}\"}} {}", h.sum);
-            let _ = writeln!(o, "glint_reasoning_seconds_count{{stage=\"{stage}\"}} {}", h.count);
         }
         o
     }

@@ -3,8 +3,8 @@
 //! `next-pick` offers a pose inside the bin box near a ground-truth pose with a grasp and a
 //! pre-grasp, the pick is acted out, and its feedback is stored (bad feedback: clear 4xx).
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::io::{BufRead, BufReader, Write};
+use std::net::TcpStream;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -19,6 +19,7 @@ use glint::sim::scene::SceneParams;
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde_json::Value;
 
+use super::daemon::http_json as http;
 use super::TOKEN;
 
 /// The sim camera's height above the tote floor (one template distance covers it).
@@ -68,32 +69,6 @@ fn config(bin: &glint::picking::BinBox, cache: &std::path::Path) -> Config {
         cache.display()
     ))
     .unwrap()
-}
-
-/// One HTTP/1.1 request with an optional JSON body; returns (status, body).
-fn http(
-    addr: SocketAddr,
-    method: &str,
-    path: &str,
-    token: Option<&str>,
-    body: &str,
-) -> (u16, String) {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
-    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: x\r\n{auth}Content-Type: application/json\r\n\
-         Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let text = String::from_utf8_lossy(&raw).into_owned();
-    let status = text.split(' ').nth(1).unwrap().parse().unwrap();
-    let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
-    (status, body)
 }
 
 fn json(body: &str) -> Value {
