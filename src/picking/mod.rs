@@ -33,8 +33,11 @@ pub const DEFAULT_SCORE_TIE: f64 = 0.02;
 pub const DEFAULT_MAX_ROTATION_SIGMA_RAD: f64 = 0.1745;
 /// Default largest translation σ of a next pick, metres.
 pub const DEFAULT_MAX_TRANSLATION_SIGMA_M: f64 = 0.005;
-/// Default largest angle between a grasp's approach axis and straight down, radians (60°).
-pub const DEFAULT_MAX_APPROACH_TILT_RAD: f64 = std::f64::consts::FRAC_PI_3;
+/// Default largest angle between a grasp's approach axis and straight down, radians: no
+/// limit (π), because with the default identity hand-eye transform the base frame is the
+/// camera's, whose −z is not the tote's down. Set `pick.max_approach_tilt_deg` (60° is
+/// typical) once `pick.base_t_cam` is calibrated; the least tilted grasp is used either way.
+pub const DEFAULT_MAX_APPROACH_TILT_RAD: f64 = std::f64::consts::PI;
 /// Name of the robot base frame in [`NextPick::frame`].
 pub const BASE_FRAME: &str = "base";
 

@@ -520,7 +520,7 @@ fn every_error_code_is_in_the_openapi_document() {
     let mut codes: Vec<&str> = errors.iter().map(ApiError::code).collect();
     // The codes of 409/422 answers (server::picks).
     codes.extend([
-        "no_pick_candidate",
+        "nothing_pickable",
         "unknown_instance",
         "unknown_scene",
         "no_instance_near",
