@@ -22,7 +22,8 @@ const WALL_SAMPLES_PER_RADIUS: f64 = 2.0;
 pub struct BinBox {
     /// Lower corner (x, y, floor z), metres.
     pub min_m: [f64; 3],
-    /// Upper corner (x, y, rim z), metres.
+    /// Upper corner (x, y, rim z), metres. The gripper must stay inside the walls and above
+    /// the floor below the rim.
     pub max_m: [f64; 3],
 }
 
@@ -32,11 +33,12 @@ impl BinBox {
         (0..3).all(|k| p[k] >= self.min_m[k] && p[k] <= self.max_m[k])
     }
 
-    /// Whether a disc of radius `r` around `p` (in x, y) is inside the walls, or `p` is above
-    /// the rim.
+    /// Whether a disc of radius `r` around `p` (in x, y) is inside the walls and above the
+    /// floor, or `p` is above the rim.
     fn clears_walls(&self, p: &Point3<f64>, r: f64) -> bool {
         p.z > self.max_m[2]
-            || (0..2).all(|k| p[k] - r >= self.min_m[k] && p[k] + r <= self.max_m[k])
+            || (p.z >= self.min_m[2]
+                && (0..2).all(|k| p[k] - r >= self.min_m[k] && p[k] + r <= self.max_m[k]))
     }
 }
 
@@ -128,13 +130,15 @@ mod tests {
         // 5 mm from a wall: the 10 mm cylinder crosses it.
         let near_wall = Point3::new(0.095, 0.0, 0.01);
         assert_eq!(g.check(&near_wall, &down, Some(&bin), &[]), Err(Blocked::Wall));
-        // Tilted so the cylinder leans out over the rim: still inside below it? It leaves
-        // through the wall before the rim.
+        // Tilted 45°: the cylinder leaves through the wall below the rim.
         let tilted = Vector3::new(-1.0, 0.0, -1.0).normalize();
         assert_eq!(
-            g.check(&Point3::new(0.05, 0.0, 0.01), &tilted, Some(&bin), &[]),
+            g.check(&Point3::new(0.05, 0.0, 0.0), &tilted, Some(&bin), &[]),
             Err(Blocked::Wall)
         );
+        // Approaching from below: the cylinder goes through the floor.
+        let up = Vector3::new(0.0, 0.0, 1.0);
+        assert_eq!(g.check(&Point3::new(0.0, 0.0, 0.01), &up, Some(&bin), &[]), Err(Blocked::Wall));
         // A neighbour's voxel 3 cm above the grasp, on the axis, blocks; one beside does not.
         let above = [Point3::new(0.0, 0.0, 0.04)];
         let beside = [Point3::new(0.03, 0.0, 0.04)];
