@@ -6,6 +6,7 @@ mod connections;
 mod daemon;
 mod hardening;
 mod picks;
+mod reasoning;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
@@ -477,6 +478,17 @@ impl SceneRepository for BrokenRepo {
         Err(broken())
     }
     fn picks(&self, _: usize, _: usize) -> Result<PickPage, RepoError> {
+        Err(broken())
+    }
+    fn scene_picks(&self, _: SceneId) -> Result<Vec<Pick>, RepoError> {
+        Err(broken())
+    }
+    fn set_pick_feedback(
+        &self,
+        _: SceneId,
+        _: usize,
+        _: glint::store::PickFeedback,
+    ) -> Result<Option<Pick>, RepoError> {
         Err(broken())
     }
 }
