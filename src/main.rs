@@ -140,6 +140,12 @@ enum Command {
     /// Training data of the perceptual metric (paper §III-C): per crop window, renders of T⁰
     /// and k' perturbations with their window Chamfer errors, and the camera's gray crop.
     MetricData(cli::MetricDataArgs),
+    /// Re-votes the candidate sets of `glint reason --candidates` with a perceptual metric
+    /// (paper §III-C sliding-window voting) and writes the chosen poses as BOP results.
+    Vote(cli::VoteArgs),
+    /// Loads a perceptual metric model through the ONNX Runtime library and scores a batch:
+    /// checks the setup (library path, version, model contract).
+    MetricCheck(cli::MetricCheckArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -250,6 +256,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         Command::Reason(args) => cli::reason(&args),
         Command::AnalyzeReason(args) => cli::analyze_reason(&args),
         Command::MetricData(args) => cli::metric_data(&args),
+        Command::Vote(args) => cli::vote_candidates(&args),
+        Command::MetricCheck(args) => cli::metric_check(&args),
     }
 }
 

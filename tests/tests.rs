@@ -12,6 +12,7 @@ mod layering;
 mod linemod;
 mod linemod_templates;
 mod mesh_io;
+mod metric;
 mod mopr;
 mod parts;
 mod render;

@@ -20,6 +20,7 @@ mod scene_args;
 mod serve;
 mod store;
 mod synth;
+mod vote;
 
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use metric_data::{metric_data, MetricDataArgs};
@@ -29,6 +30,7 @@ pub use scene_args::SceneArgs;
 pub use serve::serve;
 pub use store::{store_check, store_salvage};
 pub use synth::{part_sources, sequence_params, synth, PartSource, PickOrderArg, SynthJob};
+pub use vote::{metric_check, vote_candidates, MetricCheckArgs, VoteArgs};
 
 /// `glint mesh FILE`.
 pub fn mesh_info(file: &Path, mm: bool) -> anyhow::Result<()> {

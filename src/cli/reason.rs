@@ -20,6 +20,7 @@ use glint::experiments::reason_analysis::{ImageRecord, TraceRecord};
 use glint::geometry::model::{ModelParams, ObjectModel};
 use glint::geometry::NO_INSTANCE;
 use glint::linemod::templates::{TemplateSet, TemplateSetParams};
+use glint::metric::vote::{vote, VoteFrame};
 use glint::mopr::baseline::{baseline, BaselineKind};
 use glint::mopr::objective::StageSeconds;
 use glint::mopr::{
@@ -181,6 +182,10 @@ pub struct ReasonArgs {
     /// skipping objects whose context has not changed (`MoprParams::skip_settled`).
     #[arg(long)]
     pub no_skip_settled: bool,
+    /// The perceptual metric: with `--metric MODEL` each object's final pose is its
+    /// candidates' vote winner (paper §III-C) instead of the best Ẽ.
+    #[command(flatten)]
+    pub metric: super::vote::MetricArgs,
 }
 
 /// The user cache folder of glint (`$XDG_CACHE_HOME/glint`, else `~/.cache/glint`).
@@ -385,6 +390,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         let part = PartModel::new(model, templates, &PartParams::default())?;
         parts.insert(obj, part);
     }
+    let metric = args.metric.load()?;
+    let vote_params = args.metric.params();
     if let Some(d) = &args.candidates {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
@@ -417,13 +424,23 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         for (vi, &variant) in variants.iter().enumerate() {
             bar.set_message(format!("{} scene {s}", variant.name()));
             let params = mopr_params(args, variant);
-            let out = match variant {
+            let mut out = match variant {
                 Variant::Baseline => baseline(&mf, &these, &params, BaselineKind::Top1Icp)?,
                 Variant::BaselineDepth => {
                     baseline(&mf, &these, &params, BaselineKind::DepthRankedIcp)?
                 }
                 _ => mopr::reason(&mf, &these, &params)?,
             };
+            if let Some(m) = &metric {
+                let vote_start = std::time::Instant::now();
+                let vp = super::vote::vote_parts(
+                    these.iter().map(|p| (p.obj_id(), &p.mesh, p.model.diameter_m)),
+                );
+                let vf = VoteFrame { intrinsics: frame.intrinsics, rgb: &frame.rgb };
+                vote(&vf, &mut out.results, &vp, m, &vote_params)
+                    .with_context(|| format!("voting on scene {s} image {im}"))?;
+                out.timings.total_seconds += vote_start.elapsed().as_secs_f64();
+            }
             seconds[vi] += out.timings.total_seconds;
             prepare_seconds[vi] += out.timings.prepare_seconds;
             stages[vi].add(&out.timings.stages);

@@ -4,6 +4,7 @@
     python -m glint_metric.export onnx --gpm --out gpm_fp32.onnx
     python -m glint_metric.export int8 --fp32 metric_fp32.onnx --calib calib.glmd --out metric_int8.onnx
     python -m glint_metric.export parity --fp32 metric_fp32.onnx --int8 metric_int8.onnx --data test.glmd --out parity.json
+    python -m glint_metric.export reference --model metric_fp32.onnx --data test.glmd --window 0 --out DIR
 
 The ONNX graph has the contract's names and shapes (``training/metric_io.json``): inputs
 ``render`` and ``image`` float32 [batch, 2, 128, 128] (batch symbolic), output ``score``
@@ -153,6 +154,19 @@ def parity(fp32: Path, int8: Path, data: MetricData, windows: int = 0, pool=None
     }
 
 
+def reference(model: Path, data: MetricData, window: int, out: Path, threads: int = 1) -> dict:
+    """The Python side of the Rust parity test (``tests/metric.rs``): record ``window``'s
+    prepared inputs and onnxruntime's scores, as raw little-endian float32 files
+    ``render.f32`` [K, 2, 128, 128], ``image.f32`` [2, 128, 128] and ``scores.f32`` [K]."""
+    feeds = window_pairs(data, window)
+    scores_k = session(model, threads).run([IO.score_output], feeds)[0]
+    out.mkdir(parents=True, exist_ok=True)
+    feeds[IO.render_input].astype("<f4").tofile(out / "render.f32")
+    feeds[IO.image_input][0].astype("<f4").tofile(out / "image.f32")
+    np.asarray(scores_k, dtype="<f4").tofile(out / "scores.f32")
+    return {"samples": int(scores_k.shape[0]), "window": window, "out": str(out)}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -180,8 +194,15 @@ def main(argv=None) -> None:
     r.add_argument("--windows", type=int, default=0)
     r.add_argument("--scenes", help="report on these scenes only (FIRST-LAST), e.g. not the calibration ones")
     r.add_argument("--out", help="write the report as JSON here too")
+    f = sub.add_parser("reference", help="prepared inputs and scores of one record (Rust parity test)")
+    f.add_argument("--model", required=True)
+    f.add_argument("--data", required=True)
+    f.add_argument("--window", type=int, default=0)
+    f.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    if args.cmd == "onnx":
+    if args.cmd == "reference":
+        print(json.dumps(reference(Path(args.model), MetricData(args.data), args.window, Path(args.out))))
+    elif args.cmd == "onnx":
         if args.gpm == bool(args.checkpoint):
             p.error("give exactly one of --checkpoint and --gpm")
         model = GeneralPerceptualMetric(args.seed) if args.gpm else load_checkpoint(args.checkpoint)[0]
