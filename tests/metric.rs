@@ -19,7 +19,7 @@ use glint::results::{Candidate, ObjectPose, PoseResults, PoseSource, StoredPose}
 use glint::sim::scene::{SceneGenerator, SceneParams};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::support::repo_root;
+use crate::support::{ort_library, repo_root};
 
 /// Prepared inputs must equal Python's to this (they are computed bit for bit).
 const INPUT_TOLERANCE: f32 = 1e-5;
@@ -46,23 +46,6 @@ fn train_python() -> PathBuf {
     assert!(
         out.status.success(),
         "the metric tests need the training venv (training/setup_venv.sh, run by .ci/run): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
-}
-
-/// The ONNX Runtime library: `$ORT_DYLIB_PATH`, else `training/ort_lib_path.sh`'s.
-fn ort_library() -> PathBuf {
-    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        return PathBuf::from(p);
-    }
-    let out = Command::new("bash")
-        .arg(repo_root().join("training/ort_lib_path.sh"))
-        .output()
-        .expect("running training/ort_lib_path.sh");
-    assert!(
-        out.status.success(),
-        "the metric tests need the onnxruntime wheel's library: {}",
         String::from_utf8_lossy(&out.stderr)
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
+use std::process::Command;
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
@@ -32,4 +33,21 @@ pub fn python() -> PathBuf {
          (creates .venv with numpy, scikit-learn, opencv) or set GLINT_PYTHON"
     );
     venv
+}
+
+/// The ONNX Runtime library: `$ORT_DYLIB_PATH`, else `training/ort_lib_path.sh`'s.
+pub fn ort_library() -> PathBuf {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        return PathBuf::from(p);
+    }
+    let out = Command::new("bash")
+        .arg(repo_root().join("training/ort_lib_path.sh"))
+        .output()
+        .expect("running training/ort_lib_path.sh");
+    assert!(
+        out.status.success(),
+        "the metric tests need the onnxruntime wheel's library: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }

@@ -8,6 +8,7 @@ use serde::Deserialize;
 
 use super::{bounded, fraction, ConfigError};
 use crate::linemod::templates::TemplateSetParams;
+use crate::metric::RuntimeOptions;
 use crate::mopr::MoprParams;
 use crate::picking::{BinBox, Gripper, PickPolicy};
 
@@ -53,6 +54,12 @@ pub struct RawReason {
     pub samples: Option<usize>,
     /// Seed of MoPR's sampling.
     pub seed: Option<u64>,
+    /// The perceptual metric model (ONNX) that votes among MoPR's candidates.
+    pub metric_model: Option<PathBuf>,
+    /// The ONNX Runtime library for the metric (else `ORT_DYLIB_PATH`).
+    pub metric_ort_library: Option<PathBuf>,
+    /// Intra-op threads of the metric's session.
+    pub metric_threads: Option<usize>,
 }
 
 /// Validated `[reason]`.
@@ -70,6 +77,21 @@ pub struct ReasonConfig {
     pub template_cache_dir: PathBuf,
     /// MoPR; default [`MoprParams::default`] (N, M, samples and seed configurable).
     pub mopr: MoprParams,
+    /// The perceptual metric (paper §III-C): when set, each object's final pose is its
+    /// candidates' sliding-window vote winner instead of the best Ẽ. Default: none (a model
+    /// needs the ONNX Runtime library, which the appliance image may lack; a configured one
+    /// that cannot be loaded disables reasoning with the error in `/status`, never silently).
+    pub metric: Option<MetricConfig>,
+}
+
+/// `[reason] metric_*`: the voting metric.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MetricConfig {
+    /// The model file (fp32 or int8 ONNX, `models/metric/`).
+    pub model: PathBuf,
+    /// Session options: `metric_ort_library` (default `ORT_DYLIB_PATH`), `metric_threads`
+    /// (default [`crate::metric::model::DEFAULT_THREADS`]).
+    pub runtime: RuntimeOptions,
 }
 
 impl Default for ReasonConfig {
@@ -80,6 +102,7 @@ impl Default for ReasonConfig {
             templates: TemplateSetParams::default(),
             template_cache_dir: user_cache_dir().join("templates"),
             mopr: MoprParams::default(),
+            metric: None,
         }
     }
 }
@@ -159,12 +182,32 @@ impl RawReason {
             mopr.hypothesis_pool = mopr.samples;
         }
         mopr.seed = self.seed.unwrap_or(mopr.seed);
+        let metric = match self.metric_model {
+            Some(model) => {
+                let mut runtime = RuntimeOptions {
+                    library: self.metric_ort_library,
+                    ..RuntimeOptions::default()
+                };
+                runtime.threads =
+                    iterations("reason.metric_threads", self.metric_threads, runtime.threads)?;
+                Some(MetricConfig { model, runtime })
+            }
+            None if self.metric_ort_library.is_some() || self.metric_threads.is_some() => {
+                return Err(ConfigError::Invalid {
+                    key: "reason.metric_model",
+                    problem: "metric_ort_library / metric_threads are set but no metric_model"
+                        .into(),
+                });
+            }
+            None => None,
+        };
         Ok(ReasonConfig {
             enabled: self.enabled.unwrap_or(d.enabled),
             queue,
             templates,
             template_cache_dir: self.template_cache_dir.unwrap_or(d.template_cache_dir),
             mopr,
+            metric,
         })
     }
 }

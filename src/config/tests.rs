@@ -148,6 +148,7 @@ fn reason_and_pick_geometry_keys_validate() {
     let c = Config::from_toml_str(&format!(
         "{base}[reason]\nqueue = 2\ntemplate_subdivisions = 1\ntemplate_in_plane_step_deg = 30.0\n\
          template_distances_m = [0.57]\nsamples = 20\n\
+         metric_model = \"models/metric/metric_fp32.onnx\"\nmetric_threads = 2\n\
          [pick]\nbin_box = {{ min_m = [-0.2, -0.1, 0.0], max_m = [0.2, 0.1, 0.15] }}\n\
          gripper = {{ radius_m = 0.02 }}\nmax_approach_tilt_deg = 30.0\n"
     ))
@@ -156,6 +157,9 @@ fn reason_and_pick_geometry_keys_validate() {
     assert_eq!(c.reason.templates.subdivisions, 1);
     assert_eq!(c.reason.templates.distances_m, vec![0.57]);
     assert_eq!((c.reason.mopr.samples, c.reason.mopr.hypothesis_pool), (20, 20));
+    let metric = c.reason.metric.as_ref().unwrap();
+    assert_eq!(metric.model, std::path::PathBuf::from("models/metric/metric_fp32.onnx"));
+    assert_eq!((metric.runtime.threads, metric.runtime.library.as_ref()), (2, None));
     assert_eq!(c.pick.policy.bin_box.map(|b| b.max_m[2]), Some(0.15));
     assert_eq!(c.pick.policy.gripper.radius_m, 0.02);
     assert!((c.pick.policy.max_approach_tilt_rad - 30f64.to_radians()).abs() < 1e-12);
@@ -164,6 +168,8 @@ fn reason_and_pick_geometry_keys_validate() {
         ("[reason]\nqueue = 0\n", "reason.queue"),
         ("[reason]\ntemplate_distances_m = []\n", "reason.template_distances_m"),
         ("[reason]\nsamples = 0\n", "reason.samples"),
+        ("[reason]\nmetric_threads = 2\n", "reason.metric_model"),
+        ("[reason]\nmetric_model = \"m.onnx\"\nmetric_threads = 0\n", "reason.metric_threads"),
         (
             "[pick]\nbin_box = { min_m = [0.2, 0.0, 0.0], max_m = [0.1, 0.1, 0.1] }\n",
             "pick.bin_box",

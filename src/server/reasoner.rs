@@ -37,6 +37,8 @@ use crate::camera::Frame;
 use crate::config::ReasonConfig;
 use crate::geometry::model::{ModelParams, ObjectModel};
 use crate::linemod::templates::TemplateSet;
+use crate::metric::vote::{vote, VoteFrame, VoteParams, VotePart};
+use crate::metric::MetricModel;
 use crate::mopr::{self, MoprFrame, PartModel, PartParams};
 use crate::parts::grasp::grasp_points;
 use crate::parts::Part;
@@ -78,6 +80,25 @@ pub enum ReasonerError {
         /// The cause.
         #[source]
         source: mopr::MoprError,
+    },
+    /// The configured perceptual metric could not be loaded (reasoning stays off: a metric
+    /// that was asked for is never silently skipped).
+    #[error("loading the perceptual metric {}", model.display())]
+    Metric {
+        /// The model file.
+        model: std::path::PathBuf,
+        /// The cause.
+        #[source]
+        source: crate::metric::MetricModelError,
+    },
+    /// Voting among MoPR's candidates failed.
+    #[error("scene {scene}: perceptual metric vote failed")]
+    Vote {
+        /// The scene.
+        scene: SceneId,
+        /// The cause.
+        #[source]
+        source: crate::metric::vote::VoteError,
     },
     /// The results could not be stored.
     #[error("scene {scene}: storing the results")]
@@ -343,12 +364,23 @@ impl Reasoner {
         publish: &dyn Fn(SceneEvent),
         stop: &AtomicBool,
     ) {
-        let models = match self.prepare(parts, cfg) {
-            Ok(m) => {
+        // The metric first: a configured model that cannot be loaded fails at once, before
+        // the (slow) templates are built.
+        let prepared = cfg
+            .metric
+            .as_ref()
+            .map(|mc| {
+                MetricModel::load(&mc.model, &mc.runtime)
+                    .map_err(|source| ReasonerError::Metric { model: mc.model.clone(), source })
+            })
+            .transpose()
+            .and_then(|metric| Ok((self.prepare(parts, cfg)?, metric)));
+        let (models, metric) = match prepared {
+            Ok(prepared) => {
                 let mut s = lock(&self.status);
                 s.templates = TemplatesState::Ready;
                 s.stage = None;
-                m
+                prepared
             }
             Err(e) => {
                 tracing::error!("reasoning disabled: {}", ErrorChain(&e));
@@ -364,7 +396,7 @@ impl Reasoner {
             let Some(job) = self.queue.pop(WORKER_POLL) else {
                 continue;
             };
-            if let Err(e) = self.reason_one(&job, &refs, cfg, repo, publish) {
+            if let Err(e) = self.reason_one(&job, &refs, metric.as_ref(), cfg, repo, publish) {
                 self.fail(&e);
             }
             self.set_stage(None, None);
@@ -375,6 +407,7 @@ impl Reasoner {
         &self,
         job: &ReasonJob,
         parts: &[&PartModel],
+        metric: Option<&MetricModel>,
         cfg: &ReasonConfig,
         repo: &dyn SceneRepository,
         publish: &dyn Fn(SceneEvent),
@@ -400,8 +433,22 @@ impl Reasoner {
         let started = Instant::now();
         let out = mopr::reason(&frame, parts, &cfg.mopr)
             .map_err(|source| ReasonerError::Mopr { scene, source })?;
-        let seconds = started.elapsed().as_secs_f64();
         let mut results = out.results;
+        if let Some(model) = metric {
+            self.set_stage(Some("voting"), Some(scene));
+            let vote_parts: Vec<VotePart<'_>> = parts
+                .iter()
+                .map(|p| VotePart {
+                    obj_id: p.obj_id(),
+                    mesh: &p.mesh,
+                    diameter_m: p.model.diameter_m,
+                })
+                .collect();
+            let vf = VoteFrame { intrinsics: k, rgb: &f.rgb };
+            vote(&vf, &mut results, &vote_parts, model, &VoteParams::default())
+                .map_err(|source| ReasonerError::Vote { scene, source })?;
+        }
+        let seconds = started.elapsed().as_secs_f64();
         if let Some(d) = results.diagnostics.as_mut() {
             d.mode = ReasoningMode::Full;
             if job.after_pick {

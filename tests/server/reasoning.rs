@@ -52,7 +52,7 @@ fn base_t_cam() -> Isometry3<f64> {
     Isometry3::from_parts(nalgebra::Translation3::new(0.0, 0.0, BASE_Z_OF_CAMERA_M), flip)
 }
 
-fn config(bin: &glint::picking::BinBox, cache: &std::path::Path) -> Config {
+fn config(bin: &glint::picking::BinBox, cache: &std::path::Path, extra_reason: &str) -> Config {
     let f = |v: [f64; 3]| format!("[{}, {}, {}]", v[0], v[1], v[2]);
     Config::from_toml_str(&format!(
         "[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = 2.0\n\
@@ -63,7 +63,7 @@ fn config(bin: &glint::picking::BinBox, cache: &std::path::Path) -> Config {
          min_visible_fraction = 0.3\nmax_rotation_sigma_rad = 3.0\nmax_translation_sigma_m = 0.1\n\
          [reason]\ntemplate_subdivisions = 2\ntemplate_in_plane_step_deg = 30.0\n\
          template_distances_m = [0.57]\nouter_iterations = 2\ncem_iterations = 3\nsamples = 30\n\
-         template_cache_dir = \"{}\"\n",
+         template_cache_dir = \"{}\"\n{extra_reason}",
         f(bin.min_m),
         f(bin.max_m),
         cache.display()
@@ -97,7 +97,7 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let listener = rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
     let addr = listener.local_addr().unwrap();
-    let config = config(&bin, cache.path());
+    let config = config(&bin, cache.path(), "");
     let camera = Box::new(SimCamera::new(part.mesh.clone(), "hex_nut", sim_params()));
     let repo_dyn: Arc<dyn SceneRepository> = repo.clone();
     let daemon = rt.spawn(async move {
@@ -215,4 +215,104 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     stop_tx.send(()).unwrap();
     rt.block_on(daemon).unwrap().unwrap();
     assert!(started.elapsed() < DEADLINE, "took {:?}", started.elapsed());
+}
+
+/// Starts the daemon on the sim tote with `extra_reason` appended to `[reason]`; returns
+/// the runtime, address, stop sender and join handle.
+fn start_daemon(
+    extra_reason: &str,
+    cache: &std::path::Path,
+    repo: Arc<MemoryRepository>,
+) -> (
+    tokio::runtime::Runtime,
+    std::net::SocketAddr,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<Result<(), glint::server::daemon::DaemonError>>,
+) {
+    let part = parts::by_name("hex_nut").unwrap();
+    let mut twin = SimCamera::new(part.mesh.clone(), "hex_nut", sim_params());
+    twin.open().unwrap();
+    let gt_base: Vec<Point3<f64>> =
+        twin.ground_truth().unwrap().iter().map(|g| base_t_cam() * g * Point3::origin()).collect();
+    let bin = bin_around(&gt_base, BIN_MARGIN_M).unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let listener = rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
+    let addr = listener.local_addr().unwrap();
+    let config = config(&bin, cache, extra_reason);
+    let camera = Box::new(SimCamera::new(part.mesh.clone(), "hex_nut", sim_params()));
+    let repo_dyn: Arc<dyn SceneRepository> = repo;
+    let daemon = rt.spawn(async move {
+        serve_with_parts(listener, &config, camera, vec![part], repo_dyn, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    (rt, addr, stop_tx, daemon)
+}
+
+#[test]
+fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
+    let started = Instant::now();
+    let cache = tempfile::tempdir().unwrap();
+    let lib = crate::support::ort_library();
+    // A metric that cannot be loaded: reasoning is off, /status names the model.
+    let broken = format!(
+        "metric_model = \"/nonexistent/metric.onnx\"\nmetric_ort_library = \"{}\"\n",
+        lib.display()
+    );
+    let (rt, addr, stop_tx, daemon) =
+        start_daemon(&broken, cache.path(), Arc::new(MemoryRepository::new()));
+    let error = loop {
+        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+        let v = json(&body);
+        if v["reasoning"]["templates"] == "failed" {
+            break v["reasoning"]["error"].as_str().unwrap_or_default().to_string();
+        }
+        assert_ne!(v["reasoning"]["templates"], "ready", "a broken metric was skipped: {v}");
+        assert!(started.elapsed() < DEADLINE, "no failure reported: {v}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(error.contains("/nonexistent/metric.onnx"), "{error}");
+    stop_tx.send(()).unwrap();
+    rt.block_on(daemon).unwrap().unwrap();
+
+    // The shipped model: the stored poses are the vote's, with the votes kept.
+    let model = crate::support::repo_root().join("models/metric/metric_fp32.onnx");
+    let good = format!(
+        "metric_model = \"{}\"\nmetric_ort_library = \"{}\"\n",
+        model.display(),
+        lib.display()
+    );
+    let repo = Arc::new(MemoryRepository::new());
+    let (rt, addr, stop_tx, daemon) = start_daemon(&good, cache.path(), repo.clone());
+    loop {
+        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+        let v = json(&body);
+        assert_ne!(v["reasoning"]["templates"], "failed", "{v}");
+        if v["reasoning"]["templates"] == "ready"
+            && v["camera"]["fps"].as_f64().unwrap_or(0.0) > 0.0
+        {
+            break;
+        }
+        assert!(started.elapsed() < 2 * DEADLINE, "templates never ready: {v}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (code, body) = http(addr, "POST", "/api/v1/capture", Some(TOKEN), "");
+    assert_eq!(code, 201, "{body}");
+    let scene = glint::store::SceneId(json(&body)["id"].as_u64().unwrap());
+    let stored = loop {
+        if let Some(r) = repo.pose_results(scene).unwrap() {
+            break r;
+        }
+        assert!(started.elapsed() < 2 * DEADLINE, "the scene was never reasoned about");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(!stored.objects.is_empty());
+    for o in &stored.objects {
+        assert_eq!(o.source, glint::results::PoseSource::MoprMetric, "{o:?}");
+        assert!(o.candidates.iter().all(|c| c.votes.is_some()), "{o:?}");
+    }
+    stop_tx.send(()).unwrap();
+    rt.block_on(daemon).unwrap().unwrap();
 }
