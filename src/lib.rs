@@ -21,7 +21,7 @@
 //! | 2 | [`linemod`], [`eval`] | LINE-2D, occlusion-aware matching, model templates, pose hypotheses; ADD(-S) metrics and matching |
 //! | 3 | [`bop`] | BOP dataset I/O; the one PNG codec (depth overflow is an error) and pose ↔ mm conversion, shared by sim, store and server |
 //! | 3 | [`mopr`] | MoPR (paper §III-B, Algorithm 1): constraints, occlusion latents, SaL-BGMM inside the CEM with local ICP, the outer loop, baselines |
-//! | 3 | [`metric`] | the learned perceptual metric: training-data generation, the pinned model I/O (ONNX via `ort` later) |
+//! | 3 | [`metric`] | the learned perceptual metric: training-data generation, the pinned model I/O, crop preparation, ONNX Runtime sessions (`ort`), sliding-window voting |
 //! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
 //! | 4 | [`sim`] | simulated totes, mixed totes and pick sequences (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |

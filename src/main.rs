@@ -124,6 +124,10 @@ enum Command {
         /// instance counts, and scenes without scene_gt_info.json are accepted.
         #[arg(long, default_value_t = glint::eval::matching::DEFAULT_MIN_VISIB)]
         min_visib: f64,
+        /// A pose is correct when its ADD-S error is below this fraction of the diameter
+        /// (BOP: 0.1; stricter values tell apart choices that 0.1 does not).
+        #[arg(long, default_value_t = glint::eval::pose_error::DEFAULT_CORRECT_FRACTION_OF_DIAMETER)]
+        correct_fraction: f64,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
@@ -246,9 +250,22 @@ fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         Command::Mesh { file, mm } => cli::mesh_info(&file, mm),
-        Command::Eval { dataset, results, split, add_for_asymmetric, min_visib, json } => {
-            let opts =
-                cli::EvalOptions { split: split.as_deref(), add_for_asymmetric, min_visib, json };
+        Command::Eval {
+            dataset,
+            results,
+            split,
+            add_for_asymmetric,
+            min_visib,
+            correct_fraction,
+            json,
+        } => {
+            let opts = cli::EvalOptions {
+                split: split.as_deref(),
+                add_for_asymmetric,
+                min_visib,
+                correct_fraction,
+                json,
+            };
             cli::eval(&dataset, &results, &opts)
                 .with_context(|| format!("evaluating {}", results.display()))
         }

@@ -3,27 +3,82 @@
 
 use std::path::{Path, PathBuf};
 
+use std::collections::BTreeMap;
+
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Isometry3;
 
+use glint::bop::frame::{load_frame, DepthSource, MaskSource};
 use glint::bop::BopDataset;
 use glint::geometry::model::{ModelParams, ObjectModel};
 use glint::geometry::Intrinsics;
 use glint::metric::data::perturb::DEFAULT_E_TILDE;
 use glint::metric::data::{
-    GtPoseSource, MetricDataGenerator, MetricDataParams, MetricDataWriter, MetricPart, PoseSource,
-    SceneInput, Variant, WindowRecord, DEFAULT_GRID_PASSES, DEFAULT_MIN_OBJECT_FRACTION,
-    DEFAULT_PERTURBATIONS,
+    GtPoseSource, MetricDataError, MetricDataGenerator, MetricDataParams, MetricDataWriter,
+    MetricPart, PoseSource, SceneInput, Variant, WindowRecord, DEFAULT_GRID_PASSES,
+    DEFAULT_MIN_OBJECT_FRACTION, DEFAULT_PERTURBATIONS,
 };
+use glint::mopr::{self, MoprFrame, MoprParams, PartModel};
 
+/// T⁰ counts as right within this ADD-S fraction of the diameter (BOP's 0.1 d).
+const T0_CORRECT_FRACTION: f64 = glint::eval::pose_error::DEFAULT_CORRECT_FRACTION_OF_DIAMETER;
 /// Quantiles printed for the window errors e.
 const SUMMARY_QUANTILES: [f64; 5] = [0.1, 0.25, 0.5, 0.75, 0.9];
 
 /// Where T⁰ comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PoseSourceArg {
-    /// The simulator's ground truth (stand-in until MoPR gives T⁰ on HC depth).
+    /// The simulator's ground truth (an oracle: for comparison and fixtures).
     Gt,
+    /// MoPR on the dense depth (`depth_hc/`) with the predicted masks (`mask_pred/`): the
+    /// paper's metric learning stage, no ground truth used.
+    Mopr,
+}
+
+/// T⁰ = MoPR's poses on the HC depth and the predicted masks (paper §III-C: the metric
+/// learning stage in simulation). Unposed instances are left out of T⁰ (they stay in the
+/// camera image, as they would on the appliance).
+struct MoprPoseSource<'a> {
+    ds: &'a BopDataset,
+    split: String,
+    part: PartModel,
+    params: MoprParams,
+}
+
+impl PoseSource for MoprPoseSource<'_> {
+    fn name(&self) -> &'static str {
+        "mopr"
+    }
+
+    fn initial_poses(
+        &mut self,
+        scene: &SceneInput<'_>,
+    ) -> Result<Vec<Isometry3<f64>>, MetricDataError> {
+        let err = |detail: String| MetricDataError::PoseSource { source_name: "mopr", detail };
+        let sc = self
+            .ds
+            .load_scene(&self.split, scene.scene_id)
+            .map_err(|e| err(format!("scene {}: {e}", scene.scene_id)))?;
+        let f = load_frame(&sc, scene.im_id, DepthSource::HighQuality, MaskSource::Predicted)
+            .map_err(|e| err(format!("scene {} image {}: {e}", scene.scene_id, scene.im_id)))?;
+        let frame = MoprFrame {
+            intrinsics: f.intrinsics,
+            rgb: &f.rgb,
+            depth_m: &f.depth_m,
+            masks: &f.masks,
+        };
+        let out = mopr::reason(&frame, &[&self.part], &self.params)
+            .map_err(|e| err(format!("scene {} image {}: {e}", scene.scene_id, scene.im_id)))?;
+        let obj_id = self.part.obj_id();
+        Ok(out
+            .results
+            .objects
+            .iter()
+            .filter(|o| o.obj_id == obj_id)
+            .map(|o| o.cam_t_obj())
+            .collect())
+    }
 }
 
 /// Which crops.
@@ -54,7 +109,7 @@ pub struct MetricDataArgs {
     #[arg(long, value_enum, default_value_t = VariantArg::Multi)]
     pub variant: VariantArg,
     /// Source of T⁰.
-    #[arg(long, value_enum, default_value_t = PoseSourceArg::Gt)]
+    #[arg(long, value_enum, default_value_t = PoseSourceArg::Mopr)]
     pub poses: PoseSourceArg,
     /// k', perturbations per window.
     #[arg(long, default_value_t = DEFAULT_PERTURBATIONS)]
@@ -169,10 +224,8 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
         grid_passes: args.grid_passes,
         seed: args.seed,
     };
+    let part = MetricPart::new(&model)?;
     let generator = MetricDataGenerator::new(MetricPart::new(&model)?, params)?;
-    let mut source: Box<dyn PoseSource> = match args.poses {
-        PoseSourceArg::Gt => Box::new(GtPoseSource),
-    };
     let scene_ids: Vec<u32> = ds
         .scene_ids(&split)?
         .into_iter()
@@ -181,6 +234,27 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
     if scene_ids.is_empty() {
         bail!("{}/{split}: no scenes selected", ds.root().display());
     }
+    let mut source: Box<dyn PoseSource> = match args.poses {
+        PoseSourceArg::Gt => Box::new(GtPoseSource),
+        PoseSourceArg::Mopr => {
+            let mut scenes = BTreeMap::new();
+            let mut frames = Vec::new();
+            for &id in &scene_ids {
+                let sc = ds.load_scene(&split, id)?;
+                frames.extend(sc.image_ids().into_iter().map(|im| (id, im)));
+                scenes.insert(id, sc);
+            }
+            let cache = super::reason::cache_dir().join("templates");
+            let io = (DepthSource::HighQuality, MaskSource::Predicted);
+            let mut parts =
+                super::reason::dataset_parts(&ds, &scenes, &frames, io, &[obj_id], &cache)?;
+            let part = parts.remove(&obj_id).context("no part prepared")?;
+            let params = MoprParams { seed: args.seed, ..MoprParams::default() };
+            Box::new(MoprPoseSource { ds: &ds, split: split.clone(), part, params })
+        }
+    };
+    // How good T⁰ is (GT is read only for this count): poses within ADD-S 0.1 d of a GT pose.
+    let (mut t0_total, mut t0_correct) = (0usize, 0usize);
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let mut writer: Option<MetricDataWriter> = None;
     let mut errors: Vec<(f64, f64)> = Vec::new();
@@ -224,6 +298,13 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
                 depth_hc_m: None,
             };
             let t0 = source.initial_poses(&input)?;
+            t0_total += t0.len();
+            t0_correct += t0
+                .iter()
+                .filter(|p| {
+                    gt.iter().any(|g| part.adds.adds(p, g) < T0_CORRECT_FRACTION * diameter_m)
+                })
+                .count();
             let records = generator
                 .scene_records(&input, &t0)
                 .with_context(|| format!("scene {scene_id} image {im_id}"))?;
@@ -255,6 +336,10 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
         bytes as f64 / 1e6
     );
     println!("{}", summary(&errors, diameter_m));
+    println!(
+        "T⁰ from {}: {t0_total} poses, {t0_correct} within ADD-S 0.1 d of a ground-truth pose",
+        source.name()
+    );
     Ok(())
 }
 

@@ -87,6 +87,8 @@ pub struct EvalOptions<'a> {
     pub add_for_asymmetric: bool,
     /// Recall over instances at least this visible.
     pub min_visib: f64,
+    /// ADD-S threshold as a fraction of the diameter.
+    pub correct_fraction: f64,
     /// One JSON object instead of a table.
     pub json: bool,
 }
@@ -98,6 +100,7 @@ pub fn eval(dataset: &Path, results: &Path, opts: &EvalOptions<'_>) -> anyhow::R
     let params = MatchParams {
         adds_for_all: !opts.add_for_asymmetric,
         min_visib: opts.min_visib,
+        correct_fraction: opts.correct_fraction,
         ..MatchParams::default()
     };
     params.validate()?;

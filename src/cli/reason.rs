@@ -232,6 +232,43 @@ fn depth_range(
     Ok((lo, hi))
 }
 
+/// The parts `obj_ids` of a dataset, with LINE-2D templates for its camera at distances
+/// covering the depths observed in `frames` (cached in `cache`).
+pub(super) fn dataset_parts(
+    ds: &BopDataset,
+    scenes: &BTreeMap<u32, glint::bop::dataset::BopScene>,
+    frames: &[(u32, u32)],
+    (depth, masks): (DepthSource, MaskSource),
+    obj_ids: &[u32],
+    cache: &Path,
+) -> anyhow::Result<BTreeMap<u32, PartModel>> {
+    anyhow::ensure!(
+        !obj_ids.is_empty(),
+        "scene_gt.json names no object: which part does the tote hold?"
+    );
+    let &(s0, im0) = frames.first().context("no images")?;
+    let first = load_frame(&scenes[&s0], im0, depth, masks)?;
+    let (zmin, zmax) = depth_range(frames, scenes, depth, masks)?;
+    let mut tparams =
+        TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
+    tparams.distances_m = template_distances(zmin, zmax);
+    let mut parts: BTreeMap<u32, PartModel> = BTreeMap::new();
+    for &obj in obj_ids {
+        let model = ObjectModel::from_bop(&ds.models_dir(), obj, &ModelParams::default())
+            .with_context(|| format!("loading model {obj}"))?;
+        eprintln!(
+            "templates for obj {obj} ({} distances {:?} m) ...",
+            tparams.distances_m.len(),
+            tparams.distances_m
+        );
+        let templates = TemplateSet::load_or_build(&model.mesh, &tparams, cache)
+            .with_context(|| format!("templates of obj {obj}"))?;
+        let part = PartModel::new(model, templates, &PartParams::default())?;
+        parts.insert(obj, part);
+    }
+    Ok(parts)
+}
+
 fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     let mut p =
         MoprParams { seed: args.seed, ablation: variant.ablation(), ..MoprParams::default() };
@@ -358,12 +395,6 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         scenes.insert(s, scene);
     }
     // Parts: every obj_id of the scenes' GT, with templates for the dataset's camera.
-    let first = load_frame(&scenes[&frames[0].0], frames[0].1, depth, masks)?;
-    let (zmin, zmax) = depth_range(&frames, &scenes, depth, masks)?;
-    let mut tparams =
-        TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
-    tparams.distances_m = template_distances(zmin, zmax);
-    let cache = args.templates_cache.clone().unwrap_or_else(|| cache_dir().join("templates"));
     let mut obj_ids: Vec<u32> = Vec::new();
     for scene in scenes.values() {
         for list in scene.gt.values() {
@@ -372,24 +403,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     }
     obj_ids.sort_unstable();
     obj_ids.dedup();
-    anyhow::ensure!(
-        !obj_ids.is_empty(),
-        "scene_gt.json names no object: which part does the tote hold?"
-    );
-    let mut parts: BTreeMap<u32, PartModel> = BTreeMap::new();
-    for &obj in &obj_ids {
-        let model = ObjectModel::from_bop(&ds.models_dir(), obj, &ModelParams::default())
-            .with_context(|| format!("loading model {obj}"))?;
-        eprintln!(
-            "templates for obj {obj} ({} distances {:?} m) ...",
-            tparams.distances_m.len(),
-            tparams.distances_m
-        );
-        let templates = TemplateSet::load_or_build(&model.mesh, &tparams, &cache)
-            .with_context(|| format!("templates of obj {obj}"))?;
-        let part = PartModel::new(model, templates, &PartParams::default())?;
-        parts.insert(obj, part);
-    }
+    let cache = args.templates_cache.clone().unwrap_or_else(|| cache_dir().join("templates"));
+    let parts = dataset_parts(&ds, &scenes, &frames, (depth, masks), &obj_ids, &cache)?;
     let metric = args.metric.load()?;
     let vote_params = args.metric.params();
     if let Some(d) = &args.candidates {

@@ -119,6 +119,12 @@ impl MatchParams {
                 return Err(MatchingError::Param { field, value });
             }
         }
+        if !(self.correct_fraction > 0.0 && self.correct_fraction <= 1.0) {
+            return Err(MatchingError::Param {
+                field: "correct_fraction",
+                value: self.correct_fraction,
+            });
+        }
         Ok(())
     }
 }

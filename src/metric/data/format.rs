@@ -73,7 +73,7 @@ pub struct MetricDataHeader {
     pub doc: String,
     /// Multi-object windows or single-object crops ('Ours-s').
     pub variant: Variant,
-    /// Where T⁰ came from (`gt` until MoPR lands).
+    /// Where T⁰ came from (`mopr` or `gt`).
     pub pose_source: String,
     /// The generating command line.
     pub command: String,

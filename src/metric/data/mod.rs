@@ -282,10 +282,12 @@ pub struct SceneInput<'a> {
     pub depth_hc_m: Option<&'a [f32]>,
 }
 
-/// Where T⁰ comes from. The metric learning stage takes MoPR's best poses on HC depth; until
-/// MoPR lands, [`GtPoseSource`] (the simulator's ground truth) stands in for it.
+/// Where T⁰ comes from. The metric learning stage takes MoPR's best poses on HC depth
+/// (`glint metric-data --poses mopr`, the default: MoPR sits beside this module, so the binary
+/// implements that source); [`GtPoseSource`] (the simulator's ground truth) is the oracle for
+/// comparisons and fixtures.
 pub trait PoseSource {
-    /// Name written to the file header (`gt`, later `mopr`).
+    /// Name written to the file header (`gt` or `mopr`).
     fn name(&self) -> &'static str;
     /// T⁰ of every object of the scene.
     ///
@@ -297,7 +299,7 @@ pub trait PoseSource {
     ) -> Result<Vec<Isometry3<f64>>, MetricDataError>;
 }
 
-/// T⁰ = the simulator's ground truth (the stand-in until MoPR gives T⁰).
+/// T⁰ = the simulator's ground truth (an oracle; the appliance's own labels come from MoPR).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GtPoseSource;
 
