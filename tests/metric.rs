@@ -19,7 +19,7 @@ use glint::results::{Candidate, ObjectPose, PoseResults, PoseSource, StoredPose}
 use glint::sim::scene::{SceneGenerator, SceneParams};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::support::{ort_library, repo_root};
+use crate::support::{ort_library, repo_root, train_python};
 
 /// Prepared inputs must equal Python's to this (they are computed bit for bit).
 const INPUT_TOLERANCE: f32 = 1e-5;
@@ -32,23 +32,6 @@ fn fixture() -> PathBuf {
 
 fn model_path(name: &str) -> PathBuf {
     repo_root().join("models/metric").join(name)
-}
-
-/// The training venv's python: `$GLINT_TRAIN_PYTHON`, else `training/setup_venv.sh`'s.
-fn train_python() -> PathBuf {
-    if let Some(p) = std::env::var_os("GLINT_TRAIN_PYTHON") {
-        return PathBuf::from(p);
-    }
-    let out = Command::new("bash")
-        .arg(repo_root().join("training/setup_venv.sh"))
-        .output()
-        .expect("running training/setup_venv.sh");
-    assert!(
-        out.status.success(),
-        "the metric tests need the training venv (training/setup_venv.sh, run by .ci/run): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }
 
 fn load(name: &str) -> MetricModel {

@@ -35,19 +35,36 @@ pub fn python() -> PathBuf {
     venv
 }
 
-/// The ONNX Runtime library: `$ORT_DYLIB_PATH`, else `training/ort_lib_path.sh`'s.
-pub fn ort_library() -> PathBuf {
-    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        return PathBuf::from(p);
-    }
+/// Runs `training/SCRIPT` (which prints a path) and returns the path; `what` names the need
+/// in the failure message.
+fn training_script_path(script: &str, what: &str) -> PathBuf {
     let out = Command::new("bash")
-        .arg(repo_root().join("training/ort_lib_path.sh"))
+        .arg(repo_root().join("training").join(script))
         .output()
-        .expect("running training/ort_lib_path.sh");
+        .unwrap_or_else(|e| panic!("running training/{script}: {e}"));
     assert!(
         out.status.success(),
-        "the metric tests need the onnxruntime wheel's library: {}",
+        "{what} (training/{script}, run by .ci/run): {}",
         String::from_utf8_lossy(&out.stderr)
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+/// The training venv's python: `$GLINT_TRAIN_PYTHON`, else `training/setup_venv.sh`'s.
+pub fn train_python() -> PathBuf {
+    match std::env::var_os("GLINT_TRAIN_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => training_script_path("setup_venv.sh", "the metric tests need the training venv"),
+    }
+}
+
+/// The ONNX Runtime library: `$ORT_DYLIB_PATH`, else `training/ort_lib_path.sh`'s.
+pub fn ort_library() -> PathBuf {
+    match std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        Some(p) => PathBuf::from(p),
+        None => training_script_path(
+            "ort_lib_path.sh",
+            "the metric tests need the onnxruntime wheel's library",
+        ),
+    }
 }

@@ -576,10 +576,11 @@ mod tests {
     }
 }
 
-/// Options of `glint analyze-reason`.
+/// Where the candidate sets of a `glint reason --candidates` run are, and what they were made
+/// from (`glint analyze-reason`, `glint vote`).
 #[derive(Debug, Clone, clap::Args)]
-pub struct AnalyzeReasonArgs {
-    /// BOP dataset root the results were made from.
+pub struct CandidateSetArgs {
+    /// BOP dataset root the candidate sets were made from.
     #[arg(long)]
     pub dataset: PathBuf,
     /// Split.
@@ -588,6 +589,14 @@ pub struct AnalyzeReasonArgs {
     /// The folder `glint reason --candidates` wrote.
     #[arg(long)]
     pub candidates: PathBuf,
+}
+
+/// Options of `glint analyze-reason`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AnalyzeReasonArgs {
+    /// The candidate sets.
+    #[command(flatten)]
+    pub set: CandidateSetArgs,
     /// Variant to analyze.
     #[arg(long, value_enum, default_value = "full")]
     pub variant: Variant,
@@ -598,11 +607,11 @@ pub struct AnalyzeReasonArgs {
 
 /// `glint analyze-reason`: where each GT instance is lost, and the occlusion-latent agreement.
 pub fn analyze_reason(args: &AnalyzeReasonArgs) -> anyhow::Result<()> {
-    let ds = BopDataset::open(&args.dataset)?;
+    let ds = BopDataset::open(&args.set.dataset)?;
     let a = glint::experiments::reason_analysis::analyze(
         &ds,
-        &args.split,
-        &args.candidates,
+        &args.set.split,
+        &args.set.candidates,
         args.variant.name(),
     )?;
     if args.json {

@@ -82,15 +82,9 @@ pub fn vote_parts<'a>(
 /// Options of `glint vote`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct VoteArgs {
-    /// BOP dataset root the candidate sets were made from.
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Split.
-    #[arg(long, default_value = "test")]
-    pub split: String,
-    /// The folder `glint reason --candidates` wrote.
-    #[arg(long)]
-    pub candidates: PathBuf,
+    /// The candidate sets.
+    #[command(flatten)]
+    pub set: super::reason::CandidateSetArgs,
     /// Variant whose records are voted on (`full` unless `glint reason` ran several).
     #[arg(long, default_value = "full")]
     pub variant: String,
@@ -111,9 +105,9 @@ fn read_record(path: &Path) -> anyhow::Result<ImageRecord> {
 pub fn vote_candidates(args: &VoteArgs) -> anyhow::Result<()> {
     let model = args.metric.load()?.context("glint vote needs --metric MODEL")?;
     let params = args.metric.params();
-    let ds = BopDataset::open(&args.dataset)?;
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&args.candidates)
-        .with_context(|| format!("listing {}", args.candidates.display()))?
+    let ds = BopDataset::open(&args.set.dataset)?;
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&args.set.candidates)
+        .with_context(|| format!("listing {}", args.set.candidates.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
@@ -129,7 +123,7 @@ pub fn vote_candidates(args: &VoteArgs) -> anyhow::Result<()> {
         !records.is_empty(),
         "no records of variant {} in {}",
         args.variant,
-        args.candidates.display()
+        args.set.candidates.display()
     );
     let mut scenes = BTreeMap::new();
     let mut models: BTreeMap<u32, (RenderMesh, f64)> = BTreeMap::new();
@@ -142,7 +136,7 @@ pub fn vote_candidates(args: &VoteArgs) -> anyhow::Result<()> {
     let (mut changed, mut objects, mut seconds) = (0usize, 0usize, 0.0f64);
     for r in &records {
         if let std::collections::btree_map::Entry::Vacant(e) = scenes.entry(r.scene_id) {
-            e.insert(ds.load_scene(&args.split, r.scene_id)?);
+            e.insert(ds.load_scene(&args.set.split, r.scene_id)?);
         }
         let frame =
             load_frame(&scenes[&r.scene_id], r.im_id, DepthSource::LowCost, MaskSource::Predicted)
