@@ -221,10 +221,16 @@ fn e2e_voting_prefers_the_true_pose_on_a_simulated_tote() {
             visible.len(),
             summary.votes
         );
-        for o in &results.objects {
-            assert_eq!(o.source, PoseSource::MoprMetric);
+        for (o, v) in results.objects.iter().zip(&summary.votes) {
+            // Only objects that got votes are the metric's.
+            let voted = v.iter().any(|&n| n > 0);
+            let want = if voted { PoseSource::MoprMetric } else { PoseSource::Mopr };
+            assert_eq!(o.source, want);
             assert!(o.candidates.iter().all(|c| c.votes.is_some()));
             assert!((0.0..=1.0).contains(&o.score));
+        }
+        for &k in &visible {
+            assert!(summary.votes[k].iter().any(|&n| n > 0), "visible object {k} got no vote");
         }
         // Same inputs, same votes.
         let mut again = PoseResults::new(objects.clone());

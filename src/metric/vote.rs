@@ -8,7 +8,8 @@
 //! (10) of the window get 10, 9, …, 1 votes (paper: "the top 10 candidates will be voted as
 //! 10, 9, ..., 1"). Per object the candidate with the most votes over all windows is its
 //! pseudo-label; ties go to the better Ẽ (candidates come in MoPR's order, the Ẽ choice
-//! first), and an object that no window contains keeps MoPR's choice.
+//! first), and an object that gets no vote (no window contains it, or it never makes a
+//! window's top 10) keeps MoPR's pose, score and source.
 //!
 //! Our readings where the paper is silent:
 //! - The top 10 are ranked over all candidates of the window (the paper ranks "among all the
@@ -152,7 +153,8 @@ type Scored = (usize, usize, f32);
 
 /// Runs the vote over `results` (MoPR's poses with their candidate sets) and rewrites each
 /// object's pose to its winner ([`PoseSource::MoprMetric`]), with the votes stored in its
-/// candidates. Objects without candidates vote with their pose as the only one.
+/// candidates. Objects without candidates vote with their pose as the only one; an object
+/// that got no vote at all keeps MoPR's pose, score and source.
 ///
 /// # Errors
 /// An object whose part is missing, inputs of the wrong size, render or model failures.
@@ -307,11 +309,14 @@ fn apply(
         candidates.iter().zip(votes).map(|(c, &v)| Candidate { votes: Some(v), ..*c }).collect();
     let w = voted.remove(winner);
     voted.insert(0, w);
-    o.cam_r_obj = w.pose.cam_r_obj;
-    o.cam_t_obj_m = w.pose.cam_t_obj_m;
-    o.source = PoseSource::MoprMetric;
-    if score_n > 0 {
-        o.score = ((score_sum / f64::from(score_n) + 1.0) / 2.0).clamp(0.0, 1.0);
+    // No window gave this object a vote: MoPR's choice and score stand, and say so.
+    if votes.iter().any(|&v| v > 0) {
+        o.cam_r_obj = w.pose.cam_r_obj;
+        o.cam_t_obj_m = w.pose.cam_t_obj_m;
+        o.source = PoseSource::MoprMetric;
+        if score_n > 0 {
+            o.score = ((score_sum / f64::from(score_n) + 1.0) / 2.0).clamp(0.0, 1.0);
+        }
     }
     // A lone pose kept no candidate set; do not invent one.
     if !(candidates.len() == 1 && candidates[0].elbo.is_nan()) {

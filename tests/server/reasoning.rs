@@ -309,10 +309,14 @@ fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(!stored.objects.is_empty());
+    use glint::results::PoseSource;
     for o in &stored.objects {
-        assert_eq!(o.source, glint::results::PoseSource::MoprMetric, "{o:?}");
         assert!(o.candidates.iter().all(|c| c.votes.is_some()), "{o:?}");
+        let voted = o.candidates.iter().any(|c| c.votes.is_some_and(|v| v > 0));
+        let want = if voted { PoseSource::MoprMetric } else { PoseSource::Mopr };
+        assert_eq!(o.source, want, "{o:?}");
     }
+    assert!(stored.objects.iter().any(|o| o.source == PoseSource::MoprMetric));
     stop_tx.send(()).unwrap();
     rt.block_on(daemon).unwrap().unwrap();
 }
