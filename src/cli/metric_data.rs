@@ -9,6 +9,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Isometry3;
 
+use glint::bop::dataset::BopScene;
 use glint::bop::frame::{load_frame, DepthSource, MaskSource};
 use glint::bop::BopDataset;
 use glint::geometry::model::{ModelParams, ObjectModel};
@@ -39,14 +40,14 @@ pub enum PoseSourceArg {
 /// T⁰ = MoPR's poses on the HC depth and the predicted masks (paper §III-C: the metric
 /// learning stage in simulation). Unposed instances are left out of T⁰ (they stay in the
 /// camera image, as they would on the appliance).
-struct MoprPoseSource<'a> {
-    ds: &'a BopDataset,
-    split: String,
+struct MoprPoseSource {
+    /// The selected scenes, loaded once.
+    scenes: BTreeMap<u32, BopScene>,
     part: PartModel,
     params: MoprParams,
 }
 
-impl PoseSource for MoprPoseSource<'_> {
+impl PoseSource for MoprPoseSource {
     fn name(&self) -> &'static str {
         "mopr"
     }
@@ -57,10 +58,10 @@ impl PoseSource for MoprPoseSource<'_> {
     ) -> Result<Vec<Isometry3<f64>>, MetricDataError> {
         let err = |detail: String| MetricDataError::PoseSource { source_name: "mopr", detail };
         let sc = self
-            .ds
-            .load_scene(&self.split, scene.scene_id)
-            .map_err(|e| err(format!("scene {}: {e}", scene.scene_id)))?;
-        let f = load_frame(&sc, scene.im_id, DepthSource::HighQuality, MaskSource::Predicted)
+            .scenes
+            .get(&scene.scene_id)
+            .ok_or_else(|| err(format!("scene {} was not selected", scene.scene_id)))?;
+        let f = load_frame(sc, scene.im_id, DepthSource::HighQuality, MaskSource::Predicted)
             .map_err(|e| err(format!("scene {} image {}: {e}", scene.scene_id, scene.im_id)))?;
         let frame = MoprFrame {
             intrinsics: f.intrinsics,
@@ -224,8 +225,8 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
         grid_passes: args.grid_passes,
         seed: args.seed,
     };
-    let part = MetricPart::new(&model)?;
     let generator = MetricDataGenerator::new(MetricPart::new(&model)?, params)?;
+    let adds = &generator.part().adds;
     let scene_ids: Vec<u32> = ds
         .scene_ids(&split)?
         .into_iter()
@@ -250,7 +251,7 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
                 super::reason::dataset_parts(&ds, &scenes, &frames, io, &[obj_id], &cache)?;
             let part = parts.remove(&obj_id).context("no part prepared")?;
             let params = MoprParams { seed: args.seed, ..MoprParams::default() };
-            Box::new(MoprPoseSource { ds: &ds, split: split.clone(), part, params })
+            Box::new(MoprPoseSource { scenes, part, params })
         }
     };
     // How good T⁰ is (GT is read only for this count): poses within ADD-S 0.1 d of a GT pose.
@@ -301,9 +302,7 @@ pub fn metric_data(args: &MetricDataArgs) -> anyhow::Result<()> {
             t0_total += t0.len();
             t0_correct += t0
                 .iter()
-                .filter(|p| {
-                    gt.iter().any(|g| part.adds.adds(p, g) < T0_CORRECT_FRACTION * diameter_m)
-                })
+                .filter(|p| gt.iter().any(|g| adds.adds(p, g) < T0_CORRECT_FRACTION * diameter_m))
                 .count();
             let records = generator
                 .scene_records(&input, &t0)

@@ -220,6 +220,11 @@ impl MetricModel {
         })
     }
 
+    /// The pinned contract the model was checked against.
+    pub fn io(&self) -> &MetricIo {
+        &self.io
+    }
+
     /// The model file.
     pub fn path(&self) -> &Path {
         &self.path

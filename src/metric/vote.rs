@@ -32,7 +32,7 @@ use crate::metric::crop::{CropError, CropPreparer};
 use crate::metric::data::window::{centred_window, gray_crop, grid_windows, render_planes};
 use crate::metric::data::{MetricDataError, DEFAULT_MIN_OBJECT_FRACTION};
 use crate::metric::model::{MetricModel, MetricModelError};
-use crate::metric::{MetricIo, MetricIoError};
+use crate::metric::MetricIo;
 use crate::render::{
     CropWindow, RenderError, RenderInput, RenderInstance, RenderMesh, RenderParams, Renderer,
 };
@@ -59,7 +59,7 @@ pub enum VoteError {
         detail: String,
     },
     /// Rendering a window failed.
-    #[error("rendering window ({x0}, {y0}): {source}")]
+    #[error("rendering window ({x0}, {y0})")]
     Render {
         /// Window left, px.
         x0: u32,
@@ -75,9 +75,6 @@ pub enum VoteError {
     /// Preparing the network inputs failed.
     #[error(transparent)]
     Crop(#[from] CropError),
-    /// The contract is broken.
-    #[error(transparent)]
-    Io(#[from] MetricIoError),
     /// Scoring failed.
     #[error(transparent)]
     Model(#[from] MetricModelError),
@@ -179,7 +176,7 @@ pub fn vote(
     }
     let objects = posed_objects(results, parts)?;
     let diameter_m = objects.iter().map(|o| o.part.diameter_m).fold(0.0, f64::max);
-    let io = MetricIo::pinned()?;
+    let io = model.io();
     let s = io.window_px(diameter_m).ok_or_else(|| VoteError::BadInput {
         what: "parts",
         detail: format!("diameter {diameter_m} m gives no window size"),
@@ -192,8 +189,8 @@ pub fn vote(
     }
     let ctx = Context {
         frame,
-        io: &io,
-        prep: CropPreparer::new(&io, s)?,
+        io,
+        prep: CropPreparer::new(io, s)?,
         objects: &objects,
         diameter_m,
         min_px: ((params.min_object_fraction * f64::from(s) * f64::from(s)).ceil() as u32).max(1),
@@ -244,13 +241,7 @@ pub fn vote(
             .enumerate()
             .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
             .map_or(0, |(c, _)| c);
-        apply(
-            &mut results.objects[o.index],
-            &o.candidates,
-            &votes[i],
-            winner,
-            score_sum[i][winner],
-        );
+        apply(&mut results.objects[o.index], o, &votes[i], winner, score_sum[i][winner]);
         summary.winner.push(winner);
     }
     summary.votes = votes;
@@ -266,6 +257,10 @@ struct VoteObject<'a> {
     current: Isometry3<f64>,
     /// Its candidates in MoPR's order (the current pose alone when it kept none).
     candidates: Vec<Candidate>,
+    /// The candidates' poses, converted once (every window renders them).
+    poses: Vec<Isometry3<f64>>,
+    /// Whether MoPR kept a candidate set (else `candidates` is the current pose alone).
+    kept_set: bool,
 }
 
 fn posed_objects<'a>(
@@ -282,16 +277,18 @@ fn posed_objects<'a>(
                 .find(|p| p.obj_id == o.obj_id)
                 .ok_or(VoteError::UnknownPart { obj_id: o.obj_id })?;
             let current = o.cam_t_obj();
-            let candidates = if o.candidates.is_empty() {
+            let kept_set = !o.candidates.is_empty();
+            let candidates = if kept_set {
+                o.candidates.clone()
+            } else {
                 vec![Candidate {
                     pose: StoredPose::from_isometry(&current),
                     elbo: f64::NAN,
                     votes: None,
                 }]
-            } else {
-                o.candidates.clone()
             };
-            Ok(VoteObject { index, part, current, candidates })
+            let poses = candidates.iter().map(|c| c.pose.to_isometry()).collect();
+            Ok(VoteObject { index, part, current, candidates, poses, kept_set })
         })
         .collect()
 }
@@ -300,13 +297,17 @@ fn posed_objects<'a>(
 /// candidates after it in their order.
 fn apply(
     o: &mut crate::results::ObjectPose,
-    candidates: &[Candidate],
+    object: &VoteObject<'_>,
     votes: &[u32],
     winner: usize,
     (score_sum, score_n): (f64, u32),
 ) {
-    let mut voted: Vec<Candidate> =
-        candidates.iter().zip(votes).map(|(c, &v)| Candidate { votes: Some(v), ..*c }).collect();
+    let mut voted: Vec<Candidate> = object
+        .candidates
+        .iter()
+        .zip(votes)
+        .map(|(c, &v)| Candidate { votes: Some(v), ..*c })
+        .collect();
     let w = voted.remove(winner);
     voted.insert(0, w);
     // No window gave this object a vote: MoPR's choice and score stand, and say so.
@@ -319,7 +320,7 @@ fn apply(
         }
     }
     // A lone pose kept no candidate set; do not invent one.
-    if !(candidates.len() == 1 && candidates[0].elbo.is_nan()) {
+    if object.kept_set {
         o.candidates = voted;
     }
 }
@@ -395,8 +396,8 @@ impl Context<'_> {
         let mut keys = Vec::new();
         let mut render = Vec::new();
         for &i in &contained {
-            for (c, cand) in self.objects[i].candidates.iter().enumerate() {
-                instances[i].cam_t_obj = cand.pose.to_isometry();
+            for (c, pose) in self.objects[i].poses.iter().enumerate() {
+                instances[i].cam_t_obj = *pose;
                 self.render_into(renderer, win, &instances, &mut render)?;
                 keys.push((i, c));
             }
@@ -414,8 +415,8 @@ impl Context<'_> {
         let s = self.prep.window_px() as u32;
         let centre = o.part.mesh.bounding_sphere().centre;
         let mut by_window: BTreeMap<(u32, u32), Vec<usize>> = BTreeMap::new();
-        for (c, cand) in o.candidates.iter().enumerate() {
-            let Some(uv) = k.project(&(cand.pose.to_isometry() * centre)) else { continue };
+        for (c, pose) in o.poses.iter().enumerate() {
+            let Some(uv) = k.project(&(pose * centre)) else { continue };
             if let Some(w) = centred_window(k, s, uv.x, uv.y) {
                 by_window.entry((w.x0, w.y0)).or_default().push(c);
             }
@@ -425,10 +426,7 @@ impl Context<'_> {
             let win = CropWindow { x0, y0, width: s, height: s };
             let mut render = Vec::new();
             for &c in &cands {
-                let inst = [RenderInstance {
-                    mesh: o.part.mesh,
-                    cam_t_obj: o.candidates[c].pose.to_isometry(),
-                }];
+                let inst = [RenderInstance { mesh: o.part.mesh, cam_t_obj: o.poses[c] }];
                 self.render_into(renderer, &win, &inst, &mut render)?;
             }
             let image = self.image_input(&win, cands.len())?;

@@ -5,6 +5,7 @@
     python -m glint_metric.export int8 --fp32 metric_fp32.onnx --calib calib.glmd --out metric_int8.onnx
     python -m glint_metric.export parity --fp32 metric_fp32.onnx --int8 metric_int8.onnx --data test.glmd --out parity.json
     python -m glint_metric.export reference --model metric_fp32.onnx --data test.glmd --window 0 --out DIR
+    python -m glint_metric.export ops --model metric_int8.onnx      # operators before/after ORT's optimizer
 
 The ONNX graph has the contract's names and shapes (``training/metric_io.json``): inputs
 ``render`` and ``image`` float32 [batch, 2, 128, 128] (batch symbolic), output ``score``
@@ -167,6 +168,26 @@ def reference(model: Path, data: MetricData, window: int, out: Path, threads: in
     return {"samples": int(scores_k.shape[0]), "window": window, "out": str(out)}
 
 
+def op_counts(model: Path) -> dict:
+    """Operator counts of ``model`` as exported and after ONNX Runtime's full graph
+    optimization on this CPU (what the int8/fp32 speed difference comes from: fused or
+    left-over QuantizeLinear/DequantizeLinear, Transpose, layout reorders)."""
+    from collections import Counter
+
+    with tempfile.TemporaryDirectory() as tmp:
+        so = ort.SessionOptions()
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.optimized_model_filepath = str(Path(tmp) / "optimized.onnx")
+        ort.InferenceSession(str(model), so, providers=["CPUExecutionProvider"])
+        optimized = onnx.load(so.optimized_model_filepath)
+    exported = onnx.load(str(model))
+
+    def count(m) -> dict:
+        return dict(Counter(n.op_type for n in m.graph.node).most_common())
+
+    return {"model": str(model), "exported": count(exported), "optimized": count(optimized)}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -199,8 +220,12 @@ def main(argv=None) -> None:
     f.add_argument("--data", required=True)
     f.add_argument("--window", type=int, default=0)
     f.add_argument("--out", required=True)
+    o = sub.add_parser("ops", help="operator counts before and after ONNX Runtime's optimizer")
+    o.add_argument("--model", required=True)
     args = p.parse_args(argv)
-    if args.cmd == "reference":
+    if args.cmd == "ops":
+        print(json.dumps(op_counts(Path(args.model)), indent=1))
+    elif args.cmd == "reference":
         print(json.dumps(reference(Path(args.model), MetricData(args.data), args.window, Path(args.out))))
     elif args.cmd == "onnx":
         if args.gpm == bool(args.checkpoint):

@@ -434,6 +434,11 @@ impl MetricDataGenerator {
         self.window_px
     }
 
+    /// The part.
+    pub fn part(&self) -> &MetricPart {
+        &self.part
+    }
+
     /// The parameters.
     pub fn params(&self) -> &MetricDataParams {
         &self.params
