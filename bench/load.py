@@ -16,6 +16,13 @@ Each worker thread keeps one keep-alive HTTP/1.1 connection.
     cargo build --release --bin glint
     python3 bench/load.py --rate 500 --duration 60 --routes status,scenes
 
+Pose queries while the worker reasons (issue 15 item 9): with the routes `next-pick` or `poses`
+the script first captures once and waits for that scene's poses; a capture every 2 s then
+keeps the reasoning worker busy for the whole run (a pile takes longer than 2 s, so the queue
+stays full and drops the oldest waiting scene):
+
+    python3 bench/load.py --rate 500 --duration 60 --routes next-pick,poses,status --capture-every 2
+
 stdlib only.
 """
 
@@ -41,7 +48,17 @@ ROUTES = {
     "health": "/api/v1/health",
     "metrics": "/metrics",
     "live-rgb": "/api/v1/live/rgb.png",
+    # Pose queries (issue 15 item 9): the robot's next pick on the newest scene, and the poses
+    # of the first posed scene ({posed} is filled in once the worker has stored poses).
+    "next-pick": "/api/v1/next-pick",
+    "poses": "/api/v1/scenes/{posed}/poses",
 }
+# Answers that are not errors besides 2xx: next-pick on a scene the worker has not finished
+# yet is 409 `no_pose_results`, on a tote with nothing pickable 409 `nothing_pickable`; both
+# are what a robot is meant to get (it waits for SSE `poses_ready`), counted per code.
+ACCEPTED = {"next-pick": {409}}
+# Seconds to wait for the worker's first poses before the pose-query load starts.
+POSES_TIMEOUT_S = 600.0
 TOKEN = "load-benchmark-token-0123456789abcdef"
 # Seconds to wait for the server's first live frame.
 STARTUP_TIMEOUT_S = 120.0
@@ -133,10 +150,14 @@ class Recorder:
         self.error_kinds = {}
         self.lag = []
         self.last_done = {}
+        self.statuses = {}
 
-    def add(self, route, latency_s, ok, kind=None, lag_s=None):
+    def add(self, route, latency_s, ok, kind=None, lag_s=None, status=None):
         done = time.monotonic()
         with self.lock:
+            if status is not None:
+                per = self.statuses.setdefault(route, {})
+                per[status] = per.get(status, 0) + 1
             self.latency.setdefault(route, []).append(latency_s)
             self.last_done[route] = max(done, self.last_done.get(route, done))
             if not ok:
@@ -157,14 +178,15 @@ def worker(port, schedule, rec, stop):
         if due > now:
             time.sleep(due - now)
         sent = time.monotonic()
-        ok, kind = False, None
+        ok, kind, status = False, None, None
         try:
             if conn is None:
                 conn = http.client.HTTPConnection("127.0.0.1", port, timeout=REQUEST_TIMEOUT_S)
             conn.request("GET", path)
             r = conn.getresponse()
             r.read()
-            ok = 200 <= r.status < 300
+            status = r.status
+            ok = 200 <= r.status < 300 or r.status in ACCEPTED.get(route, ())
             kind = None if ok else f"HTTP {r.status}"
             if r.getheader("connection", "").lower() == "close":
                 conn.close()
@@ -174,7 +196,7 @@ def worker(port, schedule, rec, stop):
             if conn is not None:
                 conn.close()
             conn = None
-        rec.add(route, time.monotonic() - due, ok, kind, sent - due)
+        rec.add(route, time.monotonic() - due, ok, kind, sent - due, status)
     if conn is not None:
         conn.close()
 
@@ -200,6 +222,24 @@ def capturer(port, every_s, t0, end, rec, stop):
             kind = type(e).__name__
         rec.add("capture", time.monotonic() - due, ok, kind)
         k += 1
+
+
+def wait_for_poses(port):
+    """Captures once and waits until the worker stored poses for that scene; returns its id."""
+    status, body = one_request(
+        port, "POST", "/api/v1/capture", body=b"{}",
+        headers={"Authorization": f"Bearer {TOKEN}", "Content-Type": "application/json"},
+    )
+    if status != 201:
+        raise SystemExit(f"capture for the first poses failed: HTTP {status} {body[:200]!r}")
+    scene = json.loads(body)["id"]
+    deadline = time.monotonic() + POSES_TIMEOUT_S
+    while time.monotonic() < deadline:
+        status, body = one_request(port, "GET", f"/api/v1/scenes/{scene}")
+        if status == 200 and json.loads(body).get("has_poses"):
+            return scene
+        time.sleep(0.5)
+    raise SystemExit(f"scene {scene} got no poses within {POSES_TIMEOUT_S} s (is reasoning on?)")
 
 
 def main():
@@ -228,6 +268,11 @@ def main():
 
     workdir = Path(tempfile.mkdtemp(prefix="glint-load-"))
     proc, port = start_server(binary, args.camera, workdir)
+    if any("{posed}" in path or route == "next-pick" for route, path in paths):
+        t_wait = time.monotonic()
+        posed = wait_for_poses(port)
+        print(f"first poses: scene {posed} after {time.monotonic() - t_wait:.1f} s", flush=True)
+        paths = [(r, path.replace("{posed}", str(posed))) for r, path in paths]
     rec = Recorder()
     stop = threading.Event()
     rss = []  # (t, VmRSS KiB, VmHWM KiB)
@@ -299,9 +344,13 @@ def main():
                "rate": len(lat) / max(1e-9, rec.last_done.get(route, t0) - t0),
                **{f"p{q}_ms": percentile(lat, q) * 1e3 for q in (50, 90, 99)},
                "max_ms": (lat[-1] * 1e3) if lat else float("nan")}
+        row["statuses"] = rec.statuses.get(route, {})
         result["routes"][route] = row
         print(f"{route:<10}{row['requests']:>9}{row['errors']:>8}{row['rate']:>9.1f}"
               f"{row['p50_ms']:>9.2f}{row['p90_ms']:>9.2f}{row['p99_ms']:>9.2f}{row['max_ms']:>9.1f}")
+    for route, per in sorted(rec.statuses.items()):
+        codes = ", ".join(f"{code}: {n}" for code, n in sorted(per.items()))
+        print(f"  {route} answers: {codes}")
     all_lat.sort()
     errors = sum(rec.errors.values())
     lag = sorted(rec.lag)

@@ -170,6 +170,8 @@ pub struct RawCapture {
     pub frame_queue: Option<usize>,
     /// Camera open retry pause, ms.
     pub camera_retry_ms: Option<u64>,
+    /// What the simulated camera watches: `pile` (default) or `sparse`.
+    pub sim_layout: Option<crate::sim::cell::CellLayout>,
 }
 
 /// `[store]` as written.
@@ -188,6 +190,8 @@ pub struct RawStore {
     pub ballast_bytes: Option<u64>,
     /// Bound of the final flush at shutdown, seconds.
     pub flush_timeout_s: Option<f64>,
+    /// Compression of new frames, `fast` (default) or `balanced`.
+    pub frame_compression: Option<crate::store::FrameCompression>,
 }
 
 /// A rigid transform as written: rotation row-major 3×3 and translation in metres; each
@@ -307,6 +311,9 @@ pub struct CaptureConfig {
     pub frame_queue: usize,
     /// Camera open retry pause.
     pub camera_retry: Duration,
+    /// The simulated camera's cell ([`crate::sim::cell`]); default
+    /// [`crate::sim::cell::CellLayout::Pile`].
+    pub sim_layout: crate::sim::cell::CellLayout,
 }
 
 /// Validated store settings.
@@ -324,6 +331,8 @@ pub struct StoreConfig {
     pub ballast_bytes: u64,
     /// Bound of the final flush at shutdown.
     pub flush_timeout: Duration,
+    /// Compression of new frames.
+    pub frame_compression: crate::store::FrameCompression,
 }
 
 impl StoreConfig {
@@ -334,6 +343,7 @@ impl StoreConfig {
             max_bytes: self.max_bytes,
             min_free_bytes: self.min_free_bytes,
             ballast_bytes: self.ballast_bytes,
+            frame_compression: self.frame_compression,
             ..crate::store::StoreConfig::default()
         }
     }
@@ -632,6 +642,7 @@ impl RawStore {
                 self.flush_timeout_s,
                 DEFAULT_FLUSH_TIMEOUT_S,
             )?,
+            frame_compression: self.frame_compression.unwrap_or_default(),
         })
     }
 }
@@ -738,6 +749,7 @@ impl RawConfig {
                 c.camera_retry_ms,
                 DEFAULT_CAMERA_RETRY_MS,
             )?,
+            sim_layout: c.sim_layout.unwrap_or_default(),
         };
         let store = self.store.validate()?;
         let pick = self.pick.validate()?;

@@ -20,6 +20,7 @@ use super::{
     StreamIntrinsics,
 };
 use crate::geometry::mesh::TriMesh;
+use crate::sim::cell::{cell_scene_params, working_distances_m, CellLayout};
 use crate::sim::drop::DropState;
 use crate::sim::scene::{SceneGenerator, SceneParams, SimFrame};
 use crate::sim::sequence::{pick_and_resettle, pick_noise_seed};
@@ -67,6 +68,20 @@ impl Default for SimCameraParams {
             tote_mode: SimToteMode::Persistent,
             refill_when_empty: true,
         }
+    }
+}
+
+impl SimCameraParams {
+    /// The defaults with the scene of a bin cell of `layout` for a part of diameter
+    /// `part_diameter_m` ([`crate::sim::cell`]; `glint serve --camera sim` uses the pile).
+    pub fn cell(layout: CellLayout, part_diameter_m: f64) -> Self {
+        Self { scene: cell_scene_params(layout, part_diameter_m), ..Self::default() }
+    }
+
+    /// Nearest and farthest camera-to-part distance of these totes, metres (what LINE-2D
+    /// templates must cover), for a cell of `layout` and a part of `part_diameter_m`.
+    pub fn working_distances_m(&self, layout: CellLayout, part_diameter_m: f64) -> (f64, f64) {
+        working_distances_m(&self.scene, part_diameter_m, layout)
     }
 }
 

@@ -30,13 +30,6 @@ use glint::mopr::{
 use glint::render::{viz, RenderInput, RenderInstance, RenderParams, Renderer};
 use glint::results::StoredPose;
 
-/// The default template distances (the library's) cover camera-to-part distances of about
-/// this range, m; datasets outside it get a geometric series of the same ratio.
-const DEFAULT_DISTANCE_COVERAGE_M: (f64, f64) = (0.45, 0.95);
-/// Ratio of consecutive template distances (LINE-2D tolerates about ±10 % of scale).
-const DISTANCE_RATIO: f64 = 1.2;
-/// Anchor of the geometric distance series, m.
-const DISTANCE_ANCHOR_M: f64 = 0.5;
 /// Images sampled to find the depth range.
 const DEPTH_RANGE_SAMPLE_IMAGES: usize = 20;
 /// Contour thickness of previews, px.
@@ -193,17 +186,6 @@ pub fn cache_dir() -> PathBuf {
     glint::config::user_cache_dir()
 }
 
-fn template_distances(zmin: f64, zmax: f64) -> Vec<f64> {
-    let (lo, hi) = DEFAULT_DISTANCE_COVERAGE_M;
-    if zmin >= lo && zmax <= hi {
-        return TemplateSetParams::default().distances_m;
-    }
-    let k = |z: f64| (z / DISTANCE_ANCHOR_M).ln() / DISTANCE_RATIO.ln();
-    let k0 = k(zmin * 0.95).floor() as i32;
-    let k1 = k(zmax * 1.1).ceil() as i32;
-    (k0..=k1).map(|i| DISTANCE_ANCHOR_M * DISTANCE_RATIO.powi(i)).collect()
-}
-
 /// Median mask depths of a sample of images: the range the templates must cover.
 fn depth_range(
     frames: &[(u32, u32)],
@@ -251,7 +233,7 @@ pub(super) fn dataset_parts(
     let (zmin, zmax) = depth_range(frames, scenes, depth, masks)?;
     let mut tparams =
         TemplateSetParams { intrinsics: first.intrinsics, ..TemplateSetParams::default() };
-    tparams.distances_m = template_distances(zmin, zmax);
+    tparams.distances_m = TemplateSetParams::distances_covering(zmin, zmax);
     let mut parts: BTreeMap<u32, PartModel> = BTreeMap::new();
     for &obj in obj_ids {
         let model = ObjectModel::from_bop(&ds.models_dir(), obj, &ModelParams::default())
@@ -559,20 +541,6 @@ fn print_stage_table(
         if wall[base] > 0.0 {
             println!("full / baseline wall time: {:.2}", wall[full] / wall[base]);
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn template_distances_cover_the_observed_range() {
-        assert_eq!(template_distances(0.5, 0.9), TemplateSetParams::default().distances_m);
-        let d = template_distances(1.1, 1.6);
-        assert!(d.first().is_some_and(|&a| a <= 1.1 * 0.95));
-        assert!(d.last().is_some_and(|&b| b >= 1.6 * 1.1));
-        assert!(d.windows(2).all(|w| (w[1] / w[0] - DISTANCE_RATIO).abs() < 1e-9));
     }
 }
 

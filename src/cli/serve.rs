@@ -9,6 +9,7 @@ use glint::camera::replay::{ReplayCamera, ReplayConfig};
 use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::camera::Camera;
 use glint::config::Config;
+use glint::linemod::templates::TemplateSetParams;
 use glint::parts::by_name;
 use glint::parts::Part;
 use glint::server::daemon::{bind, serve_with_parts, shutdown_signal, LISTEN_CONFIG_KEY};
@@ -45,14 +46,32 @@ fn local_config() -> anyhow::Result<Config> {
 }
 
 /// Parses `--camera sim[:PART] | replay:DIR | realsense[:SERIAL]`, with the parts it shows
-/// (the sim camera's part; none for the others, which the reasoning worker then skips).
-fn camera_from_spec(spec: &str) -> anyhow::Result<(Box<dyn Camera>, Vec<Part>)> {
+/// (the sim camera's part; none for the others, which the reasoning worker then skips). The
+/// sim camera watches the cell `[capture] sim_layout`; unless `[reason]
+/// template_distances_m` is set, the templates are fitted to that cell's working distances
+/// (a pile is framed nearer than the default templates' 0.45–0.95 m).
+fn camera_from_spec(
+    spec: &str,
+    config: &mut Config,
+) -> anyhow::Result<(Box<dyn Camera>, Vec<Part>)> {
     let (kind, arg) = spec.split_once(':').map_or((spec, None), |(k, a)| (k, Some(a)));
     match kind {
         "sim" => {
             let name = arg.unwrap_or(DEFAULT_SIM_PART);
             let part = by_name(name)?;
-            let camera = SimCamera::new(part.mesh.clone(), name, SimCameraParams::default());
+            let layout = config.capture.sim_layout;
+            let params = SimCameraParams::cell(layout, part.diameter_m());
+            if !config.reason.template_distances_configured {
+                let (near_m, far_m) = params.working_distances_m(layout, part.diameter_m());
+                config.reason.templates.distances_m =
+                    TemplateSetParams::distances_covering(near_m, far_m);
+            }
+            tracing::info!(
+                "sim camera: {} cell of {name}, template distances {:?} m",
+                layout.name(),
+                config.reason.templates.distances_m
+            );
+            let camera = SimCamera::new(part.mesh.clone(), name, params);
             Ok((Box::new(camera), vec![part]))
         }
         "replay" => {
@@ -121,7 +140,7 @@ pub fn serve(
     let listener = runtime.block_on(bind(config.server.listen, origin))?;
     let store = Store::open(&config.store.path, &config.store.store_settings())
         .with_context(|| format!("opening the scene store at {}", config.store.path.display()))?;
-    let (camera, parts) = camera_from_spec(camera_spec)?;
+    let (camera, parts) = camera_from_spec(camera_spec, &mut config)?;
     if parts.is_empty() {
         tracing::warn!("camera {camera_spec}: no known part, so scenes are stored but not posed");
     }

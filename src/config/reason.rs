@@ -72,6 +72,9 @@ pub struct ReasonConfig {
     /// Templates of the camera's part (the camera's intrinsics are filled in at start-up);
     /// default [`TemplateSetParams::default`].
     pub templates: TemplateSetParams,
+    /// Whether `template_distances_m` was given; when not, the daemon fits the distances to
+    /// the camera's working range where it knows one (the sim camera's cell).
+    pub template_distances_configured: bool,
     /// Template cache; default `$XDG_CACHE_HOME/glint/templates` (else
     /// `~/.cache/glint/templates`).
     pub template_cache_dir: PathBuf,
@@ -100,6 +103,7 @@ impl Default for ReasonConfig {
             enabled: DEFAULT_REASON_ENABLED,
             queue: DEFAULT_REASON_QUEUE,
             templates: TemplateSetParams::default(),
+            template_distances_configured: false,
             template_cache_dir: user_cache_dir().join("templates"),
             mopr: MoprParams::default(),
             metric: None,
@@ -157,6 +161,7 @@ impl RawReason {
             }
             templates.in_plane_step_rad = deg.to_radians();
         }
+        let template_distances_configured = self.template_distances_m.is_some();
         if let Some(ds) = self.template_distances_m {
             if ds.is_empty()
                 || ds.iter().any(|z| !(z.is_finite() && *z > 0.0 && *z <= MAX_TEMPLATE_DISTANCE_M))
@@ -205,6 +210,7 @@ impl RawReason {
             enabled: self.enabled.unwrap_or(d.enabled),
             queue,
             templates,
+            template_distances_configured,
             template_cache_dir: self.template_cache_dir.unwrap_or(d.template_cache_dir),
             mopr,
             metric,

@@ -182,3 +182,30 @@ fn reason_and_pick_geometry_keys_validate() {
         }
     }
 }
+
+/// Issue 15 items 7 and 8: the sim camera's cell and the stored frames' compression, with
+/// their defaults (pile, fast) and named parse errors for bad values.
+#[test]
+fn sim_layout_and_frame_compression_are_configurable() {
+    use crate::sim::cell::CellLayout;
+    use crate::store::FrameCompression;
+    let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
+    let c = Config::from_toml_str(&base).unwrap();
+    assert_eq!(c.capture.sim_layout, CellLayout::Pile);
+    assert_eq!(c.store.store_settings().frame_compression, FrameCompression::Fast);
+    assert!(!c.reason.template_distances_configured);
+    let text = format!(
+        "{base}[capture]\nsim_layout = \"sparse\"\n[store]\nframe_compression = \"balanced\"\n\
+         [reason]\ntemplate_distances_m = [0.5]\n"
+    );
+    let c = Config::from_toml_str(&text).unwrap();
+    assert_eq!(c.capture.sim_layout, CellLayout::Sparse);
+    assert_eq!(c.store.store_settings().frame_compression, FrameCompression::Balanced);
+    assert!(c.reason.template_distances_configured);
+    for bad in ["[capture]\nsim_layout = \"heap\"", "[store]\nframe_compression = \"zstd\""] {
+        match Config::from_toml_str(&format!("{base}{bad}\n")) {
+            Err(ConfigError::Parse { .. }) => {}
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+}

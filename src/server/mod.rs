@@ -25,6 +25,7 @@ pub mod listen;
 pub mod live;
 pub mod metrics;
 pub mod picks;
+pub mod priority;
 pub mod reasoner;
 pub mod reasoning_metrics;
 pub mod repo;

@@ -17,6 +17,9 @@
 //! start-up on the worker thread; `/status` shows the progress, and scenes queued meanwhile
 //! wait. Incremental MoPR (DESIGN §5.5) does not exist yet: every scene, also the one after
 //! a pick, is reasoned in full, and the status and the results' diagnostics say so.
+//! MoPR runs in the worker's own rayon pool at a lower CPU priority
+//! ([`super::priority`]): pose queries and captures are answered first, reasoning gets the
+//! rest.
 //! Pick feedback: a failed grasp marks the pose near it doubtful in the next results
 //! ([`Reasoner::doubt`]), so the next-pick policy does not offer it again.
 
@@ -29,6 +32,7 @@ use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
 use super::error::ErrorChain;
+use super::priority::{lower_this_thread, REASONING_NICE};
 use super::reasoning_metrics::ReasoningMetrics;
 use super::repo::SceneSummary;
 use super::repo::{captured_scene, CaptureError, CaptureRequest, CaptureTrigger, SceneRepository};
@@ -361,7 +365,7 @@ impl Reasoner {
         parts: &[Part],
         cfg: &ReasonConfig,
         repo: &dyn SceneRepository,
-        publish: &dyn Fn(SceneEvent),
+        publish: &(dyn Fn(SceneEvent) + Sync),
         stop: &AtomicBool,
     ) {
         // The metric first: a configured model that cannot be loaded fails at once, before
@@ -392,11 +396,17 @@ impl Reasoner {
             }
         };
         let refs: Vec<&PartModel> = models.iter().collect();
+        let pool = reasoning_pool();
         while !stop.load(Ordering::Relaxed) {
             let Some(job) = self.queue.pop(WORKER_POLL) else {
                 continue;
             };
-            if let Err(e) = self.reason_one(&job, &refs, metric.as_ref(), cfg, repo, publish) {
+            let run = || self.reason_one(&job, &refs, metric.as_ref(), cfg, repo, publish);
+            let done = match &pool {
+                Some(pool) => pool.install(run),
+                None => run(),
+            };
+            if let Err(e) = done {
                 self.fail(&e);
             }
             self.set_stage(None, None);
@@ -410,7 +420,7 @@ impl Reasoner {
         metric: Option<&MetricModel>,
         cfg: &ReasonConfig,
         repo: &dyn SceneRepository,
-        publish: &dyn Fn(SceneEvent),
+        publish: &(dyn Fn(SceneEvent) + Sync),
     ) -> Result<(), ReasonerError> {
         let scene = job.scene_id;
         self.set_stage(Some("reasoning"), Some(scene));
@@ -501,6 +511,26 @@ pub fn mark_doubtful(results: &mut PoseResults, cam_positions_m: &[[f64; 3]]) ->
         }
     }
     marked
+}
+
+/// The rayon pool MoPR runs in: its own threads at [`REASONING_NICE`] (also the worker
+/// thread, which calls this), so the global pool and the request handlers never queue behind
+/// a scene. `None` (logged) when the pool cannot be built: reasoning then shares the global
+/// pool at normal priority.
+fn reasoning_pool() -> Option<rayon::ThreadPool> {
+    if let Err(e) = lower_this_thread(REASONING_NICE) {
+        tracing::warn!("reasoning worker keeps normal priority: {e}");
+    }
+    rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("reason-{i}"))
+        .start_handler(|_| {
+            if let Err(e) = lower_this_thread(REASONING_NICE) {
+                tracing::warn!("a reasoning thread keeps normal priority: {e}");
+            }
+        })
+        .build()
+        .map_err(|e| tracing::warn!("reasoning shares the global thread pool: {e}"))
+        .ok()
 }
 
 /// A [`CaptureTrigger`] that stores the latest frame and hands it to the reasoner.

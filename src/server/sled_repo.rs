@@ -2,6 +2,8 @@
 //! appliance's production storage. Data flows store → server; the store knows nothing of
 //! HTTP. The records pass through as they are (one set of types, [`crate::store`]'s).
 
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+
 use crate::camera::Frame;
 use crate::results::PoseResults;
 use crate::store::{
@@ -10,10 +12,24 @@ use crate::store::{
 
 use super::repo::{PickPage, RepoError, ScenePage, SceneRepository, SceneSummary};
 
-/// [`SceneRepository`] over a sled [`Store`].
+/// [`SceneRepository`] over a sled [`Store`], with the most recently read pose results kept
+/// in memory: a robot polls `next-pick` and the newest scene's poses many times per second,
+/// and reading and parsing the results slot each time costs more than the answer (issue 15
+/// item 9). Every write through the repository (a scene, results, a delete; retention runs
+/// inside the scene commit) drops the cached entry after it is done, and a read that raced a
+/// write does not fill the cache (the generation counter), so it never outlives what it
+/// mirrors.
 #[derive(Debug, Clone)]
 pub struct SledRepository {
     store: Store,
+    results_cache: Arc<Mutex<ResultsCache>>,
+}
+
+/// The cached results and the count of writes so far.
+#[derive(Debug, Default)]
+struct ResultsCache {
+    generation: u64,
+    entry: Option<(SceneId, Arc<PoseResults>)>,
 }
 
 /// `Ok(None)` for a scene that does not exist (or vanished meanwhile), the error otherwise.
@@ -31,7 +47,26 @@ fn unless_missing<T>(
 impl SledRepository {
     /// Wraps an open store.
     pub fn new(store: Store) -> Self {
-        Self { store }
+        Self { store, results_cache: Arc::default() }
+    }
+
+    fn cache(&self) -> MutexGuard<'_, ResultsCache> {
+        self.results_cache.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// After a write: drops the cached results, and any read begun before the write will not
+    /// fill the cache.
+    fn forget_results(&self) {
+        let mut c = self.cache();
+        c.generation += 1;
+        c.entry = None;
+    }
+
+    /// `write`, then [`Self::forget_results`] whatever it returned.
+    fn writing<T>(&self, write: impl FnOnce() -> T) -> T {
+        let out = write();
+        self.forget_results();
+        out
     }
 
     /// The store.
@@ -74,8 +109,9 @@ impl SledRepository {
 
 impl SceneRepository for SledRepository {
     fn insert(&self, scene: NewScene) -> Result<SceneSummary, RepoError> {
-        let id =
-            self.store.commit_scene(scene).map_err(RepoError::backend("committing a scene"))?;
+        let id = self
+            .writing(|| self.store.commit_scene(scene))
+            .map_err(RepoError::backend("committing a scene"))?;
         let rec = self.store.scene(id).map_err(RepoError::backend("reading the new scene"))?;
         self.summary(&rec)
     }
@@ -124,15 +160,32 @@ impl SceneRepository for SledRepository {
     }
 
     fn delete(&self, id: SceneId) -> Result<bool, RepoError> {
-        Ok(unless_missing(self.store.delete_scene(id), "deleting a scene")?.is_some())
+        let deleted = self.writing(|| self.store.delete_scene(id));
+        Ok(unless_missing(deleted, "deleting a scene")?.is_some())
     }
 
     fn pose_results(&self, id: SceneId) -> Result<Option<PoseResults>, RepoError> {
-        Ok(unless_missing(self.store.results(id), "reading results")?.flatten())
+        let generation = {
+            let c = self.cache();
+            if let Some((cached, results)) = &c.entry {
+                if *cached == id {
+                    return Ok(Some(PoseResults::clone(results)));
+                }
+            }
+            c.generation
+        };
+        let results = unless_missing(self.store.results(id), "reading results")?.flatten();
+        if let Some(r) = &results {
+            let mut c = self.cache();
+            if c.generation == generation {
+                c.entry = Some((id, Arc::new(r.clone())));
+            }
+        }
+        Ok(results)
     }
 
     fn latest_id(&self) -> Result<Option<SceneId>, RepoError> {
-        Ok(self.store.scene_ids().map_err(RepoError::backend("listing scenes"))?.last().copied())
+        self.store.latest_scene_id().map_err(RepoError::backend("reading the newest scene id"))
     }
 
     fn size_bytes(&self) -> Result<u64, RepoError> {
@@ -140,7 +193,8 @@ impl SceneRepository for SledRepository {
     }
 
     fn set_pose_results(&self, id: SceneId, results: PoseResults) -> Result<bool, RepoError> {
-        Ok(unless_missing(self.store.put_results(id, &results), "writing results")?.is_some())
+        let written = self.writing(|| self.store.put_results(id, &results));
+        Ok(unless_missing(written, "writing results")?.is_some())
     }
 
     fn add_pick(&self, pick: Pick) -> Result<bool, RepoError> {
@@ -171,5 +225,46 @@ impl SceneRepository for SledRepository {
         let typical =
             self.store.newest_scene_bytes().map_err(RepoError::backend("reading sizes"))?;
         self.store.ensure_room(typical).map_err(RepoError::backend("checking free space"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::synthetic::{synthetic_scene, SyntheticSceneParams};
+    use crate::store::StoreConfig;
+
+    /// Results whose one field tells them apart.
+    fn results(marker: u32) -> PoseResults {
+        let mut r = PoseResults::new(Vec::new());
+        r.doubtful = vec![marker];
+        r
+    }
+
+    #[test]
+    fn cached_results_follow_every_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path(), &StoreConfig::default()).unwrap();
+        let repo = SledRepository::new(store.clone());
+        let params = SyntheticSceneParams { width: 8, height: 6, ..Default::default() };
+        let a = repo.insert(synthetic_scene(1, &params)).unwrap().id;
+        assert_eq!(repo.latest_id().unwrap(), Some(a));
+        assert_eq!(repo.pose_results(a).unwrap(), None);
+        assert!(repo.set_pose_results(a, results(1)).unwrap());
+        assert_eq!(repo.pose_results(a).unwrap(), Some(results(1)));
+        // Served from the cache now; a new write replaces what it serves.
+        assert_eq!(repo.pose_results(a).unwrap(), Some(results(1)));
+        assert!(repo.set_pose_results(a, results(2)).unwrap());
+        assert_eq!(repo.pose_results(a).unwrap(), Some(results(2)));
+        let b = repo.insert(synthetic_scene(2, &params)).unwrap().id;
+        assert_eq!(repo.latest_id().unwrap(), Some(b));
+        assert_eq!(repo.pose_results(b).unwrap(), None);
+        assert_eq!(repo.pose_results(a).unwrap(), Some(results(2)));
+        assert!(repo.delete(a).unwrap());
+        assert_eq!(repo.pose_results(a).unwrap(), None);
+        // A read that began before a write does not fill the cache.
+        let generation = repo.cache().generation;
+        repo.forget_results();
+        assert_ne!(repo.cache().generation, generation);
     }
 }

@@ -19,6 +19,8 @@
 //! 5. [`segmentation`]: a ground-truth instance map degraded like a trained segmenter's output
 //!    (the realistic setting merges touching parts of similar depth more often).
 //!
+//! [`cell`] sets a bin cell up the way an installer would (a pile in a tote sized to the part,
+//! the camera framing it; or the datasets' sparse tote).
 //! [`scene`] wires the stages into one frame (one part type, or a mixed tote of several);
 //! [`sequence`] steps a tote through picks (image after image, each after a re-settle);
 //! [`synth`] writes frames and pick sequences as BOP scenes.
@@ -36,6 +38,7 @@
 //! derived from the scene seed for each stage.
 
 pub mod camera;
+pub mod cell;
 pub mod depth_model;
 pub mod drop;
 mod noise;

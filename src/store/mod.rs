@@ -78,10 +78,34 @@ const NEXT_ID_KEY: &[u8] = b"next_scene_id";
 /// Default millimetres per depth PNG unit: 0.1 mm (BOP's common `depth_scale`), range 6.5 m.
 pub const DEFAULT_DEPTH_SCALE_MM: f64 = 0.1;
 
-/// PNG compression of stored frames: balanced, not fast (a frame is written once and kept, so
-/// smaller files win over encoding time). Depth beyond the 16-bit range of the depth scale is
-/// refused, never clamped (the overflow policy of [`crate::bop::png`]).
-const FRAME_PNG_COMPRESSION: PngCompression = PngCompression::Default;
+/// How stored frames are compressed. Both are lossless PNG (a scene folder opens in any image
+/// viewer and exports as it is); they differ in time against size. Depth beyond the 16-bit
+/// range of the depth scale is refused, never clamped (the overflow policy of
+/// [`crate::bop::png`]).
+///
+/// Measured by `cargo bench --bench capture` (a 1280×720 sim frame, colour + depth): `fast`
+/// commits several times faster than `balanced` for files about a quarter larger (the README's
+/// capture table has the figures); capture sits on the robot's critical path (issue 15 item
+/// 8: capture → stored ≤ 100 ms), so `fast` is the default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameCompression {
+    /// fdeflate's PNG-tuned DEFLATE (`png::Compression::Fast`): the default.
+    #[default]
+    Fast,
+    /// zlib-level balanced DEFLATE (`png::Compression::Balanced`): smaller, slower.
+    Balanced,
+}
+
+impl FrameCompression {
+    /// The PNG encoder setting.
+    pub fn png_level(self) -> PngCompression {
+        match self {
+            Self::Fast => PngCompression::Fast,
+            Self::Balanced => PngCompression::Default,
+        }
+    }
+}
 
 /// Default sled page cache: small, this runs on an edge box next to the reasoning workers.
 pub const DEFAULT_CACHE_CAPACITY_BYTES: u64 = 64 * 1024 * 1024;
@@ -129,6 +153,9 @@ pub struct StoreConfig {
     pub depth_scale_mm: f64,
     /// sled cache capacity; default [`DEFAULT_CACHE_CAPACITY_BYTES`].
     pub cache_capacity_bytes: u64,
+    /// Compression of new frames; default [`FrameCompression::Fast`]. Stored frames are read
+    /// whatever compression wrote them.
+    pub frame_compression: FrameCompression,
 }
 
 impl Default for StoreConfig {
@@ -141,6 +168,7 @@ impl Default for StoreConfig {
             ballast_bytes: DEFAULT_BALLAST_BYTES,
             depth_scale_mm: DEFAULT_DEPTH_SCALE_MM,
             cache_capacity_bytes: DEFAULT_CACHE_CAPACITY_BYTES,
+            frame_compression: FrameCompression::default(),
         }
     }
 }

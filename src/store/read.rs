@@ -55,6 +55,20 @@ impl Store {
             .collect()
     }
 
+    /// The newest committed scene's id (ids only grow), without listing the others.
+    ///
+    /// # Errors
+    /// sled failures; a malformed key.
+    pub fn latest_scene_id(&self) -> Result<Option<SceneId>, StoreError> {
+        let Some((k, _)) = self.sizes.last().map_err(self.sled_err("read the newest scene id"))?
+        else {
+            return Ok(None);
+        };
+        SceneId::from_key(&k)
+            .map(Some)
+            .ok_or_else(|| self.corrupt(format!("size key of {} bytes", k.len())))
+    }
+
     /// Ids of all committed scenes, oldest first.
     ///
     /// # Errors

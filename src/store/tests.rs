@@ -314,7 +314,8 @@ fn commit_as_layout_1(db: &sled::Db, seed: u64) -> SceneId {
     let id = SceneId(next);
     let scene = synthetic_scene(seed, &SyntheticSceneParams::default());
     let frames = db.open_tree("frames").unwrap();
-    let encoded = write::encode_frames(&scene, DEFAULT_DEPTH_SCALE_MM).unwrap();
+    let encoded =
+        write::encode_frames(&scene, DEFAULT_DEPTH_SCALE_MM, FrameCompression::Fast).unwrap();
     for (i, e) in encoded.iter().enumerate() {
         for (kind, png) in e.files() {
             frames.insert(frame_key(id, i as u32, kind), png).unwrap();

@@ -6,7 +6,7 @@ use sled::transaction::{abort, Transactional};
 use super::files;
 use super::record::{BlobKind, FrameRef, NewScene, SceneId, SceneRecord};
 use super::{
-    blob_ref, entry_bytes, now_unix_ms, read_u64, Store, StoreError, FRAME_PNG_COMPRESSION,
+    blob_ref, entry_bytes, now_unix_ms, read_u64, FrameCompression, Store, StoreError,
     MAX_FRAMES_PER_SCENE, MAX_IMAGE_SIDE_PX, NEXT_ID_KEY,
 };
 use crate::bop::png;
@@ -32,8 +32,23 @@ impl EncodedFrame {
     }
 }
 
-/// Checks and encodes a scene's frames (depth at `scale` mm per unit).
-pub(crate) fn encode_frames(scene: &NewScene, scale: f64) -> Result<Vec<EncodedFrame>, StoreError> {
+/// The result of an encoding thread; a panic in the encoder is re-raised here (it is a bug,
+/// not a frame problem).
+fn joined<T>(h: std::thread::ScopedJoinHandle<'_, T>) -> T {
+    match h.join() {
+        Ok(v) => v,
+        Err(panic) => std::panic::resume_unwind(panic),
+    }
+}
+
+/// Checks and encodes a scene's frames (depth at `scale` mm per unit). The images of a frame
+/// are encoded in parallel (colour, depth and aligned depth are independent; on the 2-core
+/// appliance this nearly halves the capture's critical path).
+pub(crate) fn encode_frames(
+    scene: &NewScene,
+    scale: f64,
+    compression: FrameCompression,
+) -> Result<Vec<EncodedFrame>, StoreError> {
     if scene.frames.is_empty() {
         return Err(StoreError::InvalidScene { frame: 0, problem: "no frames".into() });
     }
@@ -46,6 +61,7 @@ pub(crate) fn encode_frames(scene: &NewScene, scale: f64) -> Result<Vec<EncodedF
             ),
         });
     }
+    let level = compression.png_level();
     let codec =
         |index, what| move |source| StoreError::Codec { scene: SceneId(0), index, what, source };
     scene
@@ -63,18 +79,20 @@ pub(crate) fn encode_frames(scene: &NewScene, scale: f64) -> Result<Vec<EncodedF
                     });
                 }
             }
-            let rgb = png::encode_rgb_png(c.width, c.height, &f.rgb, FRAME_PNG_COMPRESSION)
-                .map_err(codec(i, "rgb"))?;
-            let depth =
-                png::encode_depth_png(d.width, d.height, &f.depth_m, scale, FRAME_PNG_COMPRESSION)
-                    .map_err(codec(i, "depth"))?;
-            let depth_aligned = match &f.depth_aligned_to_color {
-                Some(a) => Some(
-                    png::encode_depth_png(c.width, c.height, a, scale, FRAME_PNG_COMPRESSION)
-                        .map_err(codec(i, "aligned depth"))?,
-                ),
-                None => None,
-            };
+            // Scoped OS threads, not rayon: the global pool may be busy with long jobs, and a
+            // capture must not queue behind them.
+            let (rgb, depth, depth_aligned) = std::thread::scope(|scope| {
+                let depth = scope
+                    .spawn(|| png::encode_depth_png(d.width, d.height, &f.depth_m, scale, level));
+                let aligned = f.depth_aligned_to_color.as_ref().map(|a| {
+                    scope.spawn(move || png::encode_depth_png(c.width, c.height, a, scale, level))
+                });
+                let rgb = png::encode_rgb_png(c.width, c.height, &f.rgb, level);
+                (rgb, joined(depth), aligned.map(joined))
+            });
+            let rgb = rgb.map_err(codec(i, "rgb"))?;
+            let depth = depth.map_err(codec(i, "depth"))?;
+            let depth_aligned = depth_aligned.transpose().map_err(codec(i, "aligned depth"))?;
             Ok(EncodedFrame {
                 reference: FrameRef {
                     color_intrinsics: f.color_intrinsics,
@@ -129,7 +147,8 @@ impl Store {
     /// [`StoreError::InsufficientSpace`] (the disk-space reserve), I/O and sled failures. On
     /// error nothing of the scene is visible.
     pub fn commit_scene(&self, scene: NewScene) -> Result<SceneId, StoreError> {
-        let encoded = encode_frames(&scene, self.config.depth_scale_mm)?;
+        let encoded =
+            encode_frames(&scene, self.config.depth_scale_mm, self.config.frame_compression)?;
         let created_unix_ms = scene.created_unix_ms.unwrap_or_else(now_unix_ms);
         let frame_bytes: u64 =
             encoded.iter().flat_map(EncodedFrame::files).map(|(_, b)| b.len() as u64).sum();

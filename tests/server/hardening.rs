@@ -139,6 +139,7 @@ fn rig(repo: Arc<dyn SceneRepository>, settings: HttpSettings, act_time: Duratio
         frame_timeout: Duration::from_millis(50),
         frame_queue: 2,
         camera_retry: Duration::from_millis(20),
+        sim_layout: Default::default(),
     };
     let camera_thread = {
         let (queue, live, stop) = (queue.clone(), live.clone(), stop.clone());

@@ -63,6 +63,7 @@ fn start(camera: Box<dyn Camera>, config: PickConfig) -> Loop {
         frame_timeout: Duration::from_millis(200),
         frame_queue: 2,
         camera_retry: Duration::from_millis(20),
+        sim_layout: Default::default(),
     };
     let camera_thread = {
         let (queue, live, stop) = (queue.clone(), f.live.clone(), stop.clone());

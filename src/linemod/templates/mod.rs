@@ -144,7 +144,34 @@ impl Default for TemplateSetParams {
     }
 }
 
+/// The default template distances cover camera-to-part distances of about this range, m;
+/// other ranges get a geometric series of the same ratio ([`TemplateSetParams::distances_covering`]).
+pub const DEFAULT_DISTANCE_COVERAGE_M: (f64, f64) = (0.45, 0.95);
+/// Ratio of consecutive template distances (LINE-2D tolerates about ±10 % of scale).
+pub const DISTANCE_RATIO: f64 = 1.2;
+/// Anchor of the geometric distance series, m.
+const DISTANCE_ANCHOR_M: f64 = 0.5;
+/// Margin below the nearest distance covered by [`TemplateSetParams::distances_covering`].
+const NEAR_MARGIN: f64 = 0.95;
+/// Margin above the farthest distance covered.
+const FAR_MARGIN: f64 = 1.1;
+
 impl TemplateSetParams {
+    /// Template distances covering camera-to-part distances `zmin_m..=zmax_m`: the defaults
+    /// when the range lies inside [`DEFAULT_DISTANCE_COVERAGE_M`], else the geometric series
+    /// of ratio [`DISTANCE_RATIO`] through 0.5 m spanning the range with a margin (images of
+    /// a dataset, or a camera mounted nearer than the defaults assume).
+    pub fn distances_covering(zmin_m: f64, zmax_m: f64) -> Vec<f64> {
+        let (lo, hi) = DEFAULT_DISTANCE_COVERAGE_M;
+        if zmin_m >= lo && zmax_m <= hi {
+            return Self::default().distances_m;
+        }
+        let k = |z: f64| (z / DISTANCE_ANCHOR_M).ln() / DISTANCE_RATIO.ln();
+        let k0 = k(zmin_m * NEAR_MARGIN).floor() as i32;
+        let k1 = k(zmax_m * FAR_MARGIN).ceil() as i32;
+        (k0..=k1).map(|i| DISTANCE_ANCHOR_M * DISTANCE_RATIO.powi(i)).collect()
+    }
+
     /// Checks ranges.
     ///
     /// # Errors
@@ -643,4 +670,21 @@ fn render_view(
         ),
     });
     Ok(Some((t, TemplateView { surface_offset_m: surface })))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn template_distances_cover_the_observed_range() {
+        let d0 = TemplateSetParams::default().distances_m;
+        assert_eq!(TemplateSetParams::distances_covering(0.5, 0.9), d0);
+        for (zmin, zmax) in [(1.1, 1.6), (0.3, 0.46)] {
+            let d = TemplateSetParams::distances_covering(zmin, zmax);
+            assert!(d.first().is_some_and(|&a| a <= zmin * NEAR_MARGIN), "{d:?}");
+            assert!(d.last().is_some_and(|&b| b >= zmax * FAR_MARGIN), "{d:?}");
+            assert!(d.windows(2).all(|w| (w[1] / w[0] - DISTANCE_RATIO).abs() < 1e-9));
+        }
+    }
 }
