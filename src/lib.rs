@@ -15,7 +15,7 @@
 //! | 0 | [`geometry`] | SO(3)/SE(3), symmetries, meshes and mesh I/O, polygon triangulation, object models, instance ids |
 //! | 0 | [`hash`] | FNV-1a 64: template cache keys, stored-blob checksums (a leaf: imports nothing) |
 //! | 1 | [`parts`] | the procedural part library (embedded default objects) |
-//! | 1 | [`render`], [`vision`] | CPU rasterizer (depth, normals, ids, contours); image ops, the one instance-boundary definition (O/E) |
+//! | 1 | [`render`], [`vision`] | CPU rasterizer (depth, normals, ids, contours; pose overlays); image ops, the one instance-boundary definition (O/E) |
 //! | 1 | [`mixture`], [`registration`] | estimators: BGMM / SaL-BGMM (Eq. 6–11); local ICP |
 //! | 1 | [`results`] | typed pose results: poses, scores, uncertainty, candidate sets, unposed reasons, diagnostics; versioned JSON |
 //! | 2 | [`linemod`], [`eval`] | LINE-2D, occlusion-aware matching, model templates, pose hypotheses; ADD(-S) metrics and matching |

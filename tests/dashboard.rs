@@ -2,7 +2,12 @@
 //! in a temp folder, 127.0.0.1:0) serves the page, and `tests/browser/dashboard.mjs`
 //! (playwright-core driving Debian's `chromium`) checks that it loads, paints live colour and
 //! depth frames, shows status and metrics, lists a scene captured through its form with a
-//! loaded thumbnail, and logs no console error, page error or failed request.
+//! loaded thumbnail, shows that scene's poses once the reasoning worker has them (the overlay
+//! painted at the colour image's size, the per-object table, the stage times), acts out a pick
+//! on the sim camera with its button, and logs no console error, page error or failed
+//! request. The daemon reasons with a small template set (one distance, coarse views, the
+//! sim camera at that distance), as `tests/server/reasoning.rs` does, so templates are ready
+//! within seconds.
 //!
 //! Needs `node`, `chromium` and `tests/browser/node_modules` (`npm ci` there); `.ci/run`
 //! installs them and sets `GLINT_REQUIRE_BROWSER`. With that or `CI` set, a missing tool fails
@@ -17,7 +22,7 @@ use std::time::{Duration, Instant};
 use glint::camera::sim::{SimCamera, SimCameraParams};
 use glint::config::Config;
 use glint::parts::by_name;
-use glint::server::daemon::serve as serve_listener;
+use glint::server::daemon::serve_with_parts;
 use glint::server::sled_repo::SledRepository;
 use glint::store::{Store, StoreConfig};
 
@@ -33,6 +38,16 @@ const SIM_FRAME_INTERVAL: Duration = Duration::from_millis(500);
 const STEP_TIMEOUT_MS: u64 = 90_000;
 /// Longest wait for the server's first frame before the browser starts.
 const FIRST_FRAME_TIMEOUT: Duration = Duration::from_secs(120);
+/// The sim camera's height above the tote floor (the one template distance covers it).
+const CAMERA_HEIGHT_M: f64 = 0.6;
+/// Parts the simulated camera drops (few: reasoning stays quick).
+const SIM_INSTANCES: std::ops::RangeInclusive<usize> = 3..=4;
+/// `[reason]`: templates at one distance near the camera height, coarse views, short CEM.
+const REASON_TOML: &str = "template_subdivisions = 2\ntemplate_in_plane_step_deg = 30.0\n\
+    template_distances_m = [0.57]\nouter_iterations = 2\ncem_iterations = 3\nsamples = 30\n";
+/// `[pick]`: limits loose enough that the sim tote has a next pick for the button.
+const PICK_TOML: &str =
+    "min_visible_fraction = 0.3\nmax_rotation_sigma_rad = 3.0\nmax_translation_sigma_m = 0.1\n";
 /// Chromium used unless `GLINT_CHROMIUM` names another.
 const DEFAULT_CHROMIUM: &str = "/usr/bin/chromium";
 
@@ -134,23 +149,30 @@ fn e2e_dashboard_in_headless_chromium() {
         }
     };
     let store_dir = tempfile::tempdir().unwrap();
+    let cache_dir = tempfile::tempdir().unwrap();
     let config = Config::from_toml_str(&format!(
-        "[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = 2.0\n"
+        "[server]\nauth_token = \"{TOKEN}\"\ndrain_timeout_s = 2.0\n[pick]\n{PICK_TOML}\
+         [reason]\n{REASON_TOML}template_cache_dir = \"{}\"\n",
+        cache_dir.path().display()
     ))
     .unwrap();
     let store = Store::open(store_dir.path(), &StoreConfig::default()).unwrap();
     let repo = Arc::new(SledRepository::new(store));
     let part = by_name(SIM_PART).unwrap();
-    let params =
+    let mut params =
         SimCameraParams { frame_interval: SIM_FRAME_INTERVAL, ..SimCameraParams::default() };
-    let camera = Box::new(SimCamera::new(part.mesh, SIM_PART, params));
+    params.scene.drop.instance_count_min = *SIM_INSTANCES.start();
+    params.scene.drop.instance_count_max = *SIM_INSTANCES.end();
+    params.scene.camera.height_min_m = CAMERA_HEIGHT_M;
+    params.scene.camera.height_max_m = CAMERA_HEIGHT_M;
+    let camera = Box::new(SimCamera::new(part.mesh.clone(), SIM_PART, params));
 
     let rt = tokio::runtime::Runtime::new().unwrap();
     let listener = rt.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
     let addr = listener.local_addr().unwrap();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server = rt.spawn(async move {
-        serve_listener(listener, &config, camera, repo, async move {
+        serve_with_parts(listener, &config, camera, vec![part], repo, async move {
             let _ = stop_rx.await;
         })
         .await

@@ -339,6 +339,9 @@ async fn pose_seam_answers_409_until_results_exist() {
         .await
         .error(StatusCode::NOT_FOUND, "not_found");
     assert_eq!(msg, format!("pose 3 of scene {id} not found"));
+    // Per pose, the policy's verdict: 1 is pickable but outranked, 2 is the pick, 3 has no
+    // finite score.
+    assert_eq!(p.json()["not_picked_because"], serde_json::json!(["outranked", null, "low_score"]));
     let pick = get(&f.app, "/api/v1/next-pick").await.json();
     assert_eq!((pick["scene_id"].as_u64(), pick["obj_id"].as_u64()), (Some(id), Some(2)));
     assert_eq!((pick["frame"].as_str(), pick["instance"].as_u64()), (Some("base"), Some(1)));
@@ -347,6 +350,43 @@ async fn pose_seam_answers_409_until_results_exist() {
     // A newer scene without results blocks next-pick again: no stale picks.
     capture(&f).await;
     get(&f.app, "/api/v1/next-pick").await.error(StatusCode::CONFLICT, "no_pose_results");
+}
+
+/// Issue 15 item 6: the overlays answer 404 for an unknown scene, 409 `no_pose_results`
+/// before results exist, then a PNG of the colour image's size (no reasoner here, so no
+/// meshes: no contour, only the next pick's grasp axis).
+#[tokio::test]
+async fn pose_overlays_follow_the_pose_seam() {
+    let f = with_frame();
+    get(&f.app, "/api/v1/scenes/999/overlay.png").await.error(StatusCode::NOT_FOUND, "not_found");
+    get(&f.app, "/api/v1/live/overlay.png").await.error(StatusCode::NOT_FOUND, "not_found");
+    let id = capture(&f).await;
+    let scene = format!("/api/v1/scenes/{id}/overlay.png");
+    get(&f.app, &scene).await.error(StatusCode::CONFLICT, "no_pose_results");
+    get(&f.app, "/api/v1/live/overlay.png").await.error(StatusCode::CONFLICT, "no_pose_results");
+    let results = PoseResults::new(vec![pose(1, 0.9)]);
+    assert!(f.repo.set_pose_results(SceneId(id), results).unwrap());
+    let plain = get(&f.app, &format!("/api/v1/scenes/{id}/rgb.png")).await;
+    // A newer scene without results: the live overlay still shows the posed one.
+    capture(&f).await;
+    for uri in [scene.as_str(), "/api/v1/live/overlay.png"] {
+        let r = get(&f.app, uri).await;
+        assert_eq!((r.status, r.content_type.as_str()), (StatusCode::OK, "image/png"), "{uri}");
+        let img = image::load_from_memory(&r.body).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (32, 24), "{uri}");
+        if uri == scene {
+            // Without meshes no contour: only the next pick's grasp axis is drawn.
+            let plain = image::load_from_memory(&plain.body).unwrap().to_rgb8();
+            let changed: Vec<_> = img
+                .pixels()
+                .zip(plain.pixels())
+                .filter(|(a, b)| a != b)
+                .map(|(a, _)| a.0)
+                .collect();
+            assert!(!changed.is_empty(), "no grasp axis");
+            assert!(changed.iter().all(|c| *c == glint::render::overlay::GRASP_AXIS_RGB));
+        }
+    }
 }
 
 #[tokio::test]

@@ -1,5 +1,7 @@
-// glint dashboard: polls the live images and status, follows scene events over SSE.
-// Plain JS, no build step; every URL is relative so the page works behind a proxy prefix.
+// glint dashboard: polls the live images and status, follows scene events over SSE, shows a
+// scene's poses (overlay, per-object table, stage times; issue 15 item 6), acts out picks on
+// the sim camera and charts the operator's numbers. Plain JS, no build step, no libraries
+// (the charts are inline SVG); every URL is relative so the page works behind a proxy prefix.
 "use strict";
 
 const API = "api/v1";
@@ -8,6 +10,15 @@ const STATUS_PERIOD_MS = 1000;
 const METRICS_PERIOD_MS = 5000;
 const PAGE = 24;              // scenes per page
 const THUMB_WIDTH = 320;      // px, thumbnail max_width
+const PICKS_PAGE = 500;       // picks fetched for the charts (the API's largest page)
+const CHART_HOURS = 12;       // hourly bins of the pick charts
+const CHART_SCENES = 30;      // reasoning times kept for the chart
+const HOUR_MS = 3600e3;
+const DEG_PER_RAD = 180 / Math.PI;
+const MM_PER_M = 1000;
+const SVG_NS = "http://www.w3.org/2000/svg";
+const CHART_W = 300, CHART_H = 90, CHART_PAD = 12; // SVG user units
+const STAGE_ROW_H = 16, STAGE_LABEL_W = 80, STAGE_VALUE_W = 60; // SVG user units
 
 const $ = (id) => document.getElementById(id);
 let offset = 0;
@@ -38,25 +49,29 @@ function authHeaders() {
 // browser console with 503s.
 let hasFrame = false;
 
-// Live view: fetch the next frame only after the previous one is shown (no pile-up). The
-// PNG is fetched with `cache: "no-store"` (the server also sends `Cache-Control: no-store`)
-// and shown from an object URL, so no cache-busting query is needed: the image routes accept
-// only `max_width`.
-function pollImage(img, path) {
-  let shown = null; // object URL currently on screen
+// Shows the PNG at `url` in `img`: fetched with `cache: "no-store"` (the server also sends
+// `Cache-Control: no-store`) and shown from an object URL, so no cache-busting query is
+// needed (the image routes accept only `max_width`). Resolves once it is painted.
+async function showPng(img, url) {
+  const r = await fetch(url, { cache: "no-store" });
+  if (!r.ok) throw new Error(r.statusText);
+  const obj = URL.createObjectURL(await r.blob());
+  await new Promise((resolve, reject) => {
+    img.onload = resolve;
+    img.onerror = reject;
+    img.src = obj;
+  });
+  if (img.dataset.objectUrl) URL.revokeObjectURL(img.dataset.objectUrl);
+  img.dataset.objectUrl = obj;
+}
+
+// Live view: fetch the next frame only after the previous one is shown (no pile-up), while
+// `ready()` holds.
+function pollImage(img, path, ready = () => hasFrame) {
   const load = async () => {
-    if (!hasFrame) { setTimeout(load, LIVE_PERIOD_MS); return; }
+    if (!ready()) { setTimeout(load, LIVE_PERIOD_MS); return; }
     try {
-      const r = await fetch(`${API}/live/${path}`, { cache: "no-store" });
-      if (!r.ok) throw new Error(r.statusText);
-      const url = URL.createObjectURL(await r.blob());
-      await new Promise((resolve, reject) => {
-        img.onload = resolve;
-        img.onerror = reject;
-        img.src = url;
-      });
-      if (shown) URL.revokeObjectURL(shown);
-      shown = url;
+      await showPng(img, `${API}/live/${path}`);
       setTimeout(load, LIVE_PERIOD_MS);
     } catch (e) {
       setTimeout(load, 4 * LIVE_PERIOD_MS);
@@ -75,6 +90,11 @@ async function refreshStatus() {
     setBadge($("dropped"), `${s.camera.dropped_frames_total} dropped`,
       s.camera.dropped_frames_total ? "bad" : "");
     setBadge($("store"), `store: ${s.store.scenes} scenes, ${(s.store.bytes / 1e6).toFixed(1)} MB`);
+    const r = s.reasoning;
+    if (r && r.last_scene_id != null) {
+      anyPoses = true;
+      if (!reasoningTimes.length) recordReasoning(r.last_scene_id, r.last_seconds);
+    }
   } catch (e) {
     hasFrame = false;
     setBadge($("camera-state"), "server unreachable", "bad");
@@ -88,6 +108,8 @@ function sceneCard(s) {
   img.loading = "lazy";
   img.alt = `scene ${s.id}`;
   img.src = `${API}/scenes/${s.id}/rgb.png?max_width=${THUMB_WIDTH}`;
+  img.title = s.has_poses ? "show its poses" : "no poses yet";
+  img.onclick = () => selectScene(s.id, s.has_poses);
   const meta = document.createElement("div");
   meta.className = "meta";
   const when = new Date(s.captured_at_unix_ms).toLocaleString();
@@ -131,6 +153,9 @@ async function refreshScenes() {
     const ids = new Set(p.scenes.map((s) => s.id));
     for (const id of [...cards.keys()]) if (!ids.has(id)) cards.delete(id);
     $("scenes").replaceChildren(...shown);
+    // On load, show the newest posed scene of the page.
+    const posed = p.scenes.find((s) => s.has_poses);
+    if (selected == null && posed) selectScene(posed.id, true);
     $("scene-count").textContent = `${p.total} total`;
     $("prev").disabled = offset === 0;
     $("next").disabled = offset + PAGE >= p.total;
@@ -162,7 +187,170 @@ async function capture() {
       body: JSON.stringify(note ? { note } : {}),
     });
     message(`captured scene #${s.id}`);
+    selectScene(s.id, false);
   } catch (e) { message(`capture failed: ${e.message}`, true); }
+}
+
+// ---- Poses: overlay, table, stage times (issue 15 item 6) ----
+
+let selected = null;     // scene whose poses are shown
+let anyPoses = false;    // some scene has poses: the live overlay can be fetched
+const liveView = () => $("view-live").checked;
+
+let posesShown = null;   // scene whose poses are on screen
+
+function selectScene(id, hasPoses) {
+  // A capture's reply can come after its poses_ready: keep the poses then.
+  if (!hasPoses && posesShown === id) return;
+  selected = id;
+  $("poses-scene").textContent = hasPoses ? `scene #${id}` : `scene #${id}: reasoning…`;
+  if (hasPoses) loadPoses(id);
+}
+
+const fixed = (v, digits) => (v == null || !Number.isFinite(v) ? "–" : v.toFixed(digits));
+// `not_picked_because` of GET poses: null = the next pick, else the policy's reason.
+const verdictText = (v) => (v == null ? "next pick" : v === "outranked" ? "pickable (outranked)" : v.replace(/_/g, " "));
+
+function cell(text) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  return td;
+}
+
+function poseRows(p) {
+  const rows = p.objects.map((o, i) => {
+    const tr = document.createElement("tr");
+    const verdict = p.not_picked_because[i];
+    if (verdict == null) tr.className = "next";
+    const u = o.uncertainty;
+    const doubtful = p.doubtful.includes(i) ? " (doubtful)" : "";
+    tr.append(cell(i), cell(o.obj_id), cell(fixed(o.score, 3)),
+      cell(u ? fixed(u.rotation_sigma_rad * DEG_PER_RAD, 1) : "–"),
+      cell(u ? fixed(u.translation_sigma_m * MM_PER_M, 1) : "–"),
+      cell(o.visib_fract == null ? "–" : `${Math.round(o.visib_fract * 100)} %`),
+      cell(verdictText(verdict) + doubtful));
+    return tr;
+  });
+  for (const u of p.unposed) {
+    const tr = document.createElement("tr");
+    tr.className = "unposed";
+    tr.append(cell(`mask ${u.mask_id}`), cell("–"), cell("–"), cell("–"), cell("–"), cell("–"),
+      cell(`no pose: ${u.reason.replace(/_/g, " ")}${u.detail ? " (" + u.detail + ")" : ""}`));
+    rows.push(tr);
+  }
+  return rows;
+}
+
+async function loadPoses(id) {
+  try {
+    const p = await json(`${API}/scenes/${id}/poses`);
+    if (id !== selected) return;
+    posesShown = id;
+    $("poses-scene").textContent = `scene #${id}: ${p.objects.length} poses, ${p.unposed.length} unposed`;
+    $("pose-rows").replaceChildren(...poseRows(p));
+    const d = p.diagnostics;
+    $("stage-total").textContent = d ? `${fixed(d.total_seconds, 2)} s wall` : "";
+    drawBars($("stages"), d ? d.stages.map((s) => [s.stage, s.seconds]) : [], "s");
+    if (!liveView()) await showPng($("overlay"), `${API}/scenes/${id}/overlay.png`);
+  } catch (e) { message(`poses of scene #${id}: ${e.message}`, true); }
+}
+
+// Horizontal bars with labels (the stage times), one row per value.
+function drawBars(svg, items, unit) {
+  const h = Math.max(1, items.length) * STAGE_ROW_H;
+  svg.setAttribute("viewBox", `0 0 ${CHART_W} ${h}`);
+  const max = Math.max(...items.map(([, v]) => v), Number.MIN_VALUE);
+  const barW = CHART_W - STAGE_LABEL_W - STAGE_VALUE_W;
+  const kids = items.flatMap(([label, v], i) => [
+    svgEl("text", { x: 0, y: i * STAGE_ROW_H + STAGE_ROW_H * 0.7 }, label),
+    svgEl("rect", { x: STAGE_LABEL_W, y: i * STAGE_ROW_H + 2, height: STAGE_ROW_H - 4,
+      width: Math.max(1, (v / max) * barW) }),
+    svgEl("text", { x: STAGE_LABEL_W + (v / max) * barW + 4, y: i * STAGE_ROW_H + STAGE_ROW_H * 0.7 },
+      `${v.toFixed(2)} ${unit}`),
+  ]);
+  svg.replaceChildren(...kids);
+}
+
+function svgEl(name, attrs, text) {
+  const el = document.createElementNS(SVG_NS, name);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+  if (text !== undefined) el.textContent = text;
+  return el;
+}
+
+// Act out a pick on the sim camera through the robot's API: GET next-pick, then POST picks
+// with its instance (the sim camera removes that part, the tote re-settles, and the scene
+// after it is captured and reasoned about). A real camera only observes such a pick.
+async function actOutPick() {
+  try {
+    const next = await json(`${API}/next-pick`);
+    const r = await json(`${API}/picks`, {
+      method: "POST",
+      headers: { "Content-Type": "application/json", ...authHeaders() },
+      body: JSON.stringify({ scene_id: next.scene_id, instance: next.instance }),
+    });
+    message(`picked pose ${next.instance} of scene #${next.scene_id}` +
+      (r.scene ? ` → scene #${r.scene.id}` : ""));
+    if (r.scene) selectScene(r.scene.id, false);
+    refreshPicks();
+  } catch (e) { message(`pick failed: ${e.message}`, true); }
+}
+
+// ---- Operator charts: reasoning time, picks per hour, success rate ----
+
+const reasoningTimes = []; // [scene id, seconds], oldest first
+
+function recordReasoning(sceneId, seconds) {
+  if (seconds == null || reasoningTimes.some(([id]) => id === sceneId)) return;
+  reasoningTimes.push([sceneId, seconds]);
+  if (reasoningTimes.length > CHART_SCENES) reasoningTimes.shift();
+  $("reasoning-now").textContent = `${seconds.toFixed(2)} s`;
+  drawColumns($("chart-reasoning"), reasoningTimes.map(([, s]) => s), null);
+}
+
+// Vertical bars over the chart's width (a null value: no bar); `top` fixes the scale (null:
+// the largest value).
+function drawColumns(svg, values, top) {
+  svg.setAttribute("viewBox", `0 0 ${CHART_W} ${CHART_H}`);
+  const max = top ?? Math.max(...values, Number.MIN_VALUE);
+  const inner = CHART_H - CHART_PAD;
+  const w = (CHART_W - CHART_PAD) / Math.max(values.length, 1);
+  const kids = [svgEl("line", { class: "axis", x1: CHART_PAD, y1: inner, x2: CHART_W, y2: inner }),
+    svgEl("text", { x: 0, y: CHART_PAD }, max.toPrecision(2))];
+  values.forEach((v, i) => {
+    if (v == null) return;
+    const h = Math.max(1, (v / max) * (inner - CHART_PAD));
+    kids.push(svgEl("rect", { x: CHART_PAD + i * w + 1, y: inner - h, width: Math.max(1, w - 2), height: h }));
+  });
+  svg.replaceChildren(...kids);
+}
+
+// A pick counts as a success when the robot's feedback says so, else by its report.
+const succeeded = (p) => (p.feedback ? p.feedback.result === "success" : p.success);
+
+async function refreshPicks() {
+  try {
+    const page = await json(`${API}/picks?limit=${PICKS_PAGE}`);
+    const now = Date.now();
+    const bins = Array.from({ length: CHART_HOURS }, () => [0, 0]); // [picks, successes]
+    for (const p of page.picks) {
+      const age = Math.floor((now - p.time_unix_ms) / HOUR_MS);
+      if (age < 0 || age >= CHART_HOURS) continue;
+      const b = bins[CHART_HOURS - 1 - age];
+      b[0] += 1;
+      if (succeeded(p)) b[1] += 1;
+    }
+    drawColumns($("chart-picks"), bins.map(([n]) => n || null), null);
+    drawColumns($("chart-success"), bins.map(([n, ok]) => (n ? ok / n : null)), 1);
+    $("picks-now").textContent = `${bins[CHART_HOURS - 1][0]} in the last hour`;
+    const ok = page.picks.filter(succeeded).length;
+    $("success-now").textContent = page.picks.length
+      ? `${Math.round((100 * ok) / page.picks.length)} % of ${page.picks.length}` : "no picks";
+  } catch (e) { /* status badge already reports an unreachable server */ }
+}
+
+function showView() {
+  if (!liveView() && selected != null) loadPoses(selected);
 }
 
 function followEvents() {
@@ -172,15 +360,28 @@ function followEvents() {
   for (const kind of ["scene_created", "scene_deleted", "lagged"]) {
     es.addEventListener(kind, () => refreshScenes());
   }
+  es.addEventListener("poses_ready", (ev) => {
+    const e = JSON.parse(ev.data);
+    anyPoses = true;
+    recordReasoning(e.scene_id, e.seconds);
+    if (selected == null || e.scene_id >= selected) selectScene(e.scene_id, true);
+    refreshScenes();
+  });
+  for (const kind of ["pick", "pick_result"]) es.addEventListener(kind, () => refreshPicks());
 }
 
 $("token").value = localStorage.getItem("glint-token") || "";
 $("capture").onclick = capture;
+$("act-pick").onclick = actOutPick;
+$("view-scene").onchange = showView;
+$("view-live").onchange = showView;
 $("prev").onclick = () => { offset = Math.max(0, offset - PAGE); refreshScenes(); };
 $("next").onclick = () => { offset += PAGE; refreshScenes(); };
 pollImage($("live-rgb"), "rgb.png");
 pollImage($("live-depth"), "depth.png");
+pollImage($("overlay"), "overlay.png", () => hasFrame && anyPoses && liveView());
 refreshStatus(); setInterval(refreshStatus, STATUS_PERIOD_MS);
 refreshMetrics(); setInterval(refreshMetrics, METRICS_PERIOD_MS);
+refreshPicks();
 refreshScenes();
 followEvents();

@@ -171,6 +171,62 @@ impl PickPolicy {
         out
     }
 
+    /// Every instance's verdict before ranking: the grasp it would be picked with, or why it
+    /// cannot be picked (module docs: rules 1–6, in order).
+    fn assess(
+        &self,
+        results: &PoseResults,
+        library: &PartLibrary,
+    ) -> Vec<Result<Isometry3<f64>, RejectReason>> {
+        results
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| match self.filter(i, o, results) {
+                Some(r) => Err(r),
+                None => self.reachable_grasp(o, library, &self.obstacles(results, library, i)),
+            })
+            .collect()
+    }
+
+    /// The best of the pickable instances (module docs: score, then topmost).
+    fn rank(&self, results: &PoseResults, admitted: &[(usize, Isometry3<f64>)]) -> Option<usize> {
+        let height = |i: usize| (self.base_t_obj(&results.objects[i]) * Point3::origin()).z;
+        let score = |i: usize| results.objects[i].score;
+        admitted
+            .iter()
+            .max_by(|(a, _), (b, _)| {
+                if (score(*a) - score(*b)).abs() <= self.score_tie {
+                    height(*a).total_cmp(&height(*b))
+                } else {
+                    score(*a).total_cmp(&score(*b))
+                }
+            })
+            .map(|(i, _)| *i)
+    }
+
+    /// Why each instance of `results` is not the next pick (`None` for the next pick itself;
+    /// [`RejectReason::Outranked`] for pickable instances ranked below it), in instance order.
+    pub fn verdicts(
+        &self,
+        results: &PoseResults,
+        library: &PartLibrary,
+    ) -> Vec<Option<RejectReason>> {
+        let assessed = self.assess(results, library);
+        let admitted: Vec<(usize, Isometry3<f64>)> =
+            assessed.iter().enumerate().filter_map(|(i, v)| v.ok().map(|g| (i, g))).collect();
+        let best = self.rank(results, &admitted);
+        assessed
+            .iter()
+            .enumerate()
+            .map(|(i, v)| match v {
+                Err(r) => Some(*r),
+                Ok(_) if Some(i) == best => None,
+                Ok(_) => Some(RejectReason::Outranked),
+            })
+            .collect()
+    }
+
     /// Chooses the next pick among `results` (module docs: the rule and its order).
     ///
     /// # Errors
@@ -182,27 +238,15 @@ impl PickPolicy {
     ) -> Result<Chosen, PickingError> {
         let mut rejected = Rejections::new();
         let mut admitted: Vec<(usize, Isometry3<f64>)> = Vec::new();
-        for (i, o) in results.objects.iter().enumerate() {
-            let verdict = match self.filter(i, o, results) {
-                Some(r) => Err(r),
-                None => self.reachable_grasp(o, library, &self.obstacles(results, library, i)),
-            };
+        for (i, verdict) in self.assess(results, library).into_iter().enumerate() {
             match verdict {
                 Ok(g) => admitted.push((i, g)),
                 Err(r) => *rejected.entry(r).or_default() += 1,
             }
         }
-        let height = |i: usize| (self.base_t_obj(&results.objects[i]) * Point3::origin()).z;
-        let score = |i: usize| results.objects[i].score;
-        let best = admitted.iter().max_by(|(a, _), (b, _)| {
-            if (score(*a) - score(*b)).abs() <= self.score_tie {
-                height(*a).total_cmp(&height(*b))
-            } else {
-                score(*a).total_cmp(&score(*b))
-            }
-        });
         let poses = results.objects.len();
-        let Some(&(instance, obj_t_grasp)) = best else {
+        let best = self.rank(results, &admitted);
+        let Some(&(instance, obj_t_grasp)) = admitted.iter().find(|(i, _)| Some(*i) == best) else {
             return Err(PickingError::NothingPickable { poses, rejected });
         };
         if admitted.len() > 1 {
@@ -288,6 +332,18 @@ mod tests {
         results.doubtful.push(3);
         let c = p.choose(&results, &library()).unwrap();
         assert_eq!(c.instance, 0);
+        // Per instance, the same verdicts: the pick has none, the others their reason.
+        use RejectReason as R;
+        let want_each = [
+            None,
+            Some(R::OutsideBin),
+            Some(R::ApproachHitsWall),
+            Some(R::Doubtful),
+            Some(R::Uncertain),
+            Some(R::ApproachHitsNeighbour),
+            Some(R::Outranked),
+        ];
+        assert_eq!(p.verdicts(&results, &library()), want_each);
         let want: Rejections = [
             (RejectReason::OutsideBin, 1),
             (RejectReason::ApproachHitsWall, 1),
@@ -309,6 +365,10 @@ mod tests {
         results.doubtful = vec![2];
         assert_eq!(p.choose(&results, &library()).unwrap().instance, 4);
         results.doubtful = vec![2, 4];
+        let verdicts = p.verdicts(&results, &library());
+        assert_eq!(verdicts.len(), 5);
+        assert!(verdicts.iter().all(Option::is_some), "{verdicts:?}");
+        assert_eq!(verdicts[2], Some(RejectReason::Doubtful));
         match p.choose(&results, &library()) {
             Err(PickingError::NothingPickable { poses: 5, rejected }) => {
                 assert_eq!(rejected.values().sum::<usize>(), 5, "{rejected:?}");

@@ -32,6 +32,7 @@
 mod buffers;
 mod edges;
 mod mesh;
+pub mod overlay;
 mod raster;
 mod setup;
 pub mod viz;

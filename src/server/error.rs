@@ -32,6 +32,9 @@ pub enum InternalError {
     /// The camera side of a pick failed.
     #[error("camera side of a pick")]
     Camera(#[from] CameraControlError),
+    /// Rendering a pose overlay failed.
+    #[error("drawing a pose overlay")]
+    Overlay(#[from] crate::render::RenderError),
 }
 
 /// Displays an error and its `source()` chain as `outer: inner: …` (for logs). A cause whose

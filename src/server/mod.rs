@@ -6,7 +6,8 @@
 //! plus the shared [`LiveView`] the capture loop updates. [`daemon::serve`] runs it.
 //! Records are the store's ([`crate::store::Pick`], [`crate::store::NewScene`],
 //! [`crate::store::SceneId`]), poses are [`crate::results::PoseResults`], and the next pick
-//! comes from [`crate::picking`]; this layer only maps them to HTTP.
+//! comes from [`crate::picking`]; this layer only maps them to HTTP (the dashboard's pose
+//! overlays are drawn by [`crate::render::overlay`], [`overlay`] serves them).
 //!
 //! Every mutating route needs `Authorization: Bearer <token>`; every error is
 //! `{"error": {"code", "message"}}` ([`ApiError`]), also the ones about malformed HTTP, which
@@ -24,6 +25,7 @@ pub mod images;
 pub mod listen;
 pub mod live;
 pub mod metrics;
+pub mod overlay;
 pub mod picks;
 pub mod reasoner;
 pub mod reasoning_metrics;

@@ -38,8 +38,9 @@ use crate::camera::{CameraError, Frame, PickOutcome, PickRefusal, PickRequest, P
 use crate::config::PickConfig;
 use crate::picking::{
     choose_next_pick, instance_cam_t_obj_m, NextPick, PickingError, PoseJson, PositionFrame,
+    RejectReason,
 };
-use crate::results::{ObjectPose, PoseResults};
+use crate::results::{ObjectPose, PoseResults, ReasoningDiagnostics, UnposedInstance};
 use crate::store::{now_unix_ms, Pick, SceneId};
 
 /// Errors of the camera-side half of a pick.
@@ -113,7 +114,7 @@ fn picking_error(id: SceneId, e: &PickingError) -> ApiError {
     }
 }
 
-fn pick_config(state: &AppState) -> PickConfig {
+pub(crate) fn pick_config(state: &AppState) -> PickConfig {
     state.inner.pick.get().map(|w| w.config.clone()).unwrap_or_default()
 }
 
@@ -133,12 +134,19 @@ pub(crate) async fn next_pick(
     .await
 }
 
-/// `GET scenes/{id}/poses`.
+/// `GET scenes/{id}/poses`: the results, and per pose the next-pick policy's verdict (what
+/// the dashboard's table shows).
 #[derive(Debug, Serialize)]
 pub(crate) struct ScenePoses {
     scene_id: SceneId,
     schema_version: u32,
     objects: Vec<ObjectPose>,
+    /// Per object (same order): `null` for the next pick, else why it is not
+    /// ([`crate::picking::RejectReason`]; `outranked` = pickable, ranked lower).
+    not_picked_because: Vec<Option<RejectReason>>,
+    unposed: Vec<UnposedInstance>,
+    doubtful: Vec<u32>,
+    diagnostics: Option<ReasoningDiagnostics>,
 }
 
 fn scene_results(r: &dyn super::SceneRepository, id: SceneId) -> Result<PoseResults, ApiError> {
@@ -151,9 +159,20 @@ pub(crate) async fn scene_poses(
     id: Result<Path<SceneId>, PathRejection>,
 ) -> Result<Json<ScenePoses>, ApiError> {
     let id = path_id(id)?;
+    let config = pick_config(&state);
+    let library = state.reasoner().map(|r| r.library()).unwrap_or_default();
     blocking(&state, move |r| {
         let p = scene_results(r, id)?;
-        Ok(Json(ScenePoses { scene_id: id, schema_version: p.schema_version, objects: p.objects }))
+        let not_picked_because = config.policy.verdicts(&p, &library);
+        Ok(Json(ScenePoses {
+            scene_id: id,
+            schema_version: p.schema_version,
+            objects: p.objects,
+            not_picked_because,
+            unposed: p.unposed,
+            doubtful: p.doubtful,
+            diagnostics: p.diagnostics,
+        }))
     })
     .await
 }

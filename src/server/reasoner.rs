@@ -20,7 +20,7 @@
 //! Pick feedback: a failed grasp marks the pose near it doubtful in the next results
 //! ([`Reasoner::doubt`]), so the next-pick policy does not offer it again.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
@@ -43,6 +43,7 @@ use crate::mopr::{self, MoprFrame, PartModel, PartParams};
 use crate::parts::grasp::grasp_points;
 use crate::parts::Part;
 use crate::picking::{PartGeometry, PartLibrary};
+use crate::render::RenderMesh;
 use crate::results::{PoseResults, ReasoningMode};
 use crate::store::{now_unix_ms, SceneId};
 
@@ -219,11 +220,15 @@ pub struct ReasoningStatus {
     pub last_finished_unix_ms: Option<u64>,
 }
 
-/// The worker's shared side: queue, status, part library, metrics, doubts.
+/// Render meshes of the prepared parts by BOP object id (the dashboard's pose overlays).
+pub type PartMeshes = BTreeMap<u32, RenderMesh>;
+
+/// The worker's shared side: queue, status, part library, meshes, metrics, doubts.
 pub struct Reasoner {
     queue: ReasonQueue,
     status: Mutex<ReasoningStatus>,
     library: OnceLock<PartLibrary>,
+    meshes: OnceLock<Arc<PartMeshes>>,
     metrics: ReasoningMetrics,
     /// Camera-frame positions of failed grasps not yet applied to a result.
     doubts: Mutex<Vec<[f64; 3]>>,
@@ -255,6 +260,7 @@ impl Reasoner {
                 last_finished_unix_ms: None,
             }),
             library: OnceLock::new(),
+            meshes: OnceLock::new(),
             metrics: ReasoningMetrics::default(),
             doubts: Mutex::new(Vec::new()),
         }
@@ -278,6 +284,11 @@ impl Reasoner {
     /// Grasps and voxels of the prepared parts (empty until the templates are ready).
     pub fn library(&self) -> PartLibrary {
         self.library.get().cloned().unwrap_or_default()
+    }
+
+    /// Render meshes of the prepared parts (empty until the templates are ready).
+    pub fn meshes(&self) -> Arc<PartMeshes> {
+        self.meshes.get().cloned().unwrap_or_default()
     }
 
     /// The Prometheus text of the reasoning histograms.
@@ -312,6 +323,7 @@ impl Reasoner {
         let mp = ModelParams::default();
         let mut models = Vec::new();
         let mut library = PartLibrary::new();
+        let mut meshes = PartMeshes::new();
         for part in parts {
             let err = |source: Box<dyn std::error::Error + Send + Sync>| ReasonerError::Part {
                 part: part.name.to_string(),
@@ -344,13 +356,14 @@ impl Reasoner {
                 part.obj_id,
                 PartGeometry { obj_t_grasps: grasp_points(part), voxels_obj_m: voxels },
             );
-            models.push(
-                PartModel::new(model, templates, &PartParams::default())
-                    .map_err(|e| err(e.into()))?,
-            );
+            let prepared = PartModel::new(model, templates, &PartParams::default())
+                .map_err(|e| err(e.into()))?;
+            meshes.insert(part.obj_id, prepared.mesh.clone());
+            models.push(prepared);
             lock(&self.status).parts_ready += 1;
         }
         let _ = self.library.set(library);
+        let _ = self.meshes.set(Arc::new(meshes));
         Ok(models)
     }
 

@@ -103,6 +103,13 @@ pub const ROUTES: &[RouteSpec] = &[
     },
     RouteSpec {
         method: "GET",
+        path: "/api/v1/live/overlay.png",
+        auth: false,
+        summary: "Live colour frame with the newest posed scene's pose overlay",
+        make: || get(super::overlay::live_overlay),
+    },
+    RouteSpec {
+        method: "GET",
         path: "/api/v1/scenes",
         auth: false,
         summary: "List scenes, newest first",
@@ -135,6 +142,13 @@ pub const ROUTES: &[RouteSpec] = &[
         auth: false,
         summary: "Scene depth, colour-mapped",
         make: || get(h::scene_depth),
+    },
+    RouteSpec {
+        method: "GET",
+        path: "/api/v1/scenes/{id}/overlay.png",
+        auth: false,
+        summary: "Scene colour image with its pose overlay",
+        make: || get(super::overlay::scene_overlay),
     },
     RouteSpec {
         method: "GET",

@@ -8,7 +8,12 @@
 // natural size, pixels that are not all one colour); the status badges show a streaming
 // camera, an fps figure, a store figure and a live event stream; the metrics panel shows the
 // camera counters; a capture through the page's own form adds a scene to the list over the
-// event stream, and its thumbnail loads. Any console error, uncaught page error, failed
+// event stream, and its thumbnail loads; once the reasoning worker announces poses_ready the
+// pose view shows that scene: the overlay is painted (more than one colour, natural size =
+// the colour image's) with pose contours (score-ramp pixels that the plain colour image does
+// not have), the table lists at least one pose row with its score and pick verdict, and the
+// stage times are drawn; "Act out pick" picks on the sim camera and the pick charts count it.
+// Any console error, uncaught page error, failed
 // request or HTTP error response fails the run. A full-page screenshot goes to --screenshot
 // (also on failure, when the page got that far). Exit status 0 = pass, 1 = a check failed,
 // 2 = bad arguments.
@@ -49,6 +54,30 @@ const CHROMIUM_ARGS = [
   "--disable-component-update",
   "--disable-sync",
 ];
+
+// Runs in the page: whether the overlay is painted at the colour image's size and differs
+// from the scene's plain colour image (the contours), counting the differing pixels.
+async function overlayDiffers(sceneId) {
+  const overlay = document.getElementById("overlay");
+  const plain = new Image();
+  plain.src = `api/v1/scenes/${sceneId}/rgb.png`;
+  await plain.decode();
+  const pixels = (img) => {
+    const c = document.createElement("canvas");
+    c.width = img.naturalWidth;
+    c.height = img.naturalHeight;
+    const ctx = c.getContext("2d");
+    ctx.drawImage(img, 0, 0);
+    return ctx.getImageData(0, 0, c.width, c.height).data;
+  };
+  const [a, b] = [pixels(overlay), pixels(plain)];
+  let differing = 0;
+  for (let i = 0; i < a.length; i += 4) {
+    if (a[i] !== b[i] || a[i + 1] !== b[i + 1] || a[i + 2] !== b[i + 2]) differing += 1;
+  }
+  return { overlay: [overlay.naturalWidth, overlay.naturalHeight],
+    plain: [plain.naturalWidth, plain.naturalHeight], differing };
+}
 
 // Runs in the page: whether <img id> is loaded and painted with more than one colour.
 function paintedImage(selector) {
@@ -164,6 +193,36 @@ async function main() {
     await page.waitForFunction(() => /^\d+ total$/.test(document.getElementById("scene-count").textContent));
     step("capture", { message, thumbnail: thumb, scenes,
       count: await page.$eval("#scene-count", (e) => e.textContent) });
+
+    // Poses of that scene (poses_ready over the event stream): overlay, table, stage times.
+    await page.waitForFunction((sid) => new RegExp(`^scene #${sid}: [1-9]\\d* poses`).test(
+      document.getElementById("poses-scene").textContent), id);
+    const liveSize = (await (await page.waitForFunction(paintedImage, "#live-rgb")).jsonValue()).natural;
+    const overlay = await (await page.waitForFunction(paintedImage, "#overlay")).jsonValue();
+    if (overlay.colours < 2) throw new Error("the overlay is painted in one colour only");
+    if (overlay.natural.join("x") !== liveSize.join("x")) {
+      throw new Error(`overlay is ${overlay.natural.join("x")}, the colour image ${liveSize.join("x")}`);
+    }
+    const diff = await page.evaluate(overlayDiffers, id);
+    if (diff.differing === 0) throw new Error("the overlay shows no contours");
+    const rows = await page.$$eval("#pose-rows tr", (trs) =>
+      trs.map((tr) => [...tr.children].map((td) => td.textContent)));
+    const posed = rows.filter((r) => /^\d+$/.test(r[0]) && /^\d\.\d{3}$/.test(r[2]));
+    if (posed.length < 1) throw new Error(`the pose table lists no pose: ${JSON.stringify(rows)}`);
+    const stages = await page.$$eval("#stages rect", (rs) => rs.length);
+    if (stages < 1) throw new Error("no stage times drawn");
+    step("poses", { overlay, diff, rows, stages,
+      title: await page.$eval("#poses-scene", (e) => e.textContent) });
+
+    // Act out the offered pick on the sim camera; the pick charts count it.
+    await page.click("#act-pick");
+    await page.waitForFunction(() => /^picked pose \d+ of scene #\d+/.test(
+      document.getElementById("message").textContent));
+    await page.waitForFunction(() =>
+      document.getElementById("picks-now").textContent === "1 in the last hour" &&
+      document.querySelectorAll("#chart-picks rect").length === 1);
+    step("pick", { message: await page.$eval("#message", (e) => e.textContent),
+      charts: await page.$$eval(".charts figcaption", (els) => els.map((e) => e.textContent)) });
 
     // Let a few more live refreshes and a status poll happen, so late errors show up too.
     await page.waitForTimeout(1500);

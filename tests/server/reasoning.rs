@@ -179,8 +179,25 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     assert!(pick["uncertainty"]["rotation_sigma_rad"].is_number(), "{pick}");
     assert!(pick["rejected"].is_object(), "{pick}");
 
-    // Act it out (the sim removes the instance) and report a failed grasp.
+    // The dashboard's view of it: per pose the verdict (null = the offered pick), the stage
+    // timings, and the overlay PNG (issue 15 item 6).
     let instance = pick["instance"].as_u64().unwrap();
+    let (code, body) = http(addr, "GET", &format!("/api/v1/scenes/{scene_id}/poses"), None, "");
+    assert_eq!(code, 200, "{body}");
+    let poses = json(&body);
+    let verdicts = poses["not_picked_because"].as_array().unwrap();
+    assert_eq!(verdicts.len(), poses["objects"].as_array().unwrap().len(), "{poses}");
+    assert!(verdicts[instance as usize].is_null(), "{poses}");
+    assert_eq!(verdicts.iter().filter(|v| v.is_null()).count(), 1, "{poses}");
+    assert!(!poses["diagnostics"]["stages"].as_array().unwrap().is_empty(), "{poses}");
+    for uri in [format!("/api/v1/scenes/{scene_id}/overlay.png"), "/api/v1/live/overlay.png".into()]
+    {
+        let (code, body) = http(addr, "GET", &uri, None, "");
+        assert_eq!(code, 200, "{uri}: {body}");
+        assert!(body.contains("IHDR"), "{uri} is not a PNG");
+    }
+
+    // Act it out (the sim removes the instance) and report a failed grasp.
     let (code, body) = http(
         addr,
         "POST",
