@@ -19,6 +19,8 @@ const MM_PER_M = 1000;
 const SVG_NS = "http://www.w3.org/2000/svg";
 const CHART_W = 300, CHART_H = 90, CHART_PAD = 12; // SVG user units
 const STAGE_ROW_H = 16, STAGE_LABEL_W = 80, STAGE_VALUE_W = 60; // SVG user units
+const BAR_GAP = 2, LABEL_GAP = 4;                  // SVG user units between bars, bar and label
+const BASELINE = 0.7;                              // text baseline, fraction of a stage row
 
 const $ = (id) => document.getElementById(id);
 let offset = 0;
@@ -63,6 +65,7 @@ async function showPng(img, url) {
   });
   if (img.dataset.objectUrl) URL.revokeObjectURL(img.dataset.objectUrl);
   img.dataset.objectUrl = obj;
+  img.dataset.source = url; // what is on screen (the browser test reads it)
 }
 
 // Live view: fetch the next frame only after the previous one is shown (no pile-up), while
@@ -262,10 +265,10 @@ function drawBars(svg, items, unit) {
   const max = Math.max(...items.map(([, v]) => v), Number.MIN_VALUE);
   const barW = CHART_W - STAGE_LABEL_W - STAGE_VALUE_W;
   const kids = items.flatMap(([label, v], i) => [
-    svgEl("text", { x: 0, y: i * STAGE_ROW_H + STAGE_ROW_H * 0.7 }, label),
-    svgEl("rect", { x: STAGE_LABEL_W, y: i * STAGE_ROW_H + 2, height: STAGE_ROW_H - 4,
+    svgEl("text", { x: 0, y: (i + BASELINE) * STAGE_ROW_H }, label),
+    svgEl("rect", { x: STAGE_LABEL_W, y: i * STAGE_ROW_H + BAR_GAP, height: STAGE_ROW_H - 2 * BAR_GAP,
       width: Math.max(1, (v / max) * barW) }),
-    svgEl("text", { x: STAGE_LABEL_W + (v / max) * barW + 4, y: i * STAGE_ROW_H + STAGE_ROW_H * 0.7 },
+    svgEl("text", { x: STAGE_LABEL_W + (v / max) * barW + LABEL_GAP, y: (i + BASELINE) * STAGE_ROW_H },
       `${v.toFixed(2)} ${unit}`),
   ]);
   svg.replaceChildren(...kids);
@@ -320,7 +323,7 @@ function drawColumns(svg, values, top) {
   values.forEach((v, i) => {
     if (v == null) return;
     const h = Math.max(1, (v / max) * (inner - CHART_PAD));
-    kids.push(svgEl("rect", { x: CHART_PAD + i * w + 1, y: inner - h, width: Math.max(1, w - 2), height: h }));
+    kids.push(svgEl("rect", { x: CHART_PAD + i * w + BAR_GAP / 2, y: inner - h, width: Math.max(1, w - BAR_GAP), height: h }));
   });
   svg.replaceChildren(...kids);
 }

@@ -35,6 +35,9 @@ pub const GRASP_AXIS_RGB: [u8; 3] = [40, 230, 255];
 pub const GRASP_AXIS_PX: u32 = 3;
 /// Radius of the dot on the projected grasp point, px.
 pub const GRASP_POINT_RADIUS_PX: u32 = 5;
+/// A line longer than this many image perimeters (an end point near the camera plane
+/// projects far away) is not drawn.
+const MAX_LINE_IMAGE_PERIMETERS: f64 = 2.0;
 /// Default length of the drawn approach axis, metres (a few centimetres: visible at the
 /// D415's working distance without covering the neighbours).
 pub const DEFAULT_GRASP_AXIS_LENGTH_M: f64 = 0.05;
@@ -158,7 +161,8 @@ pub fn draw_line(
     let radius = thickness_px / 2;
     let steps = (b - a).abs().max().ceil().max(1.0);
     // A line far outside the image (a grasp point near the camera plane) is not walked.
-    if !steps.is_finite() || steps > f64::from(img.width() + img.height()) * 4.0 {
+    let perimeter = 2.0 * f64::from(img.width() + img.height());
+    if !steps.is_finite() || steps > perimeter * MAX_LINE_IMAGE_PERIMETERS {
         return;
     }
     for i in 0..=(steps as u32) {

@@ -224,6 +224,14 @@ async function main() {
     step("pick", { message: await page.$eval("#message", (e) => e.textContent),
       charts: await page.$$eval(".charts figcaption", (els) => els.map((e) => e.textContent)) });
 
+    // The live toggle: the overlay follows the live frame (with the newest poses).
+    await page.check("#view-live");
+    await page.waitForFunction(() =>
+      /live\/overlay\.png$/.test(document.getElementById("overlay").dataset.source || ""));
+    const live = await (await page.waitForFunction(paintedImage, "#overlay")).jsonValue();
+    if (live.natural.join("x") !== liveSize.join("x")) throw new Error("live overlay size");
+    step("live overlay", live);
+
     // Let a few more live refreshes and a status poll happen, so late errors show up too.
     await page.waitForTimeout(1500);
     await page.screenshot({ path: opts.screenshot, fullPage: true });
