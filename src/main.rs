@@ -48,6 +48,10 @@ enum Command {
         #[command(subcommand)]
         command: StoreCommand,
     },
+    /// The store's scenes as a BOP dataset of pseudo-labels: scene_gt.json from the stored
+    /// poses, scene_pseudo_labels.json with scores, uncertainty and pick outcomes (daemon
+    /// stopped).
+    Export(cli::ExportArgs),
     /// Simulated totes (physics drop, metal shading, D415-like depth) as a BOP dataset.
     Synth {
         /// Parts of the embedded library, comma-separated, or `all` (see `glint parts list`);
@@ -218,6 +222,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 cli::store_salvage(target.config.as_deref(), target.store.as_deref(), target.json)
             }
         },
+        Command::Export(args) => cli::export(&args),
         Command::Synth {
             parts,
             models,

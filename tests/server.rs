@@ -21,7 +21,7 @@ use glint::server::{
     app, AppState, FrameCapture, HttpSettings, LiveView, MemoryRepository, PickPage, RepoError,
     ScenePage, SceneRepository, SceneSummary, OPENAPI_JSON, ROUTES,
 };
-use glint::store::{NewScene, Pick, SceneId, StoreError};
+use glint::store::{GraspResult, NewScene, Pick, PickFeedback, SceneId, StoreError};
 use serde_json::Value;
 use tower::ServiceExt;
 
@@ -310,6 +310,22 @@ async fn bop_export_is_a_tar_with_bop_files() {
         assert!(text.contains(name), "{name}");
     }
     assert!(!text.contains("scene_pose_est.json"));
+    // Pseudo-labels ride along even without results: an empty scene_gt.json and the sidecar.
+    for name in ["scene_gt.json", "scene_pseudo_labels.json", "glint.pseudo_labels/1"] {
+        assert!(text.contains(name), "{name}");
+    }
+
+    // With results and a pick whose grasp failed: that pose is withheld, the other a label.
+    let results = PoseResults::new(vec![pose(1, 0.9), pose(2, 0.8)]);
+    assert!(f.repo.set_pose_results(SceneId(id), results).unwrap());
+    assert!(f.repo.add_pick(Pick::feedback(SceneId(id), 1, true, 5)).unwrap());
+    let failure = PickFeedback { result: GraspResult::Failure, time_unix_ms: 6 };
+    assert!(f.repo.set_pick_feedback(SceneId(id), 0, failure).unwrap().is_some());
+    let r = get(&f.app, &format!("/api/v1/scenes/{id}/bop")).await;
+    let text = String::from_utf8_lossy(&r.body);
+    assert!(text.contains("scene_pose_est.json"));
+    assert!(text.contains(r#""withheld": "failed_grasp""#), "{text}");
+    assert!(text.contains(r#""result": "failure""#), "{text}");
 }
 
 #[tokio::test]

@@ -6,6 +6,7 @@
 mod bgmm;
 mod camera;
 mod dashboard;
+mod export;
 mod fuzz;
 mod icp;
 mod layering;

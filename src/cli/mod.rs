@@ -11,6 +11,7 @@ use glint::geometry::mesh_io::read_mesh;
 use glint::geometry::model::diameter;
 use glint::geometry::models_info::MM_PER_M;
 
+mod export;
 mod linemod;
 pub mod logging;
 mod metric_data;
@@ -22,6 +23,7 @@ mod store;
 mod synth;
 mod vote;
 
+pub use export::{export, ExportArgs};
 pub use linemod::{eval_hypotheses, EvalHypothesesArgs};
 pub use metric_data::{metric_data, MetricDataArgs};
 pub use parts::{demo, parts_export, parts_list, parts_render, DEFAULT_SYNTH_PART};

@@ -10,7 +10,7 @@ use glint::config::Config;
 use glint::store::check::{inspect, salvage, Inspection};
 
 /// The store folder: `--store`, else the config's `store.path`, else the default.
-fn store_path(
+pub(super) fn store_path(
     config: Option<&Path>,
     store: Option<&Path>,
 ) -> anyhow::Result<(PathBuf, glint::store::StoreConfig)> {

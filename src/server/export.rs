@@ -1,31 +1,36 @@
 //! BOP export of one stored scene as a POSIX ustar archive (`GET scenes/{id}/bop`):
 //!
 //! ```text
-//! scene_camera.json      {"0": {"cam_K": [...], "depth_scale": 1.0}}  (mm, BOP layout)
-//! rgb/000000.png         colour
-//! depth/000000.png       uint16 depth, mm = value × depth_scale
-//! scene_pose_est.json    only when the pose-results slot is filled (estimates, not GT)
+//! scene_camera.json          {"0": {"cam_K": [...], "depth_scale": 1.0}}  (mm, BOP layout)
+//! rgb/000000.png             colour
+//! depth/000000.png           uint16 depth, mm = value × depth_scale
+//! scene_gt.json              pseudo-labels: the scene's poses (doubtful ones withheld)
+//! scene_pseudo_labels.json   sidecar: score, uncertainty, vote and pick outcomes per label
+//! scene_pose_est.json        only when the pose-results slot is filled (every estimate)
 //! ```
 //!
-//! The archive is built in memory (a scene is a few MB) and sent as one body. The JSON files
-//! are `bop::scene`'s types and serializer, so poses cross the millimetre boundary only in
-//! [`crate::bop`].
+//! The archive is built in memory (a scene is a few MB) and sent as one body. The label files
+//! are [`crate::store::export::scene_label_files`], the serializer `glint export` writes its
+//! folders with, so poses cross the millimetre boundary only in [`crate::bop`].
 
 use super::images::{depth_u16_png, export_depth, rgb_png, ImageError};
-use crate::bop::scene::{
-    scene_json_bytes, CameraEntryMm, EstEntryMm, GtEntryMm, SceneCamera, ScenePoseEst,
-};
+use crate::bop::dataset::SCENE_CAMERA;
+use crate::bop::scene::{scene_json_bytes, SceneCamera};
 use crate::camera::Frame;
 use crate::results::PoseResults;
+use crate::store::export::{
+    camera_entry, scene_label_files, LabelPolicy, SceneMeta, DEPTH_FILE, IMAGE_ID, RGB_FILE,
+};
+use crate::store::Pick;
 
 /// Depth unit of the exported depth PNG, mm per PNG value (BOP's most common choice).
 pub const EXPORT_DEPTH_SCALE_MM: f64 = 1.0;
-/// Image id of the one image of an exported scene.
-const IMAGE_ID: u32 = 0;
 /// Tar block size, bytes.
 const BLOCK: usize = 512;
 /// Longest file name the plain ustar `name` field holds.
 const MAX_NAME: usize = 100;
+/// Milliseconds per second (capture times are ms, tar mtimes s).
+const MS_PER_S: u64 = 1000;
 
 /// Errors of the export.
 #[derive(Debug, thiserror::Error)]
@@ -75,55 +80,44 @@ fn append(tar: &mut Vec<u8>, name: &str, data: &[u8], mtime_s: u64) -> Result<()
     Ok(())
 }
 
-/// Builds the BOP archive of `frame` (plus estimates when present).
+/// Builds the BOP archive of `frame` with its pseudo-labels (from `poses` and `picks`, the
+/// scene's picks in report order) and estimates when present.
 ///
 /// # Errors
 /// Image encoding or JSON failure, never for a well-formed frame.
 pub fn bop_tar(
+    scene: SceneMeta,
     frame: &Frame,
     poses: Option<&PoseResults>,
-    mtime_unix_s: u64,
+    picks: &[Pick],
 ) -> Result<Vec<u8>, ExportError> {
+    let mtime_unix_s = scene.captured_unix_ms / MS_PER_S;
     let (depth, dw, dh) = export_depth(frame);
     let k = &frame.color_intrinsics.pinhole;
     let registered = (dw, dh) == (k.width, k.height) && frame.depth_aligned_to_color.is_some();
-    let camera = CameraEntryMm {
-        cam_k: k.cam_k().to_vec(),
-        depth_scale: EXPORT_DEPTH_SCALE_MM,
-        cam_r_w2c: None,
-        cam_t_w2c: None,
-        // Unregistered depth: keep its own intrinsics beside the BOP fields.
-        depth_cam_k: (!registered).then(|| frame.depth_intrinsics.pinhole.cam_k().to_vec()),
-    };
+    // Unregistered depth: its own intrinsics ride along beside the BOP fields.
+    let camera = camera_entry(
+        &frame.color_intrinsics,
+        &frame.depth_intrinsics,
+        registered,
+        EXPORT_DEPTH_SCALE_MM,
+    );
     let mut tar = Vec::new();
     append(
         &mut tar,
-        "scene_camera.json",
+        SCENE_CAMERA,
         &scene_json_bytes(&SceneCamera::from([(IMAGE_ID, camera)]))?,
         mtime_unix_s,
     )?;
-    append(&mut tar, "rgb/000000.png", &rgb_png(frame, None)?, mtime_unix_s)?;
+    append(&mut tar, RGB_FILE, &rgb_png(frame, None)?, mtime_unix_s)?;
     append(
         &mut tar,
-        "depth/000000.png",
+        DEPTH_FILE,
         &depth_u16_png(depth, dw, dh, EXPORT_DEPTH_SCALE_MM)?,
         mtime_unix_s,
     )?;
-    if let Some(p) = poses {
-        let est: Vec<EstEntryMm> = p
-            .objects
-            .iter()
-            .map(|o| EstEntryMm {
-                pose: GtEntryMm::from_rowmajor_m(o.obj_id, &o.cam_r_obj, &o.cam_t_obj_m),
-                score: o.score,
-            })
-            .collect();
-        append(
-            &mut tar,
-            "scene_pose_est.json",
-            &scene_json_bytes(&ScenePoseEst::from([(IMAGE_ID, est)]))?,
-            mtime_unix_s,
-        )?;
+    for (name, bytes) in scene_label_files(scene, poses, picks, &LabelPolicy::default())? {
+        append(&mut tar, name, &bytes, mtime_unix_s)?;
     }
     tar.extend_from_slice(&[0u8; 2 * BLOCK]);
     Ok(tar)
@@ -132,6 +126,12 @@ pub fn bop_tar(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bop::scene::{CameraEntryMm, EstEntryMm};
+    use crate::store::{GraspResult, PickFeedback, SceneId};
+
+    fn meta(captured_unix_ms: u64) -> SceneMeta {
+        SceneMeta { id: SceneId(7), captured_unix_ms }
+    }
 
     /// Parses a ustar archive into (name, contents), checking every header checksum.
     pub(crate) fn untar(tar: &[u8]) -> Vec<(String, Vec<u8>)> {
@@ -164,10 +164,25 @@ mod tests {
     #[test]
     fn archive_holds_bop_files() {
         let f = super::super::images::tests::frame(16, 8);
-        let tar = bop_tar(&f, None, 1_700_000_000).unwrap();
+        let tar = bop_tar(meta(1_700_000_000_000), &f, None, &[]).unwrap();
         let files = untar(&tar);
         let names: Vec<&str> = files.iter().map(|(n, _)| n.as_str()).collect();
-        assert_eq!(names, ["scene_camera.json", "rgb/000000.png", "depth/000000.png"]);
+        assert_eq!(
+            names,
+            [
+                "scene_camera.json",
+                "rgb/000000.png",
+                "depth/000000.png",
+                "scene_gt.json",
+                "scene_pseudo_labels.json"
+            ]
+        );
+        // No results: no labels, and the sidecar says so.
+        let gt: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
+        assert_eq!(gt, serde_json::json!({"0": []}));
+        let side: serde_json::Value = serde_json::from_slice(&files[4].1).unwrap();
+        assert_eq!(side["format"], crate::store::export::PSEUDO_LABEL_FORMAT);
+        assert_eq!(side["images"]["0"]["has_results"], false);
         let cam: serde_json::Value = serde_json::from_slice(&files[0].1).unwrap();
         assert_eq!(cam["0"]["depth_scale"], 1.0);
         assert_eq!(cam["0"]["cam_K"][0], 500.0);
@@ -195,9 +210,9 @@ mod tests {
             0.9,
             crate::results::PoseSource::External,
         )]);
-        let files = untar(&bop_tar(&f, Some(&poses), 0).unwrap());
-        assert_eq!(files[3].0, "scene_pose_est.json");
-        let v: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
+        let files = untar(&bop_tar(meta(0), &f, Some(&poses), &[]).unwrap());
+        assert_eq!(files[5].0, "scene_pose_est.json");
+        let v: serde_json::Value = serde_json::from_slice(&files[5].1).unwrap();
         assert_eq!(v["0"][0]["cam_t_m2c"], serde_json::json!([0.0, 100.0, 500.0]));
         assert_eq!(v["0"][0]["cam_R_m2c"][4], 1.0);
         assert_eq!(
@@ -206,9 +221,42 @@ mod tests {
         );
         assert_eq!(v["0"][0].as_object().unwrap().len(), 4, "{v}");
         let typed: std::collections::BTreeMap<String, Vec<EstEntryMm>> =
-            serde_json::from_slice(&files[3].1).unwrap();
+            serde_json::from_slice(&files[5].1).unwrap();
         let pose = typed["0"][0].pose.pose().unwrap();
         assert!((pose.translation.vector - nalgebra::Vector3::new(0.0, 0.1, 0.5)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn pseudo_labels_carry_the_pick_outcome() {
+        let f = super::super::images::tests::frame(4, 4);
+        let at = |x: f64| nalgebra::Isometry3::translation(x, 0.0, 0.5);
+        let source = crate::results::PoseSource::Mopr;
+        let poses = PoseResults::new(vec![
+            crate::results::ObjectPose::new(1, &at(0.0), 0.9, source),
+            crate::results::ObjectPose::new(2, &at(0.1), 0.8, source),
+        ]);
+        let mut failed = Pick::feedback(SceneId(7), 1, true, 5);
+        failed.feedback = Some(PickFeedback { result: GraspResult::Failure, time_unix_ms: 6 });
+        let files = untar(&bop_tar(meta(0), &f, Some(&poses), &[failed]).unwrap());
+        let gt: serde_json::Value = serde_json::from_slice(&files[3].1).unwrap();
+        assert_eq!(gt["0"].as_array().unwrap().len(), 1, "the failed grasp's pose is withheld");
+        assert_eq!(gt["0"][0]["obj_id"], 1);
+        let side: serde_json::Value = serde_json::from_slice(&files[4].1).unwrap();
+        let withheld = &side["images"]["0"]["withheld"][0];
+        assert_eq!(
+            (withheld["instance"].as_u64(), withheld["withheld"].as_str()),
+            (Some(1), Some("failed_grasp"))
+        );
+        assert_eq!(withheld["picks"][0]["feedback"]["result"], "failure");
+        assert_eq!(side["store_scene_id"], 7);
+    }
+
+    #[test]
+    fn position_picks_match_poses_as_far_as_the_daemon_doubts_them() {
+        assert_eq!(
+            crate::store::export::labels::PICK_MATCH_RADIUS_M,
+            super::super::reasoner::DOUBT_RADIUS_M
+        );
     }
 
     #[test]

@@ -23,6 +23,7 @@ use super::live::LiveStatus;
 use super::metrics::StoreFigures;
 use super::repo::{CaptureError, CaptureRequest, SceneRepository};
 use super::{ApiError, AppState, SceneEvent, OPENAPI_JSON};
+use crate::store::export::SceneMeta;
 use crate::store::SceneId;
 
 /// Default page size of `GET scenes`.
@@ -383,8 +384,9 @@ pub(crate) async fn scene_bop(
         let summary = r.get(id)?.ok_or_else(|| scene_missing(id))?;
         let frame = r.frame(id)?.ok_or_else(|| scene_missing(id))?;
         let poses = r.pose_results(id)?;
-        bop_tar(&frame, poses.as_ref(), summary.captured_at_unix_ms / 1000)
-            .map_err(ApiError::internal)
+        let picks = r.scene_picks(id)?;
+        let scene = SceneMeta { id, captured_unix_ms: summary.captured_at_unix_ms };
+        bop_tar(scene, &frame, poses.as_ref(), &picks).map_err(ApiError::internal)
     })
     .await?;
     let disposition = format!("attachment; filename=\"glint-scene-{id:06}.tar\"");

@@ -102,7 +102,7 @@ pub struct SalvageReport {
 }
 
 /// Chains of an error as one line (for reports).
-fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+pub(super) fn chain(e: &(dyn std::error::Error + 'static)) -> String {
     let mut s = e.to_string();
     let mut next = e.source();
     while let Some(c) = next {

@@ -32,6 +32,7 @@
 pub mod check;
 pub mod disk;
 mod error;
+pub mod export;
 mod feedback;
 pub mod files;
 mod migrate;

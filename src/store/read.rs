@@ -73,7 +73,7 @@ impl Store {
 
     /// The file of frame `index`'s `kind` image, read and verified; `None` for an aligned
     /// depth the frame does not have.
-    fn blob(
+    pub(super) fn blob(
         &self,
         id: SceneId,
         index: usize,
