@@ -28,6 +28,8 @@
 //! it from the folders. The disk-space reserve and the ballast ([`disk`]) keep a full disk
 //! from locking the operator out. A store of layout 1 (frames inside sled) is migrated on
 //! open ([`migrate`]).
+//!
+//! [`export`] writes the stored scenes as a BOP dataset of pseudo-labels (`glint export`).
 
 pub mod check;
 pub mod disk;
