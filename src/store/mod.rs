@@ -28,10 +28,13 @@
 //! it from the folders. The disk-space reserve and the ballast ([`disk`]) keep a full disk
 //! from locking the operator out. A store of layout 1 (frames inside sled) is migrated on
 //! open ([`migrate`]).
+//!
+//! [`export`] writes the stored scenes as a BOP dataset of pseudo-labels (`glint export`).
 
 pub mod check;
 pub mod disk;
 mod error;
+pub mod export;
 mod feedback;
 pub mod files;
 mod migrate;
