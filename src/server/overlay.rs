@@ -44,7 +44,7 @@ pub const POSES_SCENE_HEADER: &str = "x-glint-poses-scene";
 struct OverlayContext {
     meshes: std::sync::Arc<PartMeshes>,
     policy: PickPolicy,
-    library: PartLibrary,
+    library: std::sync::Arc<PartLibrary>,
 }
 
 impl OverlayContext {

@@ -231,7 +231,7 @@ pub type PartMeshes = BTreeMap<u32, RenderMesh>;
 pub struct Reasoner {
     queue: ReasonQueue,
     status: Mutex<ReasoningStatus>,
-    library: OnceLock<PartLibrary>,
+    library: OnceLock<Arc<PartLibrary>>,
     meshes: OnceLock<Arc<PartMeshes>>,
     metrics: ReasoningMetrics,
     /// Camera-frame positions of failed grasps not yet applied to a result.
@@ -285,8 +285,9 @@ impl Reasoner {
         s
     }
 
-    /// Grasps and voxels of the prepared parts (empty until the templates are ready).
-    pub fn library(&self) -> PartLibrary {
+    /// Grasps and voxels of the prepared parts (empty until the templates are ready); shared,
+    /// not copied, per request.
+    pub fn library(&self) -> Arc<PartLibrary> {
         self.library.get().cloned().unwrap_or_default()
     }
 
@@ -366,7 +367,7 @@ impl Reasoner {
             models.push(prepared);
             lock(&self.status).parts_ready += 1;
         }
-        let _ = self.library.set(library);
+        let _ = self.library.set(Arc::new(library));
         let _ = self.meshes.set(Arc::new(meshes));
         Ok(models)
     }
