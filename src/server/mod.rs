@@ -27,6 +27,7 @@ pub mod live;
 pub mod metrics;
 pub mod overlay;
 pub mod picks;
+pub mod policy_cache;
 pub mod priority;
 pub mod reasoner;
 pub mod reasoning_metrics;
@@ -148,6 +149,8 @@ pub(crate) struct Shared {
     pub(crate) idempotency: idempotency::IdempotencyCache,
     /// The reasoning worker, when the daemon runs one.
     pub(crate) reasoner: OnceLock<Arc<reasoner::Reasoner>>,
+    /// The pick policy's answers for the newest results read.
+    pub(crate) policy_cache: policy_cache::PolicyCache,
 }
 
 /// Everything the handlers share; cheap to clone.
@@ -180,6 +183,7 @@ impl AppState {
                 pick_gate: Arc::new(Semaphore::new(PICKS_AT_ONCE)),
                 idempotency: idempotency::IdempotencyCache::default(),
                 reasoner: OnceLock::new(),
+                policy_cache: policy_cache::PolicyCache::default(),
             }),
         }
     }

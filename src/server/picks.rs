@@ -2,7 +2,7 @@
 //! update"; the paper's incremental MoPR re-estimates after every pick):
 //!
 //! 1. `GET next-pick` chooses a pose of the newest scene's results with the pick policy of
-//!    [`crate::picking`] ([`choose_next_pick`]) and returns it in the robot base frame
+//!    [`crate::picking`] ([`crate::picking::choose_next_pick`]) and returns it in the robot base frame
 //!    (`base_T_cam` from the config) with the part's grasp and pre-grasp poses;
 //! 2. the robot picks and reports it with `POST picks` (the object position it picked, or the
 //!    results instance); the server asks the camera to act the pick out (the sim camera
@@ -37,8 +37,7 @@ use super::{ApiError, AppState, SceneEvent};
 use crate::camera::{CameraError, Frame, PickOutcome, PickRefusal, PickRequest, PickTarget};
 use crate::config::PickConfig;
 use crate::picking::{
-    choose_next_pick, instance_cam_t_obj_m, NextPick, PickingError, PoseJson, PositionFrame,
-    RejectReason,
+    instance_cam_t_obj_m, NextPick, PickingError, PoseJson, PositionFrame, RejectReason,
 };
 use crate::results::{ObjectPose, PoseResults, ReasoningDiagnostics, UnposedInstance};
 use crate::store::{now_unix_ms, Pick, SceneId};
@@ -91,7 +90,7 @@ pub trait CameraControl: Send + Sync {
     fn pick_and_capture(&self, pick: CameraPick) -> Result<PickCapture, CameraControlError>;
 }
 
-/// `GET next-pick`: the scene and the chosen pick ([`choose_next_pick`]).
+/// `GET next-pick`: the scene and the chosen pick ([`crate::picking::choose_next_pick`]).
 #[derive(Debug, Serialize)]
 pub(crate) struct NextPickReply {
     /// The scene the pose belongs to (report it back in `POST picks`).
@@ -123,11 +122,15 @@ pub(crate) async fn next_pick(
 ) -> Result<Json<NextPickReply>, ApiError> {
     let config = pick_config(&state);
     let library = state.reasoner().map(|r| r.library()).unwrap_or_default();
+    let shared = state.clone();
     blocking(&state, move |r| {
         let id =
             r.latest_id()?.ok_or_else(|| ApiError::NotFound { what: "captured scene".into() })?;
-        let poses = r.pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })?;
-        let pick = choose_next_pick(&poses, &config.policy, &library)
+        let poses = r.shared_pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })?;
+        let pick = shared
+            .inner
+            .policy_cache
+            .next_pick(&poses, &library, &config.policy)
             .map_err(|e| picking_error(id, &e))?;
         Ok(Json(NextPickReply { scene_id: id, pick }))
     })
@@ -150,8 +153,21 @@ pub(crate) struct ScenePoses {
 }
 
 fn scene_results(r: &dyn super::SceneRepository, id: SceneId) -> Result<PoseResults, ApiError> {
+    shared_scene_results(r, id).map(|p| PoseResults::clone(&p))
+}
+
+/// The scene's results as the repository shares them; 404 for an unknown scene, 409 before
+/// results exist (results exist only for stored scenes, so the scene is looked up only when
+/// there are none).
+fn shared_scene_results(
+    r: &dyn super::SceneRepository,
+    id: SceneId,
+) -> Result<std::sync::Arc<PoseResults>, ApiError> {
+    if let Some(p) = r.shared_pose_results(id)? {
+        return Ok(p);
+    }
     r.get(id)?.ok_or_else(|| scene_missing(id))?;
-    r.pose_results(id)?.ok_or(ApiError::NoPoseResults { scene_id: id })
+    Err(ApiError::NoPoseResults { scene_id: id })
 }
 
 pub(crate) async fn scene_poses(
@@ -161,17 +177,18 @@ pub(crate) async fn scene_poses(
     let id = path_id(id)?;
     let config = pick_config(&state);
     let library = state.reasoner().map(|r| r.library()).unwrap_or_default();
+    let shared = state.clone();
     blocking(&state, move |r| {
-        let p = scene_results(r, id)?;
-        let not_picked_because = config.policy.verdicts(&p, &library);
+        let p = shared_scene_results(r, id)?;
+        let verdicts = shared.inner.policy_cache.verdicts(&p, &library, &config.policy);
         Ok(Json(ScenePoses {
             scene_id: id,
             schema_version: p.schema_version,
-            objects: p.objects,
-            not_picked_because,
-            unposed: p.unposed,
-            doubtful: p.doubtful,
-            diagnostics: p.diagnostics,
+            objects: p.objects.clone(),
+            not_picked_because: verdicts.as_ref().clone(),
+            unposed: p.unposed.clone(),
+            doubtful: p.doubtful.clone(),
+            diagnostics: p.diagnostics.clone(),
         }))
     })
     .await

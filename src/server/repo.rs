@@ -119,6 +119,18 @@ pub trait SceneRepository: Send + Sync {
     /// # Errors
     /// Backend failure.
     fn pose_results(&self, id: SceneId) -> Result<Option<PoseResults>, RepoError>;
+    /// The scene's pose results, shared: a repository that keeps results in memory hands out
+    /// the same `Arc` until the next write, so answers computed from them can be reused
+    /// ([`super::policy_cache`]). The default wraps [`Self::pose_results`] in a new `Arc`.
+    ///
+    /// # Errors
+    /// Backend failure.
+    fn shared_pose_results(
+        &self,
+        id: SceneId,
+    ) -> Result<Option<std::sync::Arc<PoseResults>>, RepoError> {
+        Ok(self.pose_results(id)?.map(std::sync::Arc::new))
+    }
     /// The newest scene's id, `None` when the store is empty.
     ///
     /// # Errors

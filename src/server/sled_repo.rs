@@ -165,23 +165,29 @@ impl SceneRepository for SledRepository {
     }
 
     fn pose_results(&self, id: SceneId) -> Result<Option<PoseResults>, RepoError> {
+        Ok(self.shared_pose_results(id)?.map(|r| PoseResults::clone(&r)))
+    }
+
+    fn shared_pose_results(&self, id: SceneId) -> Result<Option<Arc<PoseResults>>, RepoError> {
         let generation = {
             let c = self.cache();
             if let Some((cached, results)) = &c.entry {
                 if *cached == id {
-                    return Ok(Some(PoseResults::clone(results)));
+                    return Ok(Some(results.clone()));
                 }
             }
             c.generation
         };
-        let results = unless_missing(self.store.results(id), "reading results")?.flatten();
-        if let Some(r) = &results {
-            let mut c = self.cache();
-            if c.generation == generation {
-                c.entry = Some((id, Arc::new(r.clone())));
-            }
+        let Some(results) = unless_missing(self.store.results(id), "reading results")?.flatten()
+        else {
+            return Ok(None);
+        };
+        let results = Arc::new(results);
+        let mut c = self.cache();
+        if c.generation == generation {
+            c.entry = Some((id, results.clone()));
         }
-        Ok(results)
+        Ok(Some(results))
     }
 
     fn latest_id(&self) -> Result<Option<SceneId>, RepoError> {
@@ -262,6 +268,13 @@ mod tests {
         assert_eq!(repo.pose_results(a).unwrap(), Some(results(2)));
         assert!(repo.delete(a).unwrap());
         assert_eq!(repo.pose_results(a).unwrap(), None);
+        // The same shared results until a write.
+        assert!(repo.set_pose_results(b, results(3)).unwrap());
+        let (x, y) = (repo.shared_pose_results(b).unwrap(), repo.shared_pose_results(b).unwrap());
+        assert!(Arc::ptr_eq(x.as_ref().unwrap(), y.as_ref().unwrap()));
+        assert!(repo.set_pose_results(b, results(3)).unwrap());
+        let z = repo.shared_pose_results(b).unwrap();
+        assert!(!Arc::ptr_eq(x.as_ref().unwrap(), z.as_ref().unwrap()));
         // A read that began before a write does not fill the cache.
         let generation = repo.cache().generation;
         repo.forget_results();
