@@ -275,7 +275,7 @@ mod tests {
         assert!(repo.set_pose_results(b, results(3)).unwrap());
         let z = repo.shared_pose_results(b).unwrap();
         assert!(!Arc::ptr_eq(x.as_ref().unwrap(), z.as_ref().unwrap()));
-        // A read that began before a write does not fill the cache.
+        // Every write bumps the generation a racing read compares before filling the cache.
         let generation = repo.cache().generation;
         repo.forget_results();
         assert_ne!(repo.cache().generation, generation);

@@ -9,8 +9,8 @@
 //!   (`LcDepthParams::min_depth_m`, 0.45 m at 1280×720), or farther if a tote of
 //!   [`PILE_TOTE_Y_DIAMETERS`] part diameters would not fit the image. The tote is the one
 //!   that then fills [`FRAME_FILL`] of the image rows, [`TOTE_ASPECT`] long: for the library's
-//!   40–75 mm parts a 0.61 × 0.41 m tote (a 600 × 400 Euro container) seen from 0.59 m, a
-//!   52 mm zigzag ≈ 90 px across instead of ≈ 65 px.
+//!   40–75 mm parts a 0.61 × 0.41 m tote (a 600 × 400 Euro container) seen from 0.58–0.60 m
+//!   (a 52 mm zigzag about 60–90 px across, depending on how it lies).
 //! - [`CellLayout::Sparse`]: the datasets' tote ([`SceneParams::default`]): 8–12 parts lying
 //!   apart in a 0.40 × 0.30 m tote, the camera 0.5–0.9 m above the floor, the tote filling
 //!   under half of the image. Cheaper to simulate and reason about (fewer, unoccluded parts).

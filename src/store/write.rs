@@ -42,8 +42,8 @@ fn joined<T>(h: std::thread::ScopedJoinHandle<'_, T>) -> T {
 }
 
 /// Checks and encodes a scene's frames (depth at `scale` mm per unit). The images of a frame
-/// are encoded in parallel (colour, depth and aligned depth are independent; on the 2-core
-/// appliance this nearly halves the capture's critical path).
+/// are encoded in parallel (colour, depth and aligned depth are independent), so the
+/// capture waits for the slowest image, not for their sum.
 pub(crate) fn encode_frames(
     scene: &NewScene,
     scale: f64,
