@@ -18,7 +18,7 @@ const ADDS_FRACTION: f64 = 0.1;
 /// Instances at least this visible count for recall.
 const MIN_VISIB: f64 = 0.5;
 
-fn part_model(name: &str) -> PartModel {
+pub(super) fn part_model(name: &str) -> PartModel {
     let part = parts::by_name(name).unwrap();
     let mp = ModelParams::default();
     let symmetries = part.symmetry_set(mp.continuous_symmetry_step_rad).unwrap();
@@ -34,7 +34,7 @@ fn part_model(name: &str) -> PartModel {
     PartModel::new(model, templates, &PartParams::default()).unwrap()
 }
 
-fn tote(name: &str, seed: u64) -> SimFrame {
+pub(super) fn tote(name: &str, seed: u64) -> SimFrame {
     let part = parts::by_name(name).unwrap();
     let mut scene = SceneParams::default();
     scene.drop.instance_count_min = 4;
@@ -45,7 +45,7 @@ fn tote(name: &str, seed: u64) -> SimFrame {
     generator.generate(&scene, seed).unwrap()
 }
 
-fn small_params() -> MoprParams {
+pub(super) fn small_params() -> MoprParams {
     MoprParams {
         outer_iterations: 2,
         cem_iterations: 3,
@@ -55,7 +55,7 @@ fn small_params() -> MoprParams {
     }
 }
 
-fn frame_of(f: &SimFrame) -> MoprFrame<'_> {
+pub(super) fn frame_of(f: &SimFrame) -> MoprFrame<'_> {
     MoprFrame { intrinsics: f.intrinsics, rgb: &f.rgb, depth_m: &f.depth_lc_m, masks: &f.pred_ids }
 }
 

@@ -9,6 +9,7 @@ mod dashboard;
 mod export;
 mod fuzz;
 mod icp;
+mod incremental;
 mod layering;
 mod linemod;
 mod linemod_templates;

@@ -24,11 +24,11 @@ use glint::metric::vote::{vote, VoteFrame};
 use glint::mopr::baseline::{baseline, BaselineKind};
 use glint::mopr::objective::StageSeconds;
 use glint::mopr::{
-    self, Ablation, MixtureKind, MoprFrame, MoprOutput, MoprParams, Objective, PartModel,
-    PartParams,
+    self, reason_incremental, Ablation, IncrementalParams, MixtureKind, MoprFrame, MoprOutput,
+    MoprParams, Objective, PartModel, PartParams, PreviousFrame,
 };
 use glint::render::{viz, RenderInput, RenderInstance, RenderParams, Renderer};
-use glint::results::StoredPose;
+use glint::results::{ReasoningMode, StoredPose};
 
 /// Images sampled to find the depth range.
 const DEPTH_RANGE_SAMPLE_IMAGES: usize = 20;
@@ -60,6 +60,9 @@ pub enum Variant {
     Baseline,
     /// LINE-2D top-K + ICP, best by depth, no reasoning.
     BaselineDepth,
+    /// Incremental MoPR (issue #14, DESIGN §5.5): each scene's first image in full, every
+    /// later image from the previous image's result (pick sequences).
+    Incremental,
 }
 
 impl Variant {
@@ -75,6 +78,7 @@ impl Variant {
             Self::NoOcclusionEm => "no-occlusion-em",
             Self::Baseline => "baseline",
             Self::BaselineDepth => "baseline-depth",
+            Self::Incremental => "incremental",
         }
     }
 
@@ -88,7 +92,7 @@ impl Variant {
             Self::NoBoundary => Ablation { boundary: false, ..a },
             Self::NoCollision => Ablation { collision: false, ..a },
             Self::NoOcclusionEm => Ablation { occlusion_em: false, ..a },
-            Self::Full | Self::Baseline | Self::BaselineDepth => a,
+            Self::Full | Self::Baseline | Self::BaselineDepth | Self::Incremental => a,
         }
     }
 }
@@ -171,6 +175,18 @@ pub struct ReasonArgs {
     /// L_D threshold, mm (default: the paper's 5).
     #[arg(long)]
     pub depth_threshold_mm: Option<f64>,
+    /// Pick-sequence datasets (issue #14): reason each scene's first image in full and every
+    /// later one incrementally from the previous image's result (the `incremental` variant;
+    /// `--ablation full,incremental` runs both on the same images in one process and prints
+    /// the time per incremental update against the full run's).
+    #[arg(long)]
+    pub incremental: bool,
+    /// Outer iterations of an incremental update (default: `IncrementalParams`' 2).
+    #[arg(long)]
+    pub incremental_outer_iterations: Option<usize>,
+    /// CEM rounds of an object refined in an incremental update (default 2).
+    #[arg(long)]
+    pub incremental_cem_iterations: Option<usize>,
     /// Re-run every object in every outer iteration, as Algorithm 1 is written, instead of
     /// skipping objects whose context has not changed (`MoprParams::skip_settled`).
     #[arg(long)]
@@ -346,8 +362,13 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             .build_global()
             .context("setting the thread count")?;
     }
-    let variants =
-        if args.ablations.is_empty() { vec![Variant::Full] } else { args.ablations.clone() };
+    let mut variants = args.ablations.clone();
+    if args.incremental && !variants.contains(&Variant::Incremental) {
+        variants.push(Variant::Incremental);
+    }
+    if variants.is_empty() {
+        variants.push(Variant::Full);
+    }
     let depth = match args.depth {
         DepthArg::Lc => DepthSource::LowCost,
         DepthArg::Hc => DepthSource::HighQuality,
@@ -407,6 +428,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     let mut seconds = vec![0.0f64; variants.len()];
     let mut prepare_seconds = vec![0.0f64; variants.len()];
     let mut stages = vec![StageSeconds::default(); variants.len()];
+    let mut times = FrameTimes::new(variants.len());
+    let mut previous: Option<(u32, LoadedFrame, MoprOutput)> = None;
     for &(s, im) in &frames {
         let frame = load_frame(&scenes[&s], im, depth, masks)
             .with_context(|| format!("scene {s} image {im}"))?;
@@ -416,7 +439,10 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             depth_m: &frame.depth_m,
             masks: &frame.masks,
         };
-        let these: Vec<&PartModel> = frame.obj_ids.iter().filter_map(|o| parts.get(o)).collect();
+        // The parts of the whole scene (a pick sequence keeps one part list over its images,
+        // which incremental runs rely on).
+        let these: Vec<&PartModel> =
+            scene_obj_ids(&scenes[&s]).iter().filter_map(|o| parts.get(o)).collect();
         anyhow::ensure!(!these.is_empty(), "scene {s} image {im}: no GT object id to reason about");
         for (vi, &variant) in variants.iter().enumerate() {
             bar.set_message(format!("{} scene {s}", variant.name()));
@@ -426,6 +452,25 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                 Variant::BaselineDepth => {
                     baseline(&mf, &these, &params, BaselineKind::DepthRankedIcp)?
                 }
+                Variant::Incremental => match previous.as_ref().filter(|p| p.0 == s) {
+                    Some((_, pf, po)) => {
+                        let pf = PreviousFrame {
+                            intrinsics: pf.intrinsics,
+                            depth_m: &pf.depth_m,
+                            masks: &pf.masks,
+                            output: po,
+                        };
+                        let mut inc = IncrementalParams::default();
+                        if let Some(n) = args.incremental_outer_iterations {
+                            inc.outer_iterations = n;
+                        }
+                        if let Some(n) = args.incremental_cem_iterations {
+                            inc.warm_cem_iterations = n;
+                        }
+                        reason_incremental(&pf, &mf, &these, &params, &inc)?.output
+                    }
+                    None => mopr::reason(&mf, &these, &params)?,
+                },
                 _ => mopr::reason(&mf, &these, &params)?,
             };
             if let Some(m) = &metric {
@@ -439,6 +484,10 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                 out.timings.total_seconds += vote_start.elapsed().as_secs_f64();
             }
             seconds[vi] += out.timings.total_seconds;
+            times.record(vi, (s, im), &out);
+            if variant == Variant::Incremental {
+                previous = Some((s, frame.clone(), out.clone()));
+            }
             prepare_seconds[vi] += out.timings.prepare_seconds;
             stages[vi].add(&out.timings.stages);
             for o in &out.results.objects {
@@ -508,7 +557,80 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         );
     }
     print_stage_table(&variants, &seconds, &prepare_seconds, &stages, frames.len());
+    times.print_incremental(&variants);
     Ok(())
+}
+
+/// Every object id of a scene's GT, over all its images.
+fn scene_obj_ids(scene: &glint::bop::dataset::BopScene) -> Vec<u32> {
+    let mut ids: Vec<u32> = scene.gt.values().flatten().map(|g| g.obj_id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids
+}
+
+/// Wall seconds and reasoning mode per variant and image (issue #14 item 3: the time per
+/// incremental update against the full run on the same images).
+struct FrameTimes {
+    per_variant: Vec<BTreeMap<(u32, u32), (f64, ReasoningMode)>>,
+}
+
+impl FrameTimes {
+    fn new(variants: usize) -> Self {
+        Self { per_variant: vec![BTreeMap::new(); variants] }
+    }
+
+    fn record(&mut self, vi: usize, key: (u32, u32), out: &MoprOutput) {
+        let mode = out.results.diagnostics.as_ref().map_or(ReasoningMode::Full, |d| d.mode);
+        self.per_variant[vi].insert(key, (out.timings.total_seconds, mode));
+    }
+
+    fn print_incremental(&self, variants: &[Variant]) {
+        let Some(inc) = variants.iter().position(|&v| v == Variant::Incremental) else {
+            return;
+        };
+        let updates: Vec<(&(u32, u32), f64, ReasoningMode)> = self.per_variant[inc]
+            .iter()
+            .filter(|(_, (_, m))| *m != ReasoningMode::Full)
+            .map(|(k, (t, m))| (k, *t, *m))
+            .collect();
+        if updates.is_empty() {
+            println!("incremental: no image after a scene's first (not a pick-sequence dataset?)");
+            return;
+        }
+        let fallbacks =
+            updates.iter().filter(|(_, _, m)| *m == ReasoningMode::IncrementalFallback).count();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let inc_s: Vec<f64> = updates.iter().map(|u| u.1).collect();
+        let mut line = format!(
+            "incremental: {} updates ({} fell back to full), {:.3} s per update (median {:.3})",
+            updates.len(),
+            fallbacks,
+            mean(&inc_s),
+            median_of(&inc_s)
+        );
+        if let Some(full) = variants.iter().position(|&v| v == Variant::Full) {
+            let full_s: Vec<f64> = updates
+                .iter()
+                .filter_map(|u| self.per_variant[full].get(u.0))
+                .map(|f| f.0)
+                .collect();
+            if full_s.len() == updates.len() && mean(&inc_s) > 0.0 {
+                line.push_str(&format!(
+                    "; full on the same images {:.3} s: {:.1}x faster",
+                    mean(&full_s),
+                    mean(&full_s) / mean(&inc_s)
+                ));
+            }
+        }
+        println!("{line}");
+    }
+}
+
+fn median_of(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s.get(s.len() / 2).copied().unwrap_or(0.0)
 }
 
 /// Issue #12 item 9: wall seconds per image of each variant and the per-stage split

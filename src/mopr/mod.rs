@@ -16,6 +16,9 @@
 //! - [`cem`]: steps 4–8 for one object;
 //! - [`reason`]: the outer loop (steps 1–9) over the whole tote, producing
 //!   [`crate::results::PoseResults`];
+//! - [`incremental`]: the next frame of the same tote from the previous result, re-reasoning
+//!   only what changed (DESIGN §5.5);
+//! - [`report`]: the typed result from the final states (the score of a pose);
 //! - [`baseline`]: LINE-2D top-1 + ICP with no reasoning, the classical baseline;
 //! - [`scene`] and [`part`]: what is prepared once per image and once per part.
 //!
@@ -28,13 +31,16 @@ pub mod cem;
 pub mod collision;
 pub mod depth;
 pub mod hypotheses;
+pub mod incremental;
 pub mod objective;
 pub mod occlusion;
 pub mod part;
 pub mod pose_mixture;
 pub mod reason;
+pub mod report;
 pub mod scene;
 
+pub use incremental::{reason_incremental, IncrementalOutput, IncrementalParams, PreviousFrame};
 pub use part::{PartModel, PartParams};
 pub use reason::{reason, MoprOutput, Timings};
 pub use scene::MoprFrame;

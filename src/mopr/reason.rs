@@ -17,19 +17,14 @@
 //! update may leave between final poses: objects are fixed in order of Ẽ, and each takes its
 //! best candidate that does not collide with the objects already fixed.
 //!
-//! The score of a pose in [0, 1] orders poses by reliability: the agreement of the final
-//! candidate set (the Boltzmann weight `exp(Ẽ − Ẽ_best)` of the candidates within 0.1·d
-//! ADD-S of T', over all of them: a second, equally good but different pose halves it) times
-//! the depth fit `exp(−L_D / threshold)`, times the silhouette agreement of T' with its mask
-//! ([`super::objective::Terms::silhouette`]: a pose whose outline leaves the mask onto the
-//! background, which L_D restricted to the mask cannot see, scores low).
+//! The score of each pose is [`super::report`]'s.
 //!
 //! An object whose context has not changed since it was last reasoned (the same expected
 //! occluders, its neighbours where they were) is not re-run ([`MoprParams::skip_settled`]).
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -42,17 +37,9 @@ use super::pose_mixture::PoseMixture;
 use super::scene::{MoprFrame, Scene};
 use super::{hypotheses, MoprError, MoprParams, Objective, PartModel};
 use crate::linemod::templates::TemplateSet;
-use crate::render::{RenderInput, RenderInstance, RenderParams, Renderer};
 use crate::results::{
-    Candidate, NoPoseReason, ObjectPose, OcclusionLatent, PoseResults, PoseSource, PoseUncertainty,
-    ReasoningDiagnostics, StageTiming, StoredPose, UnposedInstance,
+    ObjectPose, OcclusionLatent, PoseResults, ReasoningDiagnostics, StageTiming, UnposedInstance,
 };
-
-/// Model points used to compare candidates for the score (a regular subsample).
-const SCORE_MODEL_POINTS: usize = 100;
-/// Candidates within this fraction of the diameter (ADD-S) of T' agree with it (the
-/// ADD-S(0.1d) correctness rule).
-const AGREEMENT_DIAMETER_FRACTION: f64 = 0.1;
 
 /// Wall and per-stage time of one image.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -98,15 +85,108 @@ pub struct MoprOutput {
 
 /// The state of one object after an outer iteration.
 #[derive(Debug, Clone)]
-struct State {
-    part: usize,
-    outcome: CemOutcome,
-    hypotheses: Vec<Isometry3<f64>>,
+pub(super) struct State {
+    pub(super) part: usize,
+    pub(super) outcome: CemOutcome,
+    pub(super) hypotheses: Vec<Isometry3<f64>>,
 }
 
 impl State {
-    fn best(&self) -> Option<&Scored> {
+    pub(super) fn best(&self) -> Option<&Scored> {
         self.outcome.best()
+    }
+
+    /// The state of an object carried over from a previous frame.
+    fn carried(part: usize, candidates: &[Scored], hypotheses: &[Isometry3<f64>]) -> Self {
+        Self {
+            part,
+            outcome: CemOutcome {
+                candidates: candidates.to_vec(),
+                mixture: None,
+                evaluated: 0,
+                passed: 0,
+                rejections: RejectionTally::default(),
+            },
+            hypotheses: hypotheses.to_vec(),
+        }
+    }
+}
+
+/// What a kept object reports: its previous pose or its previous reason for having none.
+#[derive(Debug, Clone)]
+pub enum KeptReport {
+    /// The previous pose, untouched (its mask id is updated to the new frame's).
+    Pose(Box<ObjectPose>),
+    /// The previous reason, for an instance that had no pose.
+    Unposed(UnposedInstance),
+}
+
+/// An object whose result is carried over unchanged from the previous frame
+/// ([`super::incremental`]): it is not reasoned again, but constrains the others at its T'.
+#[derive(Debug, Clone)]
+pub struct KeptObject {
+    /// Index of its part in the `parts` slice, when it had a candidate set.
+    pub part: Option<usize>,
+    /// Its previous final candidate set, T' first.
+    pub candidates: Vec<Scored>,
+    /// Its previous {T*}.
+    pub hypotheses: Vec<Isometry3<f64>>,
+    /// What it reports.
+    pub report: KeptReport,
+}
+
+/// An object re-reasoned from its previous result ([`super::incremental`]): only its previous
+/// part is tried, its previous T' is the incumbent from the first iteration (and the pose the
+/// others see meanwhile).
+#[derive(Debug, Clone)]
+pub struct WarmObject {
+    /// Index of its part in the `parts` slice.
+    pub part: usize,
+    /// Its previous final candidate set, T' first.
+    pub candidates: Vec<Scored>,
+    /// Its previous {T*}.
+    pub hypotheses: Vec<Isometry3<f64>>,
+    /// `false`: the object did not move, so step 3 is not re-run — the first CEM round
+    /// starts from the previous candidates and {T*} (bounds refitted to that {T*}) and runs
+    /// [`Plan::warm_cem_iterations`] rounds. `true`: it moved; step 3 runs afresh on the new
+    /// frame and the CEM runs its full M rounds, with the previous T' as incumbent.
+    pub relocalize: bool,
+}
+
+/// How one object enters the outer loop.
+#[derive(Debug, Clone)]
+pub enum ObjectStart {
+    /// From scratch (every object of a full run).
+    Fresh,
+    /// Carried over unchanged.
+    Kept(KeptObject),
+    /// Re-reasoned from its previous result.
+    Warm(WarmObject),
+}
+
+/// What the outer loop runs: per prepared instance how it starts, the initial p(u), the
+/// number of outer iterations and the CEM rounds of warm objects that did not move.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// One per instance of the scene.
+    pub starts: Vec<ObjectStart>,
+    /// p(u) before the first iteration.
+    pub latents: OcclusionLatents,
+    /// Outer iterations.
+    pub outer_iterations: usize,
+    /// CEM rounds of a [`WarmObject`] with `relocalize == false`.
+    pub warm_cem_iterations: usize,
+}
+
+impl Plan {
+    /// Algorithm 1 as written: every object fresh, every p(u) at 0.5, N iterations.
+    pub fn full(scene: &Scene, params: &MoprParams) -> Self {
+        Self {
+            starts: vec![ObjectStart::Fresh; scene.instances.len()],
+            latents: OcclusionLatents::new(scene.pairs.iter().map(|p| (p.i, p.j))),
+            outer_iterations: params.outer_iterations,
+            warm_cem_iterations: params.cem_iterations,
+        }
     }
 }
 
@@ -195,10 +275,13 @@ struct Hypotheses {
     occluders: Vec<usize>,
     start: Vec<Isometry3<f64>>,
     bounds: Option<super::pose_mixture::Bounds>,
+    /// Carried over from the previous frame: kept whatever the occluders become.
+    pinned: bool,
 }
 
 /// One object's steps 3–8 for every part; the best part's outcome. `cache[p]` keeps step 3
-/// of part p between outer iterations.
+/// of part p between outer iterations; a pinned entry (a warm object's previous candidates)
+/// runs the CEM with `warm`'s rounds, `only_part` restricts the parts tried.
 #[allow(clippy::too_many_arguments)]
 fn reason_object(
     scene: &Scene,
@@ -207,7 +290,7 @@ fn reason_object(
     states: &[Option<State>],
     latents: &OcclusionLatents,
     t1: usize,
-    params: &MoprParams,
+    (params, warm, only_part): (&MoprParams, Option<&MoprParams>, Option<usize>),
     cache: &mut [Option<Hypotheses>],
     ws: &mut Workspace,
 ) -> Result<Option<State>, MoprError> {
@@ -221,58 +304,72 @@ fn reason_object(
     let mut best: Option<State> = None;
     for (pi, part) in parts.iter().enumerate() {
         let seed = object_seed(params.seed, i, t1, pi);
-        let fresh = cache[pi].as_ref().is_none_or(|h| h.occluders != occluders);
-        if fresh {
-            let start = hypotheses::top_k(scene, i, part, &occluders, params, ws)?;
-            let t = Instant::now();
-            let bounds = if start.is_empty() {
-                None
-            } else {
-                PoseMixture::fit(
-                    &start,
-                    &part.model.symmetries,
-                    params.ablation.mixture,
-                    params.max_components,
-                    seed,
-                )
-                .ok()
-                .map(|m| {
-                    m.bounds(
-                        params.bound_sigma,
-                        params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
-                        params.bound_translation_sigma_m,
-                    )
-                })
-            };
-            ws.seconds.salbgmm += t.elapsed().as_secs_f64();
-            cache[pi] = Some(Hypotheses { occluders: occluders.clone(), start, bounds });
-        }
-        let Some(h) = &cache[pi] else { continue };
-        let (start, bounds) = (&h.start, &h.bounds);
-        if start.is_empty() {
+        if only_part.is_some_and(|p| p != pi) {
             continue;
         }
-        let neighbours = neighbours_of(scene, i, parts, states);
-        let ctx = Context::new(
-            scene,
-            i,
-            part,
-            neighbours,
-            bounds.as_ref(),
-            expected_mask.as_ref(),
-            params,
-            ws,
-        )?;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
-        let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
-        let better = match (&best, outcome.best()) {
-            (_, None) => false,
-            (None, Some(_)) => true,
-            (Some(b), Some(o)) => b.best().is_none_or(|bb| o.elbo > bb.elbo),
-        };
-        if better || best.is_none() {
-            best = Some(State { part: pi, outcome, hypotheses: start.clone() });
+        // A refinement from the previous candidates (incremental runs) that keeps none of
+        // them escalates to step 3 afresh and the full CEM.
+        for _attempt in 0..2 {
+            let fresh = cache[pi].as_ref().is_none_or(|h| !h.pinned && h.occluders != occluders);
+            if fresh {
+                let start = hypotheses::top_k(scene, i, part, &occluders, params, ws)?;
+                let t = Instant::now();
+                let bounds = if start.is_empty() {
+                    None
+                } else {
+                    PoseMixture::fit(
+                        &start,
+                        &part.model.symmetries,
+                        params.ablation.mixture,
+                        params.max_components,
+                        seed,
+                    )
+                    .ok()
+                    .map(|m| {
+                        m.bounds(
+                            params.bound_sigma,
+                            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
+                            params.bound_translation_sigma_m,
+                        )
+                    })
+                };
+                ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+                cache[pi] =
+                    Some(Hypotheses { occluders: occluders.clone(), start, bounds, pinned: false });
+            }
+            let Some(h) = &cache[pi] else { break };
+            let (start, bounds, pinned) = (&h.start, &h.bounds, h.pinned);
+            if start.is_empty() {
+                break;
+            }
+            let cem_params = if pinned { warm.unwrap_or(params) } else { params };
+            let neighbours = neighbours_of(scene, i, parts, states);
+            let ctx = Context::new(
+                scene,
+                i,
+                part,
+                neighbours,
+                bounds.as_ref(),
+                expected_mask.as_ref(),
+                cem_params,
+                ws,
+            )?;
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
+            let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
+            if pinned && outcome.best().is_none() {
+                cache[pi] = None;
+                continue;
+            }
+            let better = match (&best, outcome.best()) {
+                (_, None) => false,
+                (None, Some(_)) => true,
+                (Some(b), Some(o)) => b.best().is_none_or(|bb| o.elbo > bb.elbo),
+            };
+            if better || best.is_none() {
+                best = Some(State { part: pi, outcome, hypotheses: start.clone() });
+            }
+            break;
         }
     }
     Ok(best)
@@ -307,45 +404,12 @@ fn masked_scores(
     Some([r0, r1])
 }
 
-/// ADD-S of `b` against `a` on `points` (mean over a's points of the nearest of b's).
-fn adds(points: &[Point3<f64>], a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
-    if points.is_empty() {
-        return 0.0;
-    }
-    let pa: Vec<Point3<f64>> = points.iter().map(|p| a * p).collect();
-    let pb: Vec<Point3<f64>> = points.iter().map(|p| b * p).collect();
-    pa.iter()
-        .map(|x| pb.iter().map(|y| (x - y).norm_squared()).fold(f64::INFINITY, f64::min).sqrt())
-        .sum::<f64>()
-        / pa.len() as f64
-}
-
-/// The reliability score of T' (module docs).
-fn score(candidates: &[Scored], part: &PartModel, params: &MoprParams) -> f64 {
-    let Some(best) = candidates.first() else {
-        return 0.0;
-    };
-    let pts = &part.model.samples.points;
-    let stride = pts.len().div_ceil(SCORE_MODEL_POINTS).max(1);
-    let sub: Vec<Point3<f64>> = pts.iter().step_by(stride).copied().collect();
-    let tol = AGREEMENT_DIAMETER_FRACTION * part.diameter_m();
-    let (mut near, mut all) = (0.0, 0.0);
-    for c in candidates {
-        let w = (c.elbo - best.elbo).exp();
-        all += w;
-        if adds(&sub, &best.cam_t_obj, &c.cam_t_obj) < tol {
-            near += w;
-        }
-    }
-    let agreement = if all > 0.0 { near / all } else { 0.0 };
-    agreement * (-best.terms.depth_m / params.depth_threshold_m).exp() * best.terms.silhouette
-}
-
 /// Removes collisions between final poses (module docs): returns the chosen candidate index
 /// per object (`None`: every candidate collides).
 fn resolve_collisions(
     parts: &[&PartModel],
     states: &[Option<State>],
+    kept: &[bool],
     enabled: bool,
 ) -> Vec<Option<usize>> {
     let mut order: Vec<usize> =
@@ -354,15 +418,17 @@ fn resolve_collisions(
         let e = |i: usize| {
             states[i].as_ref().and_then(State::best).map_or(f64::NEG_INFINITY, |s| s.elbo)
         };
-        e(b).total_cmp(&e(a)).then(a.cmp(&b))
+        kept[b].cmp(&kept[a]).then(e(b).total_cmp(&e(a))).then(a.cmp(&b))
     });
     let mut chosen: Vec<Option<usize>> = vec![None; states.len()];
     let mut fixed: Vec<(usize, Isometry3<f64>)> = Vec::new();
     for i in order {
         let Some(s) = &states[i] else { continue };
         let part = &parts[s.part];
+        // A kept object keeps its T' (the previous frame's resolution already holds it).
         let pick = s.outcome.candidates.iter().position(|c| {
-            !enabled
+            kept[i]
+                || !enabled
                 || fixed.iter().all(|(j, pose)| {
                     let pj = &parts[states[*j].as_ref().map_or(0, |s| s.part)];
                     collision_loss(&part.collision, &c.cam_t_obj, &pj.collision, pose) == 0.0
@@ -374,26 +440,6 @@ fn resolve_collisions(
         chosen[i] = pick;
     }
     chosen
-}
-
-/// Fraction of T' visible: its rendered visible pixels (others in front) over its pixels
-/// rendered alone.
-fn visible_fraction(
-    scene: &Scene,
-    i: usize,
-    part: &PartModel,
-    best: &Scored,
-    renderer: &mut Renderer,
-) -> Option<f64> {
-    let instances = [RenderInstance { mesh: &part.mesh, cam_t_obj: best.cam_t_obj }];
-    let input = RenderInput {
-        intrinsics: scene.intrinsics,
-        instances: &instances,
-        window: Some(scene.instances[i].window),
-    };
-    let rp = RenderParams { normals: false, edges: false, ..RenderParams::default() };
-    let alone = renderer.render(&input, &rp).ok()?.stats().first()?.pixel_count;
-    (alone > 0).then(|| (best.terms.visible_px as f64 / f64::from(alone)).min(1.0))
 }
 
 /// MoPR on one image (module docs): every instance of `frame.masks` against `parts` (one
@@ -412,35 +458,113 @@ pub fn reason(
     let start = Instant::now();
     let scene = Scene::prepare(frame, parts, params)?;
     let prepare_seconds = start.elapsed().as_secs_f64();
+    let plan = Plan::full(&scene, params);
+    solve(&scene, parts, params, plan, start, prepare_seconds)
+}
+
+/// {T*} of a warm object that did not move, as step 3's cache holds it: its previous
+/// final candidates (the CEM's first round re-refines and re-scores them in the new frame),
+/// with the bounds refitted to its previous {T*}.
+fn warm_hypotheses(
+    w: &WarmObject,
+    part: &PartModel,
+    params: &MoprParams,
+    seed: u64,
+    ws: &mut Workspace,
+) -> Hypotheses {
+    let t = Instant::now();
+    let bounds = PoseMixture::fit(
+        &w.hypotheses,
+        &part.model.symmetries,
+        params.ablation.mixture,
+        params.max_components,
+        seed,
+    )
+    .ok()
+    .map(|m| {
+        m.bounds(
+            params.bound_sigma,
+            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
+            params.bound_translation_sigma_m,
+        )
+    });
+    ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+    let start = w.candidates.iter().map(|c| c.cam_t_obj).collect();
+    Hypotheses { occluders: Vec::new(), start, bounds, pinned: true }
+}
+
+/// Steps 1–9 on a prepared image as `plan` says (a full run: [`Plan::full`]); `start` is
+/// when the image's run began, `prepare_seconds` what preparing it took.
+///
+/// # Errors
+/// As [`reason`].
+pub fn solve(
+    scene: &Scene,
+    parts: &[&PartModel],
+    params: &MoprParams,
+    plan: Plan,
+    start: Instant,
+    prepare_seconds: f64,
+) -> Result<MoprOutput, MoprError> {
+    params.validate()?;
     let n = scene.instances.len();
-    let mut latents = OcclusionLatents::new(scene.pairs.iter().map(|p| (p.i, p.j)));
+    if plan.starts.len() != n {
+        return Err(MoprError::InvalidParams {
+            field: "plan.starts",
+            value: plan.starts.len().to_string(),
+            reason: "must have one entry per prepared instance",
+        });
+    }
+    let warm_params = MoprParams { cem_iterations: plan.warm_cem_iterations, ..params.clone() };
+    warm_params.validate()?;
+    let Plan { starts, mut latents, outer_iterations, .. } = plan;
     let mask_id = |i: usize| scene.instances[i].mask_id;
     let mut history = Vec::new();
-    let mut states: Vec<Option<State>> = vec![None; n];
+    let mut states: Vec<Option<State>> = starts
+        .iter()
+        .map(|st| match st {
+            ObjectStart::Fresh => None,
+            ObjectStart::Kept(k) => k.part.map(|p| State::carried(p, &k.candidates, &k.hypotheses)),
+            ObjectStart::Warm(w) => Some(State::carried(w.part, &w.candidates, &w.hypotheses)),
+        })
+        .collect();
+    let kept: Vec<bool> = starts.iter().map(|s| matches!(s, ObjectStart::Kept(_))).collect();
     let mut stages = StageSeconds::default();
     let mut evaluated = vec![0usize; n];
     let mut passed = vec![0usize; n];
     let mut rejections = vec![RejectionTally::default(); n];
     let mut caches: Vec<Vec<Option<Hypotheses>>> = vec![vec![None; parts.len()]; n];
+    {
+        let mut ws = Workspace::new();
+        for (i, st) in starts.iter().enumerate() {
+            if let ObjectStart::Warm(w) = st {
+                if let (false, Some(part)) = (w.relocalize, parts.get(w.part)) {
+                    let seed = object_seed(params.seed, i, 0, w.part);
+                    caches[i][w.part] = Some(warm_hypotheses(w, part, params, seed, &mut ws));
+                }
+            }
+        }
+        stages.add(&ws.seconds);
+    }
     let mut last_keys: Vec<Option<ContextKey>> = vec![None; n];
-    for t1 in 1..=params.outer_iterations {
+    for t1 in 1..=outer_iterations {
         if t1 > 1 && params.ablation.occlusion_em {
             let t = Instant::now();
             let snapshot = latents.clone();
             latents.update(params.gamma_l, |x, y| {
-                masked_scores(&scene, x, y, parts, &states, &snapshot)
+                masked_scores(scene, x, y, parts, &states, &snapshot)
             });
             stages.linemod_scores += t.elapsed().as_secs_f64();
         }
         history.push(latents.to_records(mask_id));
         let keys: Vec<ContextKey> =
-            (0..n).map(|i| ContextKey::of(&scene, i, parts, &states, &latents)).collect();
+            (0..n).map(|i| ContextKey::of(scene, i, parts, &states, &latents)).collect();
         let run: Vec<bool> = (0..n)
             .map(|i| {
                 let settled = params.skip_settled
                     && states[i].is_some()
                     && last_keys[i].as_ref().is_some_and(|before| keys[i].settled(before, params));
-                !settled
+                !kept[i] && !settled
             })
             .collect();
         let results: Vec<Result<(Option<State>, StageSeconds), MoprError>> = caches
@@ -451,7 +575,11 @@ pub fn reason(
                     return Ok((None, StageSeconds::default()));
                 }
                 ws.seconds = StageSeconds::default();
-                let r = reason_object(&scene, i, parts, &states, &latents, t1, params, cache, ws)?;
+                let setup = match &starts[i] {
+                    ObjectStart::Warm(w) => (params, Some(&warm_params), Some(w.part)),
+                    _ => (params, None, None),
+                };
+                let r = reason_object(scene, i, parts, &states, &latents, t1, setup, cache, ws)?;
                 Ok((r, ws.seconds))
             })
             .collect();
@@ -474,94 +602,19 @@ pub fn reason(
         }
         states = next;
     }
-    if params.ablation.occlusion_em {
+    if params.ablation.occlusion_em && outer_iterations > 0 {
+        let t = Instant::now();
         let snapshot = latents.clone();
         latents
-            .update(params.gamma_l, |x, y| masked_scores(&scene, x, y, parts, &states, &snapshot));
+            .update(params.gamma_l, |x, y| masked_scores(scene, x, y, parts, &states, &snapshot));
+        stages.linemod_scores += t.elapsed().as_secs_f64();
     }
     history.push(latents.to_records(mask_id));
-    let chosen = resolve_collisions(parts, &states, params.ablation.collision);
-
-    let mut objects = Vec::new();
-    let mut unposed = scene.unposed.clone();
-    let mut traces = Vec::with_capacity(n);
-    let mut renderer = Renderer::new();
-    for i in 0..n {
-        let inst = &scene.instances[i];
-        let mut trace = ObjectTrace {
-            mask_id: inst.mask_id,
-            part: None,
-            hypotheses: Vec::new(),
-            candidates: Vec::new(),
-            evaluated: evaluated[i],
-            passed: passed[i],
-        };
-        let Some(s) = &states[i] else {
-            unposed.push(UnposedInstance {
-                mask_id: inst.mask_id,
-                reason: NoPoseReason::NoHypothesis,
-                detail: "LINE-2D found no hypothesis above its threshold for any part".into(),
-            });
-            traces.push(trace);
-            continue;
-        };
-        trace.part = Some(s.part);
-        trace.hypotheses = s.hypotheses.clone();
-        let part = &parts[s.part];
-        let Some(k) = chosen[i] else {
-            let reason = if s.outcome.candidates.is_empty() {
-                "every candidate"
-            } else {
-                "every final candidate"
-            };
-            unposed.push(UnposedInstance {
-                mask_id: inst.mask_id,
-                reason: NoPoseReason::AllCandidatesRejected,
-                detail: format!(
-                    "{reason} failed the collision, depth or bound tests ({} of {} evaluated passed; {})",
-                    passed[i], evaluated[i], rejections[i]
-                ),
-            });
-            trace.candidates = s.outcome.candidates.clone();
-            traces.push(trace);
-            continue;
-        };
-        // The chosen candidate first, the rest in Ẽ order.
-        let mut cands = s.outcome.candidates.clone();
-        let chosen_c = cands.remove(k);
-        cands.insert(0, chosen_c);
-        let best = cands[0];
-        let sc = score(&cands, part, params);
-        trace.candidates = cands.clone();
-        traces.push(trace);
-        if sc < params.min_score {
-            unposed.push(UnposedInstance {
-                mask_id: inst.mask_id,
-                reason: NoPoseReason::LowScore,
-                detail: format!("score {sc:.3} < {}", params.min_score),
-            });
-            continue;
-        }
-        let mut o = ObjectPose::new(part.obj_id(), &best.cam_t_obj, sc, PoseSource::Mopr);
-        o.symmetric = !part.model.symmetries.is_trivial();
-        o.mask_id = Some(inst.mask_id);
-        o.visib_fract = visible_fraction(&scene, i, part, &best, &mut renderer);
-        o.uncertainty = s
-            .outcome
-            .mixture
-            .as_ref()
-            .and_then(|m| m.spread_at(&best.cam_t_obj))
-            .map(|(r, t)| PoseUncertainty::from_covariances(&r, &t));
-        o.candidates = cands
-            .iter()
-            .map(|c| Candidate {
-                pose: StoredPose::from_isometry(&c.cam_t_obj),
-                elbo: c.elbo,
-                votes: None,
-            })
-            .collect();
-        objects.push(o);
-    }
+    let chosen = resolve_collisions(parts, &states, &kept, params.ablation.collision);
+    let counts =
+        super::report::Counts { evaluated: &evaluated, passed: &passed, rejections: &rejections };
+    let (objects, unposed, traces) =
+        super::report::report(scene, parts, params, &starts, &states, &chosen, &counts);
     let total_seconds = start.elapsed().as_secs_f64();
     let mut stage_rows: Vec<StageTiming> =
         vec![StageTiming { stage: "prepare".into(), seconds: prepare_seconds }];
@@ -573,7 +626,7 @@ pub fn reason(
     results.diagnostics = Some(ReasoningDiagnostics {
         total_seconds,
         stages: stage_rows,
-        outer_iterations: params.outer_iterations as u32,
+        outer_iterations: outer_iterations as u32,
         occlusion: history.last().cloned().unwrap_or_default(),
         ..ReasoningDiagnostics::default()
     });

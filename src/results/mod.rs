@@ -281,6 +281,25 @@ pub struct ReasoningDiagnostics {
     /// Free-text note (e.g. why an incremental run fell back).
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub note: String,
+    /// What an incremental run found changed since the previous frame (absent for full runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub changes: Option<ChangeCounts>,
+}
+
+/// Instances of an incremental run by what happened to them (DESIGN §5.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct ChangeCounts {
+    /// Unchanged and away from any change: the previous result kept untouched.
+    pub kept: u32,
+    /// Unchanged in place but next to a change, or reshaped without moving: re-reasoned from
+    /// the previous candidates.
+    pub refined: u32,
+    /// Moved: re-localised (LINE-2D afresh), warm-started from the previous pose.
+    pub relocalized: u32,
+    /// No previous instance: reasoned from scratch.
+    pub new: u32,
+    /// Previous instances with no counterpart (the picked part, or merged masks).
+    pub removed: u32,
 }
 
 /// The pose-results slot of a scene.
