@@ -22,6 +22,7 @@
 //! | 3 | [`bop`] | BOP dataset I/O; the one PNG codec (depth overflow is an error) and pose ↔ mm conversion, shared by sim, store and server |
 //! | 3 | [`mopr`] | MoPR (paper §III-B, Algorithm 1): constraints, occlusion latents, SaL-BGMM inside the CEM with local ICP, the outer loop, baselines |
 //! | 3 | [`metric`] | the learned perceptual metric: training-data generation, the pinned model I/O, crop preparation, ONNX Runtime sessions (`ort`), sliding-window voting |
+//! | 3 | [`segment`] | instance segmentation of the camera's frames: the classical baseline (background planes, depth / normal / colour discontinuities, region growing) |
 //! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
 //! | 4 | [`sim`] | simulated totes, mixed totes and pick sequences (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |
@@ -53,6 +54,7 @@ pub mod picking;
 pub mod registration;
 pub mod render;
 pub mod results;
+pub mod segment;
 pub mod server;
 pub mod sim;
 pub mod store;

@@ -145,6 +145,9 @@ enum Command {
     /// Where each GT instance is lost in `glint reason --candidates` output, and how often the
     /// occlusion latents agree with the GT front/back relation (issue #12).
     AnalyzeReason(cli::AnalyzeReasonArgs),
+    /// Instance-mask quality (COCO mask AP50/AP75, mean IoU) of `mask_pred/` and of the
+    /// classical segmenter against `mask_visib/`, with its time per frame (issue #17).
+    SegmentEval(cli::SegmentEvalArgs),
     /// Training data of the perceptual metric (paper §III-C): per crop window, renders of T⁰
     /// and k' perturbations with their window Chamfer errors, and the camera's gray crop.
     MetricData(cli::MetricDataArgs),
@@ -277,6 +280,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         Command::EvalHypotheses(args) => cli::eval_hypotheses(&args),
         Command::Reason(args) => cli::reason(&args),
         Command::AnalyzeReason(args) => cli::analyze_reason(&args),
+        Command::SegmentEval(args) => cli::segment_eval(&args),
         Command::MetricData(args) => cli::metric_data(&args),
         Command::Vote(args) => cli::vote_candidates(&args),
         Command::MetricCheck(args) => cli::metric_check(&args),

@@ -109,6 +109,8 @@ pub enum MasksArg {
     Pred,
     /// `mask_visib/` (GT visible masks).
     Gt,
+    /// Computed from each frame's rgb + depth by the classical segmenter (issue #17).
+    Classical,
 }
 
 /// Options of `glint reason`.
@@ -355,6 +357,8 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     let masks = match args.masks {
         MasksArg::Pred => MaskSource::Predicted,
         MasksArg::Gt => MaskSource::GroundTruth,
+        // Masks for the template depth range; each frame's are replaced below.
+        MasksArg::Classical => MaskSource::Predicted,
     };
     let ds = BopDataset::open(&args.dataset)?;
     let mut scene_ids = ds.scene_ids(&args.split)?;
@@ -408,8 +412,11 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
     let mut prepare_seconds = vec![0.0f64; variants.len()];
     let mut stages = vec![StageSeconds::default(); variants.len()];
     for &(s, im) in &frames {
-        let frame = load_frame(&scenes[&s], im, depth, masks)
+        let mut frame = load_frame(&scenes[&s], im, depth, masks)
             .with_context(|| format!("scene {s} image {im}"))?;
+        if args.masks == MasksArg::Classical {
+            super::segment::use_classical_masks(&mut frame)?;
+        }
         let mf = MoprFrame {
             intrinsics: frame.intrinsics,
             rgb: &frame.rgb,
