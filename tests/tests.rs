@@ -17,6 +17,7 @@ mod metric;
 mod mopr;
 mod parts;
 mod render;
+mod segment;
 mod server;
 mod sim;
 mod store;

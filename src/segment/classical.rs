@@ -94,7 +94,7 @@ impl Default for ClassicalParams {
                 min_fraction: 0.015,
                 iterations: 200,
                 sample_stride_px: 4,
-                sample_window_px: 48,
+                sample_window_px: 200,
                 tolerance_min_m: 0.0015,
                 tolerance_sigmas: 1.5,
                 disparity_noise_px: D415_DISPARITY_NOISE_PX,

@@ -316,15 +316,16 @@ pub(super) fn interior_rows(
     for i in 0..hull.len() {
         let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
         let (y0, y1) = (a.1.min(b.1), a.1.max(b.1));
-        for y in (y0.ceil() as usize)..=(y1.floor() as usize).min(h - 1) {
+        let (first, last) = (y0.ceil() as usize, (y1.floor() as usize).min(h - 1));
+        for (y, span) in spans.iter_mut().enumerate().take(last + 1).skip(first) {
             let x = if (b.1 - a.1).abs() < f64::EPSILON {
                 a.0.min(b.0)
             } else {
                 a.0 + (y as f64 - a.1) * (b.0 - a.0) / (b.1 - a.1)
             };
             let xs = if (b.1 - a.1).abs() < f64::EPSILON { a.0.max(b.0) } else { x };
-            spans[y].0 = spans[y].0.min(x);
-            spans[y].1 = spans[y].1.max(xs);
+            span.0 = span.0.min(x);
+            span.1 = span.1.max(xs);
         }
     }
     for (y, row) in rows.iter_mut().enumerate() {
