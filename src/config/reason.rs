@@ -14,6 +14,9 @@ use crate::picking::{BinBox, Gripper, PickPolicy};
 
 /// Default: reason about every captured scene.
 pub const DEFAULT_REASON_ENABLED: bool = true;
+/// Default: a scene captured right after a pick is reasoned incrementally from the previous
+/// scene's result (DESIGN §5.5; the change detection falls back to a full run when unsure).
+pub const DEFAULT_REASON_INCREMENTAL: bool = true;
 /// Default scenes waiting for the worker (a full queue drops the oldest waiting scene).
 pub const DEFAULT_REASON_QUEUE: usize = 1;
 /// Most scenes that may wait: the newest scene is what a robot asks about, older ones only
@@ -60,6 +63,8 @@ pub struct RawReason {
     pub metric_ort_library: Option<PathBuf>,
     /// Intra-op threads of the metric's session.
     pub metric_threads: Option<usize>,
+    /// Incremental MoPR after a pick.
+    pub incremental: Option<bool>,
 }
 
 /// Validated `[reason]`.
@@ -80,6 +85,10 @@ pub struct ReasonConfig {
     pub template_cache_dir: PathBuf,
     /// MoPR; default [`MoprParams::default`] (N, M, samples and seed configurable).
     pub mopr: MoprParams,
+    /// Reason a scene captured right after a pick incrementally from the previous scene's
+    /// result ([`crate::mopr::incremental`], default thresholds); default
+    /// [`DEFAULT_REASON_INCREMENTAL`].
+    pub incremental: bool,
     /// The perceptual metric (paper §III-C): when set, each object's final pose is its
     /// candidates' sliding-window vote winner instead of the best Ẽ. Default: none (a model
     /// needs the ONNX Runtime library, which the appliance image may lack; a configured one
@@ -106,6 +115,7 @@ impl Default for ReasonConfig {
             template_distances_configured: false,
             template_cache_dir: user_cache_dir().join("templates"),
             mopr: MoprParams::default(),
+            incremental: DEFAULT_REASON_INCREMENTAL,
             metric: None,
         }
     }
@@ -213,6 +223,7 @@ impl RawReason {
             template_distances_configured,
             template_cache_dir: self.template_cache_dir.unwrap_or(d.template_cache_dir),
             mopr,
+            incremental: self.incremental.unwrap_or(d.incremental),
             metric,
         })
     }

@@ -43,7 +43,9 @@ use crate::geometry::model::{ModelParams, ObjectModel};
 use crate::linemod::templates::TemplateSet;
 use crate::metric::vote::{vote, VoteFrame, VoteParams, VotePart};
 use crate::metric::MetricModel;
-use crate::mopr::{self, MoprFrame, PartModel, PartParams};
+use crate::mopr::{
+    self, reason_incremental, IncrementalParams, MoprFrame, PartModel, PartParams, PreviousFrame,
+};
 use crate::parts::grasp::grasp_points;
 use crate::parts::Part;
 use crate::picking::{PartGeometry, PartLibrary};
@@ -116,6 +118,24 @@ pub enum ReasonerError {
     },
 }
 
+/// The last reasoned scene, which the next one after a pick starts from.
+struct Reasoned {
+    intrinsics: crate::geometry::Intrinsics,
+    depth_m: Vec<f32>,
+    masks: Arc<Vec<crate::geometry::InstanceId>>,
+    output: mopr::MoprOutput,
+}
+
+/// What every job of the worker reads.
+#[derive(Clone, Copy)]
+struct JobContext<'a> {
+    parts: &'a [&'a PartModel],
+    metric: Option<&'a MetricModel>,
+    cfg: &'a ReasonConfig,
+    repo: &'a dyn SceneRepository,
+    publish: &'a (dyn Fn(SceneEvent) + Sync),
+}
+
 /// One scene for the worker.
 #[derive(Debug, Clone)]
 pub struct ReasonJob {
@@ -123,7 +143,7 @@ pub struct ReasonJob {
     pub scene_id: SceneId,
     /// Its frame, as captured (with the camera's instance masks).
     pub frame: Frame,
-    /// Captured right after a pick (incremental MoPR would start from the previous result).
+    /// Captured right after a pick: incremental MoPR starts from the previous result.
     pub after_pick: bool,
 }
 
@@ -206,7 +226,9 @@ pub struct ReasoningStatus {
     pub stage: Option<&'static str>,
     /// Scene being reasoned about.
     pub scene_in_progress: Option<SceneId>,
-    /// How scenes are reasoned: always `full` (incremental MoPR does not exist yet).
+    /// How the last scene was reasoned (`full` before any): `incremental` after a pick when
+    /// `[reason] incremental` is on, `incremental_fallback` when its change detection was
+    /// unsure (DESIGN §5.5).
     pub mode: ReasoningMode,
     /// Scenes waiting.
     pub queued: usize,
@@ -411,11 +433,15 @@ impl Reasoner {
         };
         let refs: Vec<&PartModel> = models.iter().collect();
         let pool = reasoning_pool();
+        let mut previous: Option<Reasoned> = None;
         while !stop.load(Ordering::Relaxed) {
             let Some(job) = self.queue.pop(WORKER_POLL) else {
                 continue;
             };
-            let run = || self.reason_one(&job, &refs, metric.as_ref(), cfg, repo, publish);
+            let mut run = || {
+                let ctx = JobContext { parts: &refs, metric: metric.as_ref(), cfg, repo, publish };
+                self.reason_one(&job, &ctx, &mut previous)
+            };
             let done = match &pool {
                 Some(pool) => pool.install(run),
                 None => run(),
@@ -430,12 +456,10 @@ impl Reasoner {
     fn reason_one(
         &self,
         job: &ReasonJob,
-        parts: &[&PartModel],
-        metric: Option<&MetricModel>,
-        cfg: &ReasonConfig,
-        repo: &dyn SceneRepository,
-        publish: &(dyn Fn(SceneEvent) + Sync),
+        ctx: &JobContext<'_>,
+        previous: &mut Option<Reasoned>,
     ) -> Result<(), ReasonerError> {
+        let JobContext { parts, metric, cfg, repo, publish } = *ctx;
         let scene = job.scene_id;
         self.set_stage(Some("reasoning"), Some(scene));
         let f = &job.frame;
@@ -455,9 +479,25 @@ impl Reasoner {
         };
         let frame = MoprFrame { intrinsics: k, rgb: &f.rgb, depth_m: depth, masks };
         let started = Instant::now();
-        let out = mopr::reason(&frame, parts, &cfg.mopr)
-            .map_err(|source| ReasonerError::Mopr { scene, source })?;
-        let mut results = out.results;
+        // After a pick, from the previous scene's result (DESIGN §5.5); the previous result is
+        // dropped first, so a failure never leaves a stale one to start from.
+        let before = previous.take().filter(|_| job.after_pick && cfg.incremental);
+        let mut out = match &before {
+            Some(p) => {
+                let pf = PreviousFrame {
+                    intrinsics: p.intrinsics,
+                    depth_m: &p.depth_m,
+                    masks: &p.masks,
+                    output: &p.output,
+                };
+                reason_incremental(&pf, &frame, parts, &cfg.mopr, &IncrementalParams::default())
+                    .map(|o| o.output)
+            }
+            None => mopr::reason(&frame, parts, &cfg.mopr),
+        }
+        .map_err(|source| ReasonerError::Mopr { scene, source })?;
+        drop(before);
+        let mut results = out.results.clone();
         if let Some(model) = metric {
             self.set_stage(Some("voting"), Some(scene));
             let vote_parts: Vec<VotePart<'_>> = parts
@@ -474,11 +514,19 @@ impl Reasoner {
         }
         let seconds = started.elapsed().as_secs_f64();
         if let Some(d) = results.diagnostics.as_mut() {
-            d.mode = ReasoningMode::Full;
-            if job.after_pick {
-                d.note = "after a pick: reasoned in full (incremental MoPR not available)".into();
+            if job.after_pick && !cfg.incremental {
+                d.note = "after a pick: reasoned in full ([reason] incremental = false)".into();
             }
         }
+        // The next scene after a pick starts from this one (with the voted poses).
+        out.results = results.clone();
+        *previous = Some(Reasoned {
+            intrinsics: k,
+            depth_m: depth.clone(),
+            masks: Arc::clone(masks),
+            output: out,
+        });
+        let mode = results.diagnostics.as_ref().map_or(ReasoningMode::Full, |d| d.mode);
         self.apply_doubts(&mut results);
         self.metrics.observe(&results, seconds);
         self.set_stage(Some("storing"), Some(scene));
@@ -497,6 +545,7 @@ impl Reasoner {
             s.last_scene_id = Some(scene);
             s.last_seconds = Some(seconds);
             s.last_finished_unix_ms = Some(now_unix_ms());
+            s.mode = mode;
         }
         tracing::info!("scene {scene}: {posed} poses, {unposed} unposed in {seconds:.2} s");
         publish(SceneEvent::PosesReady { scene_id: scene, poses: posed, unposed, seconds });

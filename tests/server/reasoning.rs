@@ -209,6 +209,29 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     let pick_id = json(&body)["pick_id"].as_str().unwrap().to_string();
     assert_eq!(pick_id, format!("{scene_id}-0"));
 
+    // The frame after the pick is reasoned incrementally from this scene's result (DESIGN
+    // §5.5): the picked part's mask is gone, the rest kept or refined.
+    let next_scene = loop {
+        line.clear();
+        assert!(sse.read_line(&mut line).unwrap() > 0, "event stream ended");
+        if line.starts_with("event: poses_ready") {
+            line.clear();
+            sse.read_line(&mut line).unwrap();
+            let v = json(line.trim_start_matches("data:").trim());
+            if v["scene_id"] != scene_id {
+                break v["scene_id"].as_u64().unwrap();
+            }
+        }
+        assert!(started.elapsed() < DEADLINE, "no poses_ready after the pick");
+    };
+    let after = repo.pose_results(glint::store::SceneId(next_scene)).unwrap().unwrap();
+    let d = after.diagnostics.as_ref().unwrap();
+    assert_eq!(d.mode, glint::results::ReasoningMode::Incremental, "{}", d.note);
+    let changes = d.changes.unwrap();
+    assert!(changes.removed >= 1 && changes.kept >= 1, "{changes:?}");
+    let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+    assert_eq!(json(&body)["reasoning"]["mode"], "incremental", "{body}");
+
     let path = format!("/api/v1/picks/{pick_id}/result");
     let ok = "{\"result\": \"failure\"}";
     let (code, body) = http(addr, "POST", &path, None, ok);
