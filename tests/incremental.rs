@@ -6,7 +6,10 @@
 
 use glint::eval::pose_error::{is_correct, AddsEvaluator};
 use glint::mopr::incremental::{Change, Fallback};
-use glint::mopr::{self, reason_incremental, IncrementalParams, MoprOutput, PreviousFrame};
+use glint::mopr::{
+    self, reason_incremental, IncrementalOutput, IncrementalParams, MoprOutput, MoprParams,
+    PartModel, PreviousFrame,
+};
 use glint::parts;
 use glint::results::ReasoningMode;
 use glint::sim::scene::{SceneGenerator, SceneParams, SimFrame};
@@ -22,6 +25,24 @@ fn previous<'a>(f: &'a SimFrame, out: &'a MoprOutput) -> PreviousFrame<'a> {
         masks: &f.pred_ids,
         output: out,
     }
+}
+
+/// Incremental MoPR of `f1` from `f0` and its result, default thresholds.
+fn incremental(
+    f0: &SimFrame,
+    out0: &MoprOutput,
+    f1: &SimFrame,
+    part: &PartModel,
+    params: &MoprParams,
+) -> IncrementalOutput {
+    reason_incremental(
+        &previous(f0, out0),
+        &frame_of(f1),
+        &[part],
+        params,
+        &IncrementalParams::default(),
+    )
+    .unwrap()
 }
 
 fn scene_params() -> SceneParams {
@@ -42,14 +63,7 @@ fn e2e_incremental_on_an_unchanged_frame_keeps_every_result_and_runs_no_icp() {
     // Precondition of this seed: every instance the full run reasoned about was posed or had
     // no hypothesis (an instance that scored low would be tried again).
     assert!(full.results.objects.len() >= 2);
-    let inc = reason_incremental(
-        &previous(&f, &full),
-        &frame_of(&f),
-        &[&part],
-        &params,
-        &IncrementalParams::default(),
-    )
-    .unwrap();
+    let inc = incremental(&f, &full, &f, &part, &params);
     assert!(inc.changes.fallback.is_none(), "{:?}", inc.changes.fallback);
     assert!(inc.changes.removed.is_empty());
     let retried: Vec<_> =
@@ -98,14 +112,7 @@ fn e2e_incremental_re_reasons_the_part_under_the_picked_one() {
     assert!(!below.is_empty(), "seed 28 should uncover a part");
     let params = small_params();
     let full = mopr::reason(&frame_of(&f0), &[&part], &params).unwrap();
-    let inc = reason_incremental(
-        &previous(&f0, &full),
-        &frame_of(&f1),
-        &[&part],
-        &params,
-        &IncrementalParams::default(),
-    )
-    .unwrap();
+    let inc = incremental(&f0, &full, &f1, &part, &params);
     assert!(inc.changes.fallback.is_none(), "{:?}", inc.changes.fallback);
     // The picked nut's mask (and any fragment the segmenter split off in the first image).
     assert!(!inc.changes.removed.is_empty(), "{:?}", inc.changes);
@@ -156,14 +163,7 @@ fn e2e_incremental_falls_back_to_a_full_run_when_the_camera_moved() {
         let mut moved = camera.clone();
         moved.cam_t_world = Translation3::new(shift[0], shift[1], shift[2]) * camera.cam_t_world;
         let f1 = generator.render_with_camera(&scene, state.scene(), &moved, 3).unwrap();
-        let inc = reason_incremental(
-            &previous(&f0, &full),
-            &frame_of(&f1),
-            &[&part],
-            &params,
-            &IncrementalParams::default(),
-        )
-        .unwrap();
+        let inc = incremental(&f0, &full, &f1, &part, &params);
         let f = inc.changes.fallback.clone();
         assert!(
             matches!(

@@ -101,7 +101,7 @@ fn cube_silhouette_matches_projected_hull_area() {
     for _ in 0..5 {
         let p = random_pose(&mut rng, 0.4..0.8);
         let out = render_scene(&k, &[&mesh], &[p], None, &RenderParams::default());
-        let mut pts: Vec<(f64, f64)> = cube
+        let pts: Vec<(f64, f64)> = cube
             .vertices
             .iter()
             .map(|v| {
@@ -109,7 +109,7 @@ fn cube_silhouette_matches_projected_hull_area() {
                 (uv.x, uv.y)
             })
             .collect();
-        let hull = convex_hull(&mut pts);
+        let hull = glint::geometry::hull::convex_hull(pts);
         let (mut area, mut perimeter) = (0.0, 0.0);
         for i in 0..hull.len() {
             let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
@@ -124,30 +124,6 @@ fn cube_silhouette_matches_projected_hull_area() {
         );
         assert_eq!(count as usize, out.instance_ids().iter().filter(|&&i| i == 0).count());
     }
-}
-
-/// Andrew's monotone chain.
-fn convex_hull(pts: &mut [(f64, f64)]) -> Vec<(f64, f64)> {
-    pts.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
-    let mut hull: Vec<(f64, f64)> = Vec::new();
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> =
-            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(p);
-        }
-        hull.pop();
-    }
-    hull
 }
 
 #[test]

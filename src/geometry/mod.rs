@@ -2,6 +2,7 @@
 //! models, pinhole intrinsics, polygon triangulation. Everything here is in metres and radians; millimetres appear
 //! only in [`models_info`] and [`mesh_io`] at the BOP boundary.
 
+pub mod hull;
 pub mod instance;
 pub mod lie;
 pub mod mesh;

@@ -45,7 +45,7 @@ use std::time::Instant;
 
 use super::occlusion::OcclusionLatents;
 use super::reason::{solve, KeptObject, KeptReport, MoprOutput, ObjectStart, Plan, WarmObject};
-use super::scene::{MoprFrame, Scene};
+use super::scene::{median, MoprFrame, Scene};
 use super::{reason, MoprError, MoprParams, PartModel};
 use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 use crate::results::{ChangeCounts, NoPoseReason, ReasoningMode};
@@ -328,15 +328,6 @@ pub struct IncrementalOutput {
     pub output: MoprOutput,
     /// The change detection.
     pub changes: ChangeReport,
-}
-
-fn median(mut v: Vec<f32>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mid = v.len() / 2;
-    let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
-    Some(f64::from(*m))
 }
 
 fn has_depth(z: f32) -> bool {

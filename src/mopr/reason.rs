@@ -313,27 +313,7 @@ fn reason_object(
             let fresh = cache[pi].as_ref().is_none_or(|h| !h.pinned && h.occluders != occluders);
             if fresh {
                 let start = hypotheses::top_k(scene, i, part, &occluders, params, ws)?;
-                let t = Instant::now();
-                let bounds = if start.is_empty() {
-                    None
-                } else {
-                    PoseMixture::fit(
-                        &start,
-                        &part.model.symmetries,
-                        params.ablation.mixture,
-                        params.max_components,
-                        seed,
-                    )
-                    .ok()
-                    .map(|m| {
-                        m.bounds(
-                            params.bound_sigma,
-                            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
-                            params.bound_translation_sigma_m,
-                        )
-                    })
-                };
-                ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+                let bounds = fit_bounds(&start, part, params, seed, ws);
                 cache[pi] =
                     Some(Hypotheses { occluders: occluders.clone(), start, bounds, pinned: false });
             }
@@ -373,6 +353,39 @@ fn reason_object(
         }
     }
     Ok(best)
+}
+
+/// The bounding regions of Eq. 15 from {T*}: SaL-BGMM fitted to it, nσ with the floors
+/// ([`MoprParams::bound_rotation_sigma_steps`], [`MoprParams::bound_translation_sigma_m`]);
+/// `None` without hypotheses or when the fit fails.
+fn fit_bounds(
+    start: &[Isometry3<f64>],
+    part: &PartModel,
+    params: &MoprParams,
+    seed: u64,
+    ws: &mut Workspace,
+) -> Option<super::pose_mixture::Bounds> {
+    if start.is_empty() {
+        return None;
+    }
+    let t = Instant::now();
+    let bounds = PoseMixture::fit(
+        start,
+        &part.model.symmetries,
+        params.ablation.mixture,
+        params.max_components,
+        seed,
+    )
+    .ok()
+    .map(|m| {
+        m.bounds(
+            params.bound_sigma,
+            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
+            params.bound_translation_sigma_m,
+        )
+    });
+    ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+    bounds
 }
 
 /// T0 of the parts' LINE-2D pyramid: the dilation of occluded boundaries for pose scoring.
@@ -472,23 +485,7 @@ fn warm_hypotheses(
     seed: u64,
     ws: &mut Workspace,
 ) -> Hypotheses {
-    let t = Instant::now();
-    let bounds = PoseMixture::fit(
-        &w.hypotheses,
-        &part.model.symmetries,
-        params.ablation.mixture,
-        params.max_components,
-        seed,
-    )
-    .ok()
-    .map(|m| {
-        m.bounds(
-            params.bound_sigma,
-            params.bound_rotation_sigma_steps * part.templates.sampling_step_rad(),
-            params.bound_translation_sigma_m,
-        )
-    });
-    ws.seconds.salbgmm += t.elapsed().as_secs_f64();
+    let bounds = fit_bounds(&w.hypotheses, part, params, seed, ws);
     let start = w.candidates.iter().map(|c| c.cam_t_obj).collect();
     Hypotheses { occluders: Vec::new(), start, bounds, pinned: true }
 }

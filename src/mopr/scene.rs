@@ -164,7 +164,8 @@ fn mask_stats(masks: &[InstanceId], w: usize) -> Vec<MaskStats> {
     v
 }
 
-fn median(mut v: Vec<f32>) -> Option<f64> {
+/// The median of `v` (the upper one of an even count), `None` when empty.
+pub(super) fn median(mut v: Vec<f32>) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
