@@ -35,14 +35,18 @@ fn incremental(
     part: &PartModel,
     params: &MoprParams,
 ) -> IncrementalOutput {
-    reason_incremental(
-        &previous(f0, out0),
-        &frame_of(f1),
-        &[part],
-        params,
-        &IncrementalParams::default(),
-    )
-    .unwrap()
+    incremental_with(f0, out0, f1, part, params, &IncrementalParams::default())
+}
+
+fn incremental_with(
+    f0: &SimFrame,
+    out0: &MoprOutput,
+    f1: &SimFrame,
+    part: &PartModel,
+    params: &MoprParams,
+    inc: &IncrementalParams,
+) -> IncrementalOutput {
+    reason_incremental(&previous(f0, out0), &frame_of(f1), &[part], params, inc).unwrap()
 }
 
 fn scene_params() -> SceneParams {
@@ -60,10 +64,11 @@ fn e2e_incremental_on_an_unchanged_frame_keeps_every_result_and_runs_no_icp() {
     let f = tote("hex_nut", 3);
     let params = small_params();
     let full = mopr::reason(&frame_of(&f), &[&part], &params).unwrap();
-    // Precondition of this seed: every instance the full run reasoned about was posed or had
-    // no hypothesis (an instance that scored low would be tried again).
     assert!(full.results.objects.len() >= 2);
-    let inc = incremental(&f, &full, &f, &part, &params);
+    // Nothing re-scored on purpose: low-scored poses and unposed instances are kept too.
+    let keep_all =
+        IncrementalParams { keep_min_score: 0.0, retry_unposed: false, ..Default::default() };
+    let inc = incremental_with(&f, &full, &f, &part, &params, &keep_all);
     assert!(inc.changes.fallback.is_none(), "{:?}", inc.changes.fallback);
     assert!(inc.changes.removed.is_empty());
     let retried: Vec<_> =

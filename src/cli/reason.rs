@@ -183,12 +183,20 @@ pub struct ReasonArgs {
     /// the time per incremental update against the full run's).
     #[arg(long)]
     pub incremental: bool,
-    /// Outer iterations of an incremental update (default: `IncrementalParams`' 2).
+    /// Outer iterations of an incremental update (default: `IncrementalParams`' 1).
     #[arg(long)]
     pub incremental_outer_iterations: Option<usize>,
-    /// CEM rounds of an object refined in an incremental update (default 2).
+    /// CEM rounds of an object refined in an incremental update (default 1).
     #[arg(long)]
     pub incremental_cem_iterations: Option<usize>,
+    /// Keep unchanged instances the previous image could not pose unposed instead of
+    /// reasoning about them again (`IncrementalParams::retry_unposed`).
+    #[arg(long)]
+    pub incremental_no_retry: bool,
+    /// Previous poses scoring below this are re-scored, not kept, in an incremental update
+    /// (default `IncrementalParams`' 0.5).
+    #[arg(long)]
+    pub incremental_keep_min_score: Option<f64>,
     /// Re-run every object in every outer iteration, as Algorithm 1 is written, instead of
     /// skipping objects whose context has not changed (`MoprParams::skip_settled`).
     #[arg(long)]
@@ -473,6 +481,10 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                         }
                         if let Some(n) = args.incremental_cem_iterations {
                             inc.warm_cem_iterations = n;
+                        }
+                        inc.retry_unposed = !args.incremental_no_retry;
+                        if let Some(x) = args.incremental_keep_min_score {
+                            inc.keep_min_score = x;
                         }
                         reason_incremental(&pf, &mf, &these, &params, &inc)?.output
                     }

@@ -15,13 +15,14 @@
 //! 4. neighbours        an Unchanged instance within the margin of a Removed mask, or in a
 //!                      neighbouring pair (O_s ≠ ∅) with a changed one, is NextToChange;
 //!                      one the previous frame could not pose (low score, every candidate
-//!                      rejected) is NoPoseBefore
+//!                      rejected) is NoPoseBefore, one whose pose scored below the keep
+//!                      score is Doubtful
 //! 5. fall back         when more than the given fraction of instances changed (the change
 //!                      detection is unsure) — full run
 //! 6. solve             the outer loop (steps 1–9, [`super::reason::solve`]) over the whole
 //!                      tote: Unchanged objects are kept (not run, their T' constrains the
 //!                      others, their result is returned untouched); NextToChange,
-//!                      Reshaped and NoPoseBefore are refined from their previous
+//!                      Reshaped, NoPoseBefore and Doubtful are refined from their previous
 //!                      candidates ({T*} not re-drawn, fewer CEM rounds; a refinement that
 //!                      keeps no candidate escalates to step 3 and the full CEM); Moved
 //!                      re-run step 3 with the previous
@@ -80,6 +81,13 @@ pub const DEFAULT_NEIGHBOUR_MARGIN_PX: usize = 10;
 /// masks by up to 2 px each, so two frames by up to 4), and on a part 60–100 px across that
 /// alone takes the plain IoU of a still part to about 0.8.
 pub const DEFAULT_BOUNDARY_TOLERANCE_PX: usize = 3;
+/// Default of [`IncrementalParams::retry_unposed`]: without it, an instance that one frame's
+/// noise left without a pose would stay unposed while it lies still.
+pub const DEFAULT_RETRY_UNPOSED: bool = true;
+/// Default of [`IncrementalParams::keep_min_score`]. A full run re-draws every pose from a
+/// new frame's noise, and the poses that flip from one frame to the next are the low-scored
+/// ones; kept, a wrong low-scored pose would stay wrong for the rest of the sequence.
+pub const DEFAULT_KEEP_MIN_SCORE: f64 = 0.5;
 /// Outer iterations of an incremental run: the kept objects are already at their fixed
 /// point, and on 4 pick sequences (seed 500, 24 updates, not the benchmark's) 1 and 2 gave
 /// the same poses.
@@ -114,6 +122,12 @@ pub struct IncrementalParams {
     pub neighbour_margin_px: usize,
     /// [`DEFAULT_BOUNDARY_TOLERANCE_PX`].
     pub boundary_tolerance_px: usize,
+    /// Reason again about unchanged instances the previous frame could not pose
+    /// ([`Change::NoPoseBefore`]); default [`DEFAULT_RETRY_UNPOSED`].
+    pub retry_unposed: bool,
+    /// An unchanged instance whose previous pose scored below this is re-scored in the new
+    /// frame ([`Change::Doubtful`]) instead of kept; default [`DEFAULT_KEEP_MIN_SCORE`].
+    pub keep_min_score: f64,
     /// [`DEFAULT_OUTER_ITERATIONS`].
     pub outer_iterations: usize,
     /// [`DEFAULT_WARM_CEM_ITERATIONS`].
@@ -132,6 +146,8 @@ impl Default for IncrementalParams {
             max_changed_fraction: DEFAULT_MAX_CHANGED_FRACTION,
             neighbour_margin_px: DEFAULT_NEIGHBOUR_MARGIN_PX,
             boundary_tolerance_px: DEFAULT_BOUNDARY_TOLERANCE_PX,
+            retry_unposed: DEFAULT_RETRY_UNPOSED,
+            keep_min_score: DEFAULT_KEEP_MIN_SCORE,
             outer_iterations: DEFAULT_OUTER_ITERATIONS,
             warm_cem_iterations: DEFAULT_WARM_CEM_ITERATIONS,
         }
@@ -148,6 +164,7 @@ impl IncrementalParams {
             Err(MoprError::InvalidParams { field, value, reason })
         };
         for (field, v) in [
+            ("keep_min_score", self.keep_min_score),
             ("keep_mask_iou", self.keep_mask_iou),
             ("warm_mask_iou", self.warm_mask_iou),
             ("max_changed_fraction", self.max_changed_fraction),
@@ -206,6 +223,9 @@ pub enum Change {
     /// (a frame's sensor noise decides such borderline cases): reasoned again, refined from
     /// its candidates when it had any.
     NoPoseBefore,
+    /// Same mask and depth, but its previous pose scored below
+    /// [`IncrementalParams::keep_min_score`]: refined (re-scored in the new frame).
+    Doubtful,
     /// Its depth moved, or its mask overlaps the previous one little: re-localised.
     Moved,
     /// No previous mask overlaps it: from scratch.
@@ -308,7 +328,10 @@ impl ChangeReport {
         for i in &self.instances {
             match i.change {
                 Change::Unchanged => c.kept += 1,
-                Change::NextToChange | Change::Reshaped | Change::NoPoseBefore => c.refined += 1,
+                Change::NextToChange
+                | Change::Reshaped
+                | Change::NoPoseBefore
+                | Change::Doubtful => c.refined += 1,
                 Change::Moved => c.relocalized += 1,
                 Change::New => c.new += 1,
             }
@@ -664,7 +687,9 @@ fn start_of(change: Option<&InstanceChange>, previous: &PreviousFrame<'_>) -> Ob
                 report,
             })
         }
-        Change::NextToChange | Change::Reshaped | Change::NoPoseBefore => warm(false),
+        Change::NextToChange | Change::Reshaped | Change::NoPoseBefore | Change::Doubtful => {
+            warm(false)
+        }
         Change::Moved => warm(true),
         Change::New => ObjectStart::Fresh,
     }
@@ -721,8 +746,14 @@ pub fn reason_incremental(
             Some(u.mask_id) == c.previous_mask_id
                 && matches!(u.reason, NoPoseReason::LowScore | NoPoseReason::AllCandidatesRejected)
         });
-        if c.change == Change::Unchanged && unposed.is_some() {
+        if inc.retry_unposed && c.change == Change::Unchanged && unposed.is_some() {
             c.change = Change::NoPoseBefore;
+        }
+        let doubtful = previous.output.results.objects.iter().any(|o| {
+            o.mask_id.is_some() && o.mask_id == c.previous_mask_id && o.score < inc.keep_min_score
+        });
+        if c.change == Change::Unchanged && doubtful {
+            c.change = Change::Doubtful;
         }
     }
     // Refined instances are what a pick is expected to change; moved and new ones are not.
