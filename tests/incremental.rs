@@ -136,9 +136,20 @@ fn e2e_incremental_re_reasons_the_part_under_the_picked_one() {
             assert!(t.evaluated > 0, "mask {mask} was not re-reasoned");
         }
     }
-    // Unchanged parts keep their pose and only the changed ones were evaluated.
-    let kept = inc.changes.instances.iter().filter(|c| c.change == Change::Unchanged).count();
-    assert!(kept >= 1, "{:?}", inc.changes);
+    // The other nuts did not move: kept, or only re-scored where their pose scored low (the
+    // shortened loops of these tests score below the keep score); none re-localised.
+    let still = inc
+        .changes
+        .instances
+        .iter()
+        .filter(|c| matches!(c.change, Change::Unchanged | Change::Doubtful))
+        .count();
+    assert!(still >= 1, "{:?}", inc.changes);
+    assert!(
+        inc.changes.instances.iter().all(|c| !matches!(c.change, Change::Moved | Change::New)),
+        "{:?}",
+        inc.changes
+    );
     // The re-reasoned result is as good: every pose is ADD-S correct against the new GT.
     let adds = AddsEvaluator::new(&part.model.samples.points).unwrap();
     for o in &inc.output.results.objects {

@@ -5,7 +5,8 @@
 //! 1. camera check      intrinsics equal; the background (no mask in either frame) at the
 //!                      same depth; unchanged masks where they were        — else full run
 //! 2. match masks       each new mask ↔ the previous mask of highest IoU; the depth shift
-//!                      inside = median |Δz| over the pixels of both with depth in both
+//!                      inside = median Δz (signed) over the pixels of both with depth
+//!                      in both
 //! 3. classify          Unchanged: IoU ≥ 0.9 and shift ≤ tolerance
 //!                      Reshaped:  IoU ≥ warm IoU and shift ≤ tolerance (e.g. the part
 //!                                 under the picked one, now less occluded)
@@ -58,12 +59,13 @@ pub const DEFAULT_KEEP_MASK_IOU: f64 = 0.9;
 /// move is refined from its previous candidates rather than re-localised: the part under a
 /// picked one gains visible area, its pose does not change.
 pub const DEFAULT_WARM_MASK_IOU: f64 = 0.5;
-/// Largest median |Δz| over a mask's pixels (with depth in both frames) of a part that did
-/// not move, m. Two frames of a still part differ by the sensor noise twice over: the LC
-/// model's σ is about 1 mm at 0.6 m, so the median |Δz| of a still part is about 1 mm; a
-/// part that slid or turned by a few millimetres or degrees shifts its surface by more.
+/// Largest |median Δz| over a mask's pixels (with depth in both frames) of a part that did
+/// not move, m. The median of the signed difference, not of |Δz|: two frames of a still
+/// metal part differ by the sensor noise twice over, and on the simulated D415 depth (1 mm
+/// steps) the median |Δz| of a still part was 2–3 mm, while the signed median stays at 0 or
+/// ±1 mm; a part that settled deeper or rose shifts it by its motion.
 pub const DEFAULT_DEPTH_TOLERANCE_M: f64 = 0.002;
-/// Largest median |Δz| of the background (pixels outside every mask in both frames) of a
+/// Largest |median Δz| of the background (pixels outside every mask in both frames) of a
 /// camera that did not move, m.
 pub const DEFAULT_CAMERA_DEPTH_TOLERANCE_M: f64 = 0.002;
 /// Largest image shift of a camera that did not move, px: the length of the component-wise
@@ -241,7 +243,8 @@ pub struct InstanceChange {
     pub previous_mask_id: Option<InstanceId>,
     /// Their IoU with the boundary tolerance ([`IncrementalParams::boundary_tolerance_px`]).
     pub iou: f64,
-    /// Median |Δz| inside both masks, m (`None`: too few pixels with depth in both).
+    /// Median Δz (new − previous) inside both masks, m (`None`: too few pixels with depth in
+    /// both).
     pub depth_shift_m: Option<f64>,
     /// The verdict.
     pub change: Change,
@@ -260,7 +263,7 @@ pub enum Fallback {
     },
     /// The background's depth moved.
     CameraMovedDepth {
-        /// Median |Δz| of the background, m.
+        /// Median Δz of the background, m.
         shift_m: f64,
     },
     /// The matched masks moved together.
@@ -313,7 +316,7 @@ pub struct ChangeReport {
     pub instances: Vec<InstanceChange>,
     /// Previous mask ids no new mask matched.
     pub removed: Vec<InstanceId>,
-    /// Median |Δz| of the background, m (`None` before the camera check could run).
+    /// Median Δz of the background, m (`None` before the camera check could run).
     pub background_shift_m: Option<f64>,
     /// Median centroid shift of the matched masks, px.
     pub centroid_shift_px: Option<f64>,

@@ -147,8 +147,9 @@ pub struct WarmObject {
     /// Its previous {T*}.
     pub hypotheses: Vec<Isometry3<f64>>,
     /// `false`: the object did not move, so step 3 is not re-run — the first CEM round
-    /// starts from the previous candidates and {T*} (bounds refitted to that {T*}) and runs
-    /// [`Plan::warm_cem_iterations`] rounds. `true`: it moved; step 3 runs afresh on the new
+    /// starts from the previous final candidates (bounds refitted to the previous {T*}) and
+    /// the CEM runs [`Plan::warm_cem_iterations`] rounds; if none of them passes, step 3 and
+    /// the full CEM run after all. `true`: it moved; step 3 runs afresh on the new
     /// frame and the CEM runs its full M rounds, with the previous T' as incumbent.
     pub relocalize: bool,
 }

@@ -210,7 +210,7 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     assert_eq!(pick_id, format!("{scene_id}-0"));
 
     // The frame after the pick is reasoned incrementally from this scene's result (DESIGN
-    // §5.5): the picked part's mask is gone, the rest kept or refined.
+    // §5.5): the picked part's mask is gone.
     let next_scene = loop {
         line.clear();
         assert!(sse.read_line(&mut line).unwrap() > 0, "event stream ended");
@@ -228,7 +228,9 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
     let d = after.diagnostics.as_ref().unwrap();
     assert_eq!(d.mode, glint::results::ReasoningMode::Incremental, "{}", d.note);
     let changes = d.changes.unwrap();
-    assert!(changes.removed >= 1 && changes.kept >= 1, "{changes:?}");
+    // Nothing moved but the picked part: the rest kept or refined, none re-localised.
+    assert!(changes.removed >= 1 && changes.kept + changes.refined >= 1, "{changes:?}");
+    assert_eq!((changes.relocalized, changes.new), (0, 0), "{changes:?}");
     let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
     assert_eq!(json(&body)["reasoning"]["mode"], "incremental", "{body}");
 
