@@ -16,7 +16,7 @@ use glint::sim::scene::{SceneGenerator, SceneParams, SimFrame};
 use glint::sim::sequence::{PickSequenceRun, SequenceParams};
 use nalgebra::Translation3;
 
-use super::mopr::{frame_of, part_model, small_params, tote};
+use super::mopr::{frame_of, part_model, small_params, small_tote_params, tote};
 
 fn previous<'a>(f: &'a SimFrame, out: &'a MoprOutput) -> PreviousFrame<'a> {
     PreviousFrame {
@@ -50,12 +50,7 @@ fn incremental_with(
 }
 
 fn scene_params() -> SceneParams {
-    let mut scene = SceneParams::default();
-    scene.drop.instance_count_min = 4;
-    scene.drop.instance_count_max = 5;
-    scene.camera.height_min_m = 0.6;
-    scene.camera.height_max_m = 0.6;
-    scene
+    small_tote_params((4, 5))
 }
 
 #[test]
@@ -206,9 +201,7 @@ fn e2e_mopr_names_the_part_of_each_instance_of_a_mixed_tote() {
     let models: Vec<_> = names.iter().map(|n| part_model(n)).collect();
     let library: Vec<_> = names.iter().map(|n| parts::by_name(n).unwrap()).collect();
     let meshes: Vec<_> = library.iter().map(|p| &p.mesh).collect();
-    let mut scene = scene_params();
-    scene.drop.instance_count_min = 5;
-    scene.drop.instance_count_max = 5;
+    let scene = small_tote_params((5, 5));
     let mut generator = SceneGenerator::new_mixed(&meshes, &scene).unwrap();
     let f = generator.generate(&scene, 4).unwrap();
     let refs: Vec<_> = models.iter().collect();

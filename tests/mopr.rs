@@ -34,13 +34,25 @@ pub(super) fn part_model(name: &str) -> PartModel {
     PartModel::new(model, templates, &PartParams::default()).unwrap()
 }
 
-pub(super) fn tote(name: &str, seed: u64) -> SimFrame {
-    let part = parts::by_name(name).unwrap();
+/// A small tote of `instances` (min, max) parts under a camera at 0.6 m (the templates'
+/// one distance).
+pub(super) fn small_tote_params(instances: (usize, usize)) -> SceneParams {
     let mut scene = SceneParams::default();
-    scene.drop.instance_count_min = 4;
-    scene.drop.instance_count_max = 5;
+    (scene.drop.instance_count_min, scene.drop.instance_count_max) = instances;
     scene.camera.height_min_m = 0.6;
     scene.camera.height_max_m = 0.6;
+    scene
+}
+
+/// The tote of `seed` with 4–5 `name` parts.
+pub(super) fn tote(name: &str, seed: u64) -> SimFrame {
+    tote_of(name, seed, (4, 5))
+}
+
+/// The tote of `seed` with `instances` (min, max) `name` parts.
+pub(super) fn tote_of(name: &str, seed: u64, instances: (usize, usize)) -> SimFrame {
+    let part = parts::by_name(name).unwrap();
+    let scene = small_tote_params(instances);
     let mut generator = SceneGenerator::new(&part.mesh, &scene).unwrap();
     generator.generate(&scene, seed).unwrap()
 }

@@ -5,10 +5,9 @@
 
 use glint::eval::mask_ap::DEFAULT_MIN_VISIB;
 use glint::eval::{ImageMasks, MaskApAccumulator, MaskApParams};
-use glint::parts;
 use glint::segment::classical::{self, ClassicalParams};
 use glint::segment::SegmentFrame;
-use glint::sim::scene::{SceneGenerator, SceneParams, SimFrame};
+use glint::sim::scene::SimFrame;
 
 /// Lowest accepted mask AP50 of the classical segmenter on the two totes below. Measured
 /// 0.307 (AP75 0.208, mean IoU 0.327; the degraded GT masks: AP50 1.0): flat gears are found,
@@ -17,14 +16,7 @@ use glint::sim::scene::{SceneGenerator, SceneParams, SimFrame};
 const MIN_AP50: f64 = 0.2;
 
 fn tote(name: &str, seed: u64) -> SimFrame {
-    let part = parts::by_name(name).unwrap();
-    let mut scene = SceneParams::default();
-    scene.drop.instance_count_min = 5;
-    scene.drop.instance_count_max = 6;
-    scene.camera.height_min_m = 0.6;
-    scene.camera.height_max_m = 0.6;
-    let mut generator = SceneGenerator::new(&part.mesh, &scene).unwrap();
-    generator.generate(&scene, seed).unwrap()
+    super::mopr::tote_of(name, seed, (5, 6))
 }
 
 #[test]

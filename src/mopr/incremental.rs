@@ -51,6 +51,7 @@ use super::scene::{median, MoprFrame, Scene};
 use super::{reason, MoprError, MoprParams, PartModel};
 use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 use crate::results::{ChangeCounts, NoPoseReason, ReasoningMode};
+use crate::vision::{dilate, Image, StructuringElement};
 
 /// DESIGN §5.5 / issue #14: a mask whose IoU with its previous one is at least this (and
 /// whose depth did not move) keeps T'.
@@ -360,32 +361,11 @@ fn has_depth(z: f32) -> bool {
     z.is_finite() && z > 0.0
 }
 
-/// `mask` dilated by a (2r+1)² square (row then column running counts).
-fn dilate_box(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
-    let mut rows = vec![false; w * h];
-    for y in 0..h {
-        let row = &mask[y * w..(y + 1) * w];
-        let mut prefix = vec![0usize; w + 1];
-        for x in 0..w {
-            prefix[x + 1] = prefix[x] + usize::from(row[x]);
-        }
-        for x in 0..w {
-            let (a, b) = (x.saturating_sub(r), (x + r + 1).min(w));
-            rows[y * w + x] = prefix[b] > prefix[a];
-        }
-    }
-    let mut out = vec![false; w * h];
-    let mut prefix = vec![0usize; h + 1];
-    for x in 0..w {
-        for y in 0..h {
-            prefix[y + 1] = prefix[y] + usize::from(rows[y * w + x]);
-        }
-        for y in 0..h {
-            let (a, b) = (y.saturating_sub(r), (y + r + 1).min(h));
-            out[y * w + x] = prefix[b] > prefix[a];
-        }
-    }
-    out
+/// `mask` dilated by a (2r+1)² square ([`crate::vision::dilate`]).
+fn dilate_box(mask: &[bool], w: usize, h: usize, r: usize) -> Result<Vec<bool>, MoprError> {
+    let image = Image::from_vec(w, h, 1, mask.iter().map(|&m| u8::from(m)).collect())?;
+    let se = StructuringElement::rect(2 * r + 1, 2 * r + 1)?;
+    Ok(dilate(&image, &se, 1).data().iter().map(|&v| v > 0).collect())
 }
 
 /// Pixel count, centroid sums and bounding box of one mask.
@@ -437,7 +417,7 @@ fn tolerant_iou(
     area_b: &Area,
     (w, h): (usize, usize),
     r: usize,
-) -> f64 {
+) -> Result<f64, MoprError> {
     let x0 = area_a.x0.min(area_b.x0).saturating_sub(r);
     let y0 = area_a.y0.min(area_b.y0).saturating_sub(r);
     let x1 = (area_a.x1.max(area_b.x1) + r).min(w - 1);
@@ -453,15 +433,15 @@ fn tolerant_iou(
         m
     };
     let (ma, mb) = (local(new, a), local(old, b));
-    let (da, db) = (dilate_box(&ma, bw, bh, r), dilate_box(&mb, bw, bh, r));
+    let (da, db) = (dilate_box(&ma, bw, bh, r)?, dilate_box(&mb, bw, bh, r)?);
     let agree = ma.iter().zip(&db).filter(|(p, q)| **p && **q).count()
         + mb.iter().zip(&da).filter(|(p, q)| **p && **q).count();
     let total = area_a.count + area_b.count;
     if total == 0 {
-        return 0.0;
+        return Ok(0.0);
     }
     let dice = agree as f64 / total as f64;
-    dice / (2.0 - dice)
+    Ok(dice / (2.0 - dice))
 }
 
 /// Steps 1–4 of the module docs on the pixels (the pair neighbourhood of step 4 needs the
@@ -569,7 +549,7 @@ pub fn detect_changes(
                     &old_area[&b],
                     (w, h),
                     inc.boundary_tolerance_px,
-                );
+                )?;
                 (Some(b), u)
             }
             None => (None, 0.0),
@@ -615,7 +595,7 @@ pub fn detect_changes(
     if !report.removed.is_empty() {
         let removed: Vec<bool> =
             previous.masks.iter().map(|b| report.removed.contains(b)).collect();
-        let near = dilate_box(&removed, w, h, inc.neighbour_margin_px);
+        let near = dilate_box(&removed, w, h, inc.neighbour_margin_px)?;
         let mut touching: Vec<InstanceId> = frame
             .masks
             .iter()
@@ -812,7 +792,7 @@ mod tests {
         let (w, h) = (9, 7);
         let mut m = vec![false; w * h];
         m[3 * w + 4] = true;
-        let d = dilate_box(&m, w, h, 2);
+        let d = dilate_box(&m, w, h, 2).unwrap();
         for y in 0..h {
             for x in 0..w {
                 let inside = (2..=6).contains(&x) && (1..=5).contains(&y);

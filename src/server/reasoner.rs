@@ -497,7 +497,6 @@ impl Reasoner {
         }
         .map_err(|source| ReasonerError::Mopr { scene, source })?;
         drop(before);
-        let mut results = out.results.clone();
         if let Some(model) = metric {
             self.set_stage(Some("voting"), Some(scene));
             let vote_parts: Vec<VotePart<'_>> = parts
@@ -509,17 +508,18 @@ impl Reasoner {
                 })
                 .collect();
             let vf = VoteFrame { intrinsics: k, rgb: &f.rgb };
-            vote(&vf, &mut results, &vote_parts, model, &VoteParams::default())
+            vote(&vf, &mut out.results, &vote_parts, model, &VoteParams::default())
                 .map_err(|source| ReasonerError::Vote { scene, source })?;
         }
         let seconds = started.elapsed().as_secs_f64();
+        // The next scene after a pick starts from this one (with the voted poses); the
+        // stored copy also gets the notes and doubts below.
+        let mut results = out.results.clone();
         if let Some(d) = results.diagnostics.as_mut() {
             if job.after_pick && !cfg.incremental {
                 d.note = "after a pick: reasoned in full ([reason] incremental = false)".into();
             }
         }
-        // The next scene after a pick starts from this one (with the voted poses).
-        out.results = results.clone();
         *previous = Some(Reasoned {
             intrinsics: k,
             depth_m: depth.clone(),
