@@ -14,6 +14,7 @@
 //! |---|---|---|
 //! | 0 | [`geometry`] | SO(3)/SE(3), symmetries, meshes and mesh I/O, polygon triangulation, object models, instance ids |
 //! | 0 | [`hash`] | FNV-1a 64: template cache keys, stored-blob checksums (a leaf: imports nothing) |
+//! | 0 | [`onnx`] | the process's ONNX Runtime library (`ort`, `load-dynamic`) and session builder, shared by the learned models |
 //! | 1 | [`parts`] | the procedural part library (embedded default objects) |
 //! | 1 | [`render`], [`vision`] | CPU rasterizer (depth, normals, ids, contours; pose overlays); image ops, the one instance-boundary definition (O/E) |
 //! | 1 | [`mixture`], [`registration`] | estimators: BGMM / SaL-BGMM (Eq. 6–11); local ICP |
@@ -22,7 +23,7 @@
 //! | 3 | [`bop`] | BOP dataset I/O; the one PNG codec (depth overflow is an error) and pose ↔ mm conversion, shared by sim, store and server |
 //! | 3 | [`mopr`] | MoPR (paper §III-B, Algorithm 1): constraints, occlusion latents, SaL-BGMM inside the CEM with local ICP, the outer loop, baselines |
 //! | 3 | [`metric`] | the learned perceptual metric: training-data generation, the pinned model I/O, crop preparation, ONNX Runtime sessions (`ort`), sliding-window voting |
-//! | 3 | [`segment`] | instance segmentation of the camera's frames: the classical baseline (background planes, depth / normal / colour discontinuities, region growing) |
+//! | 3 | [`segment`] | instance segmentation of the camera's frames: the learned segmenter (pinned I/O, frame preparation, centre-offset decoding, ONNX session) and the classical baseline (background planes, depth / normal / colour discontinuities, region growing) |
 //! | 3 | [`picking`] | the pick policy: next pick, grasp and pre-grasp, base-frame transforms (pure) |
 //! | 4 | [`sim`] | simulated totes, mixed totes and pick sequences (the testbed and the sim camera's engine) |
 //! | 5 | [`camera`] | the [`camera::Camera`] trait and its devices (RealSense D4xx, sim, replay); only the simulator is a [`camera::PickableCamera`] |
@@ -49,6 +50,7 @@ pub mod linemod;
 pub mod metric;
 pub mod mixture;
 pub mod mopr;
+pub mod onnx;
 pub mod parts;
 pub mod picking;
 pub mod registration;

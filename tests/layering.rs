@@ -10,6 +10,7 @@ use std::path::Path;
 const LAYERS: &[(&str, u32)] = &[
     ("geometry", 0),
     ("hash", 0),
+    ("onnx", 0),
     ("parts", 1),
     ("render", 1),
     ("vision", 1),

@@ -74,7 +74,7 @@ function pollImage(img, path, ready = () => hasFrame) {
   const load = async () => {
     if (!ready()) { setTimeout(load, LIVE_PERIOD_MS); return; }
     try {
-      await showPng(img, `${API}/live/${path}`);
+      await showPng(img, `${API}/live/${typeof path === "function" ? path() : path}`);
       setTimeout(load, LIVE_PERIOD_MS);
     } catch (e) {
       setTimeout(load, 4 * LIVE_PERIOD_MS);
@@ -199,6 +199,8 @@ async function capture() {
 let selected = null;     // scene whose poses are shown
 let anyPoses = false;    // some scene has poses: the live overlay can be fetched
 const liveView = () => $("view-live").checked;
+// The instance-mask layer under the contours (issue #17: the masks the scene was reasoned with).
+const layerQuery = () => ($("layer-masks").checked ? "?layer=masks" : "");
 
 let posesShown = null;   // scene whose poses are on screen
 
@@ -254,7 +256,7 @@ async function loadPoses(id) {
     const d = p.diagnostics;
     $("stage-total").textContent = d ? `${fixed(d.total_seconds, 2)} s wall` : "";
     drawBars($("stages"), d ? d.stages.map((s) => [s.stage, s.seconds]) : [], "s");
-    if (!liveView()) await showPng($("overlay"), `${API}/scenes/${id}/overlay.png`);
+    if (!liveView()) await showPng($("overlay"), `${API}/scenes/${id}/overlay.png${layerQuery()}`);
   } catch (e) { message(`poses of scene #${id}: ${e.message}`, true); }
 }
 
@@ -378,11 +380,12 @@ $("capture").onclick = capture;
 $("act-pick").onclick = actOutPick;
 $("view-scene").onchange = showView;
 $("view-live").onchange = showView;
+$("layer-masks").onchange = showView;
 $("prev").onclick = () => { offset = Math.max(0, offset - PAGE); refreshScenes(); };
 $("next").onclick = () => { offset += PAGE; refreshScenes(); };
 pollImage($("live-rgb"), "rgb.png");
 pollImage($("live-depth"), "depth.png");
-pollImage($("overlay"), "overlay.png", () => hasFrame && anyPoses && liveView());
+pollImage($("overlay"), () => `overlay.png${layerQuery()}`, () => hasFrame && anyPoses && liveView());
 refreshStatus(); setInterval(refreshStatus, STATUS_PERIOD_MS);
 refreshMetrics(); setInterval(refreshMetrics, METRICS_PERIOD_MS);
 refreshPicks();

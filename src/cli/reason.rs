@@ -106,15 +106,37 @@ pub enum DepthArg {
     Hc,
 }
 
-/// Mask folder.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// Where the instance masks come from: `pred`, `gt`, `classical`, `model` or `model:PATH`.
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum MasksArg {
-    /// `mask_pred/` (segmenter output).
+    /// `mask_pred/` (the simulator's degraded masks).
     Pred,
     /// `mask_visib/` (GT visible masks).
     Gt,
     /// Computed from each frame's rgb + depth by the classical segmenter (issue #17).
     Classical,
+    /// Computed from each frame's rgb + depth by the learned segmenter (issue #17): the given
+    /// ONNX model, or the shipped one ([`glint::config::default_segment_model`]).
+    Model(Option<PathBuf>),
+}
+
+impl std::str::FromStr for MasksArg {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "pred" => Ok(Self::Pred),
+            "gt" => Ok(Self::Gt),
+            "classical" => Ok(Self::Classical),
+            "model" => Ok(Self::Model(None)),
+            _ => match s.strip_prefix("model:") {
+                Some(path) if !path.is_empty() => Ok(Self::Model(Some(PathBuf::from(path)))),
+                _ => Err(format!(
+                    "`{s}`: expected pred, gt, classical, model or model:PATH (an ONNX segmenter)"
+                )),
+            },
+        }
+    }
 }
 
 /// Options of `glint reason`.
@@ -132,8 +154,11 @@ pub struct ReasonArgs {
     /// Depth: the camera's (lc) or the dense simulated one (hc).
     #[arg(long, value_enum, default_value = "lc")]
     pub depth: DepthArg,
-    /// Instance masks: predicted (pred) or GT visible (gt).
-    #[arg(long, value_enum, default_value = "pred")]
+    /// Instance masks: the simulator's degraded ones (pred), GT visible (gt), or computed from
+    /// each frame by the classical segmenter (classical) or the learned one (model: the
+    /// shipped models/segment/segment_fp32.onnx; model:PATH another; the runtime library is
+    /// --ort-library or $ORT_DYLIB_PATH).
+    #[arg(long, default_value = "pred", value_parser = clap::builder::ValueParser::new(str::parse::<MasksArg>))]
     pub masks: MasksArg,
     /// Write each image's typed results (candidate sets, diagnostics) as JSON here.
     #[arg(long)]
@@ -383,11 +408,22 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         DepthArg::Lc => DepthSource::LowCost,
         DepthArg::Hc => DepthSource::HighQuality,
     };
-    let masks = match args.masks {
+    let masks = match &args.masks {
         MasksArg::Pred => MaskSource::Predicted,
         MasksArg::Gt => MaskSource::GroundTruth,
         // Masks for the template depth range; each frame's are replaced below.
-        MasksArg::Classical => MaskSource::Predicted,
+        MasksArg::Classical | MasksArg::Model(_) => MaskSource::Predicted,
+    };
+    let segmenter = match &args.masks {
+        MasksArg::Model(path) => {
+            let path = path.clone().unwrap_or_else(glint::config::default_segment_model);
+            let runtime = glint::segment::SegmentRuntime {
+                library: args.metric.ort_library.clone(),
+                ..Default::default()
+            };
+            Some(glint::segment::SegmentModel::load(&path, &runtime)?)
+        }
+        _ => None,
     };
     let ds = BopDataset::open(&args.dataset)?;
     let mut scene_ids = ds.scene_ids(&args.split)?;
@@ -447,6 +483,9 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
             .with_context(|| format!("scene {s} image {im}"))?;
         if args.masks == MasksArg::Classical {
             super::segment::use_classical_masks(&mut frame)?;
+        }
+        if let Some(model) = &segmenter {
+            frame.masks = super::segment::model_segmentation(&frame, model)?.masks;
         }
         let mf = MoprFrame {
             intrinsics: frame.intrinsics,

@@ -1,5 +1,6 @@
 //! `glint segment-eval` (issue #17 item 5): the instance-mask quality of the simulator's
-//! degraded masks (`mask_pred/`) and of the classical segmenter ([`glint::segment::classical`])
+//! degraded masks (`mask_pred/`), of the classical segmenter ([`glint::segment::classical`])
+//! and of learned segmenters (`--model`, [`glint::segment::model`])
 //! against the GT visible masks (`mask_visib/`): COCO-style mask AP50 / AP75 and the mean IoU
 //! of each GT instance with its best prediction, over instances with `visib_fract` ≥
 //! `--min-visib`. Also the classical masks `glint reason --masks classical` reasons on.
@@ -17,10 +18,11 @@ use glint::bop::frame::{load_frame, DepthSource, LoadedFrame, MaskSource};
 use glint::bop::BopDataset;
 use glint::eval::mask_ap::DEFAULT_MIN_VISIB;
 use glint::eval::{ImageMasks, MaskApAccumulator, MaskApParams, MaskApReport};
-use glint::geometry::{InstanceId, NO_INSTANCE};
+use glint::geometry::InstanceId;
+use glint::render::overlay::draw_mask_layer;
 use glint::render::viz;
 use glint::segment::classical::{self, ClassicalParams};
-use glint::segment::{SegmentFrame, Segmentation};
+use glint::segment::{SegmentFrame, SegmentModel, SegmentRuntime, Segmentation};
 
 use super::reason::DepthArg;
 
@@ -65,8 +67,19 @@ pub struct SegmentEvalArgs {
     /// Classical segmenter without the colour-edge cue.
     #[arg(long)]
     pub no_colour_edges: bool,
-    /// Write per image a contact sheet here: RGB | GT masks / classical masks over RGB |
-    /// mask_pred, each instance in its own colour.
+    /// Also score a learned segmenter (ONNX, `training/glint_segment`), e.g. the shipped
+    /// `models/segment/segment_fp32.onnx` and `segment_int8.onnx`; repeatable.
+    #[arg(long = "model")]
+    pub models: Vec<PathBuf>,
+    /// ONNX Runtime library for --model (default: `ORT_DYLIB_PATH`).
+    #[arg(long)]
+    pub ort_library: Option<PathBuf>,
+    /// Intra-op threads of each model's session.
+    #[arg(long, default_value_t = glint::segment::model::DEFAULT_SEGMENT_THREADS)]
+    pub threads: usize,
+    /// Write per image a contact sheet here: RGB | GT masks / the last segmenter's masks
+    /// (classical, or the last --model) over RGB | mask_pred, each instance in its own
+    /// colour.
     #[arg(long)]
     pub preview: Option<PathBuf>,
 }
@@ -103,6 +116,20 @@ pub fn classical_segmentation(
         .with_context(|| format!("segmenting scene {} image {}", frame.scene_id, frame.im_id))
 }
 
+/// The learned segmentation of a loaded frame.
+///
+/// # Errors
+/// A frame the model cannot take, inference errors.
+pub fn model_segmentation(
+    frame: &LoadedFrame,
+    model: &SegmentModel,
+) -> anyhow::Result<Segmentation> {
+    let f = SegmentFrame { intrinsics: frame.intrinsics, rgb: &frame.rgb, depth_m: &frame.depth_m };
+    model
+        .segment(&f)
+        .with_context(|| format!("segmenting scene {} image {}", frame.scene_id, frame.im_id))
+}
+
 /// `glint reason --masks classical`: replaces the frame's masks by the classical segmenter's.
 ///
 /// # Errors
@@ -126,14 +153,7 @@ fn ignored_gt(scene: &BopScene, im: u32, min_visib: f64) -> Vec<InstanceId> {
 
 fn coloured(masks: &[InstanceId], base: &RgbImage, alpha: f32) -> RgbImage {
     let mut img = base.clone();
-    for (px, &id) in img.pixels_mut().zip(masks) {
-        if id != NO_INSTANCE {
-            let c = viz::instance_colour(id);
-            for ch in 0..3 {
-                px[ch] = (alpha * f32::from(c[ch]) + (1.0 - alpha) * f32::from(px[ch])) as u8;
-            }
-        }
-    }
+    draw_mask_layer(&mut img, masks, alpha);
     img
 }
 
@@ -161,6 +181,19 @@ fn write_preview(
     Ok(())
 }
 
+/// One segmenter's figures in `glint segment-eval`.
+#[derive(Debug, serde::Serialize)]
+struct SegmenterReport {
+    /// `classical`, or the model file.
+    name: String,
+    #[serde(flatten)]
+    masks: MaskApReport,
+    /// Mean seconds per image.
+    seconds: f64,
+    /// Mean seconds per image of each stage.
+    stages: BTreeMap<&'static str, f64>,
+}
+
 /// What `glint segment-eval` measured.
 #[derive(Debug, serde::Serialize)]
 struct SegmentEvalReport {
@@ -168,16 +201,21 @@ struct SegmentEvalReport {
     depth: &'static str,
     images: usize,
     mask_pred: MaskApReport,
-    classical: MaskApReport,
-    /// Mean seconds per image of the classical segmenter (and its stages).
-    classical_s: f64,
-    classical_planes_s: f64,
-    classical_edges_s: f64,
-    classical_regions_s: f64,
+    /// The classical segmenter, then each --model.
+    segmenters: Vec<SegmenterReport>,
     /// Mean seconds per image of loading the frame (colour, depth, GT masks) from disk.
     load_frame_s: f64,
     width: u32,
     height: u32,
+}
+
+/// A segmenter under evaluation and what it has accumulated.
+struct Entry {
+    name: String,
+    model: Option<SegmentModel>,
+    acc: MaskApAccumulator,
+    seconds: f64,
+    stages: BTreeMap<&'static str, f64>,
 }
 
 /// `glint segment-eval`.
@@ -202,8 +240,24 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
     }
     let classical_params = args.classical_params();
     let params = MaskApParams { min_visib: args.min_visib, ..MaskApParams::default() };
-    let mut pred_acc = MaskApAccumulator::new(params.clone())?;
-    let mut classical_acc = MaskApAccumulator::new(params)?;
+    let runtime = SegmentRuntime { library: args.ort_library.clone(), threads: args.threads };
+    let mut entries = vec![Entry {
+        name: "classical".into(),
+        model: None,
+        acc: MaskApAccumulator::new(params.clone())?,
+        seconds: 0.0,
+        stages: BTreeMap::new(),
+    }];
+    for path in &args.models {
+        entries.push(Entry {
+            name: path.display().to_string(),
+            model: Some(SegmentModel::load(path, &runtime)?),
+            acc: MaskApAccumulator::new(params.clone())?,
+            seconds: 0.0,
+            stages: BTreeMap::new(),
+        });
+    }
+    let mut pred_acc = MaskApAccumulator::new(params)?;
     let bar = ProgressBar::new(images as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -212,7 +266,7 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_prefix("segment-eval");
-    let (mut load_s, mut seg_s) = (0.0f64, [0.0f64; 4]);
+    let mut load_s = 0.0f64;
     let mut size = (0, 0);
     for scene in &scenes {
         for im in scene.image_ids() {
@@ -223,16 +277,7 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
             size = (frame.intrinsics.width, frame.intrinsics.height);
             let pred =
                 load_frame(scene, im, depth, MaskSource::Predicted).with_context(what)?.masks;
-            let seg = classical_segmentation(&frame, &classical_params)?;
-            let tm = seg.timings;
-            for (acc, s) in
-                seg_s.iter_mut().zip([tm.total_s, tm.planes_s, tm.edges_s, tm.regions_s])
-            {
-                *acc += s;
-            }
             let ignored = ignored_gt(scene, im, args.min_visib);
-            let scores: BTreeMap<InstanceId, f64> =
-                seg.instances.iter().map(|i| (i.id, i.score)).collect();
             pred_acc
                 .add_image(&ImageMasks {
                     gt: &frame.masks,
@@ -241,17 +286,31 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
                     pred_scores: None,
                 })
                 .with_context(what)?;
-            classical_acc
-                .add_image(&ImageMasks {
-                    gt: &frame.masks,
-                    gt_ignored: &ignored,
-                    pred: &seg.masks,
-                    pred_scores: Some(&scores),
-                })
-                .with_context(what)?;
+            let mut last = Vec::new();
+            for e in &mut entries {
+                let seg = match &e.model {
+                    None => classical_segmentation(&frame, &classical_params)?,
+                    Some(m) => model_segmentation(&frame, m)?,
+                };
+                e.seconds += seg.timings.total_s;
+                for (stage, s) in &seg.timings.stages {
+                    *e.stages.entry(stage).or_default() += s;
+                }
+                let scores: BTreeMap<InstanceId, f64> =
+                    seg.instances.iter().map(|i| (i.id, i.score)).collect();
+                e.acc
+                    .add_image(&ImageMasks {
+                        gt: &frame.masks,
+                        gt_ignored: &ignored,
+                        pred: &seg.masks,
+                        pred_scores: Some(&scores),
+                    })
+                    .with_context(what)?;
+                last = seg.masks;
+            }
             if let Some(d) = &args.preview {
                 let path = d.join(format!("{:06}_{im:06}.png", scene.scene_id));
-                write_preview(&frame, &seg.masks, &pred, &path)?;
+                write_preview(&frame, &last, &pred, &path)?;
             }
             bar.inc(1);
         }
@@ -263,11 +322,15 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
         depth: depth.folder(),
         images,
         mask_pred: pred_acc.report(),
-        classical: classical_acc.report(),
-        classical_s: per(seg_s[0]),
-        classical_planes_s: per(seg_s[1]),
-        classical_edges_s: per(seg_s[2]),
-        classical_regions_s: per(seg_s[3]),
+        segmenters: entries
+            .into_iter()
+            .map(|e| SegmenterReport {
+                name: e.name,
+                masks: e.acc.report(),
+                seconds: per(e.seconds),
+                stages: e.stages.into_iter().map(|(k, v)| (k, per(v))).collect(),
+            })
+            .collect(),
         load_frame_s: per(load_s),
         width: size.0,
         height: size.1,
@@ -278,33 +341,41 @@ pub fn segment_eval(args: &SegmentEvalArgs) -> anyhow::Result<()> {
     }
     println!(
         "{} images of {} ({}x{}, depth {}), GT instances with visib_fract >= {:.2}: {}",
-        images, report.dataset, size.0, size.1, report.depth, args.min_visib, report.classical.n_gt
+        images, report.dataset, size.0, size.1, report.depth, args.min_visib, report.mask_pred.n_gt
     );
     println!(
-        "{:<10} {:>7} {:>7} {:>7} {:>7} {:>10}",
+        "{:<10} {:>7} {:>7} {:>7} {:>7} {:>10}  stages ms/frame",
         "masks", "AP50", "AP75", "mIoU", "n_pred", "ms/frame"
     );
-    let row = |name: &str, r: &MaskApReport, ms: Option<f64>| {
+    let row = |name: &str, r: &MaskApReport, ms: Option<f64>, stages: String| {
         let pct = |t: f64| 100.0 * r.ap_at(t).unwrap_or(0.0);
         let time = ms.map_or_else(|| "-".to_string(), |m| format!("{m:.0}"));
         println!(
-            "{name:<10} {:>7.1} {:>7.1} {:>7.1} {:>7} {time:>10}",
+            "{name:<10} {:>7.1} {:>7.1} {:>7.1} {:>7} {time:>10}  {stages}",
             pct(0.5),
             pct(0.75),
             100.0 * r.mean_iou,
             r.n_pred
         );
     };
-    row("mask_pred", &report.mask_pred, None);
-    row("classical", &report.classical, Some(1e3 * report.classical_s));
+    row("mask_pred", &report.mask_pred, None, String::new());
+    for s in &report.segmenters {
+        let stages: Vec<String> =
+            s.stages.iter().map(|(k, v)| format!("{k} {:.0}", 1e3 * v)).collect();
+        let short = Path::new(&s.name)
+            .file_name()
+            .map_or(s.name.clone(), |f| f.to_string_lossy().trim_end_matches(".onnx").to_string());
+        row(&short, &s.masks, Some(1e3 * s.seconds), stages.join(", "));
+    }
     println!(
-        "classical stages ms/frame: planes {:.0}, edges {:.0}, regions {:.0}; loading a frame \
-         from disk {:.0} ms (classical / load = {:.2})",
-        1e3 * report.classical_planes_s,
-        1e3 * report.classical_edges_s,
-        1e3 * report.classical_regions_s,
+        "loading a frame from disk {:.0} ms; segmenter / load: {}",
         1e3 * report.load_frame_s,
-        report.classical_s / report.load_frame_s.max(f64::EPSILON)
+        report
+            .segmenters
+            .iter()
+            .map(|s| format!("{:.2}", s.seconds / report.load_frame_s.max(f64::EPSILON)))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     Ok(())
 }

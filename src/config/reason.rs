@@ -11,6 +11,8 @@ use crate::linemod::templates::TemplateSetParams;
 use crate::metric::RuntimeOptions;
 use crate::mopr::MoprParams;
 use crate::picking::{BinBox, Gripper, PickPolicy};
+use crate::segment::model::{DEFAULT_SEGMENT_MODEL, DEFAULT_SEGMENT_THREADS};
+use crate::segment::SegmentRuntime;
 
 /// Default: reason about every captured scene.
 pub const DEFAULT_REASON_ENABLED: bool = true;
@@ -28,6 +30,9 @@ pub const MAX_TEMPLATE_SUBDIVISIONS: u32 = 3;
 pub const MAX_REASON_ITERATIONS: usize = 1000;
 /// Largest template distance accepted, metres.
 pub const MAX_TEMPLATE_DISTANCE_M: f64 = 5.0;
+/// Where an installed appliance keeps the shipped segmenter (the systemd unit's layout).
+pub const INSTALLED_SEGMENT_MODEL: &str = "/usr/share/glint/models/segment/segment_fp32.onnx";
+
 /// Largest bin-box coordinate accepted, metres (millimetre values would exceed it).
 pub const MAX_BIN_COORD_M: f64 = 10.0;
 /// Largest gripper dimension accepted, metres.
@@ -65,6 +70,70 @@ pub struct RawReason {
     pub metric_threads: Option<usize>,
     /// Incremental MoPR after a pick.
     pub incremental: Option<bool>,
+    /// Where the instance masks come from ([`MaskMode`]).
+    pub masks: Option<MaskMode>,
+    /// The learned segmenter (ONNX).
+    pub segment_model: Option<PathBuf>,
+    /// The ONNX Runtime library for the segmenter (else `metric_ort_library`, else
+    /// `ORT_DYLIB_PATH`).
+    pub segment_ort_library: Option<PathBuf>,
+    /// Intra-op threads of the segmenter's session.
+    pub segment_threads: Option<usize>,
+}
+
+/// `[reason] masks`: where the instance masks MoPR starts from come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskMode {
+    /// The camera's own masks where it gives them (the sim camera's degraded masks), else
+    /// the learned segmenter (every RealSense and replay frame). The default.
+    Auto,
+    /// Only the camera's masks: a frame without them is not reasoned about.
+    Camera,
+    /// The learned segmenter on every frame, also the sim camera's.
+    Model,
+    /// The classical segmenter (no learning) on every frame.
+    Classical,
+}
+
+/// Default [`MaskMode`].
+pub const DEFAULT_MASK_MODE: MaskMode = MaskMode::Auto;
+
+/// `[reason] masks` and `segment_*`: the instance masks of the frames.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SegmentConfig {
+    /// Where they come from; default [`DEFAULT_MASK_MODE`].
+    pub mode: MaskMode,
+    /// The learned segmenter's model; default [`default_segment_model`].
+    pub model: PathBuf,
+    /// Its session: `segment_ort_library` (default `metric_ort_library`, else
+    /// `ORT_DYLIB_PATH`), `segment_threads` (default [`DEFAULT_SEGMENT_THREADS`]).
+    pub runtime: SegmentRuntime,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        Self {
+            mode: DEFAULT_MASK_MODE,
+            model: default_segment_model(),
+            runtime: SegmentRuntime::default(),
+        }
+    }
+}
+
+/// The shipped segmenter: `models/segment/segment_fp32.onnx` under the working folder, else
+/// under the source tree this binary was built from, else the installed
+/// [`INSTALLED_SEGMENT_MODEL`] (whether or not it exists: loading it names the path).
+pub fn default_segment_model() -> PathBuf {
+    let local = PathBuf::from(DEFAULT_SEGMENT_MODEL);
+    if local.is_file() {
+        return local;
+    }
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_SEGMENT_MODEL);
+    if built.is_file() {
+        return built;
+    }
+    PathBuf::from(INSTALLED_SEGMENT_MODEL)
 }
 
 /// Validated `[reason]`.
@@ -89,6 +158,8 @@ pub struct ReasonConfig {
     /// result ([`crate::mopr::incremental`], default thresholds); default
     /// [`DEFAULT_REASON_INCREMENTAL`].
     pub incremental: bool,
+    /// The instance masks of the frames (issue #17).
+    pub segment: SegmentConfig,
     /// The perceptual metric (paper §III-C): when set, each object's final pose is its
     /// candidates' sliding-window vote winner instead of the best Ẽ. Default: none (a model
     /// needs the ONNX Runtime library, which the appliance image may lack; a configured one
@@ -116,6 +187,7 @@ impl Default for ReasonConfig {
             template_cache_dir: user_cache_dir().join("templates"),
             mopr: MoprParams::default(),
             incremental: DEFAULT_REASON_INCREMENTAL,
+            segment: SegmentConfig::default(),
             metric: None,
         }
     }
@@ -197,6 +269,16 @@ impl RawReason {
             mopr.hypothesis_pool = mopr.samples;
         }
         mopr.seed = self.seed.unwrap_or(mopr.seed);
+        let mut segment = SegmentConfig {
+            mode: self.masks.unwrap_or(DEFAULT_MASK_MODE),
+            model: self.segment_model.unwrap_or(d.segment.model),
+            runtime: SegmentRuntime {
+                library: self.segment_ort_library.or_else(|| self.metric_ort_library.clone()),
+                threads: DEFAULT_SEGMENT_THREADS,
+            },
+        };
+        segment.runtime.threads =
+            iterations("reason.segment_threads", self.segment_threads, segment.runtime.threads)?;
         let metric = match self.metric_model {
             Some(model) => {
                 let mut runtime = RuntimeOptions {
@@ -224,6 +306,7 @@ impl RawReason {
             template_cache_dir: self.template_cache_dir.unwrap_or(d.template_cache_dir),
             mopr,
             incremental: self.incremental.unwrap_or(d.incremental),
+            segment,
             metric,
         })
     }

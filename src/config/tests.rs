@@ -183,6 +183,35 @@ fn reason_and_pick_geometry_keys_validate() {
     }
 }
 
+/// Issue #17 item 6: where the masks come from, the segmenter's model and session.
+#[test]
+fn mask_source_and_segmenter_keys_validate() {
+    let base = format!("[server]\nauth_token = \"{TOKEN}\"\n");
+    let c = Config::from_toml_str(&base).unwrap();
+    assert_eq!(c.reason.segment.mode, MaskMode::Auto);
+    assert!(c.reason.segment.model.ends_with("models/segment/segment_fp32.onnx"));
+    assert_eq!(c.reason.segment.runtime.threads, crate::segment::model::DEFAULT_SEGMENT_THREADS);
+    let c = Config::from_toml_str(&format!(
+        "{base}[reason]\nmasks = \"model\"\nsegment_model = \"s.onnx\"\nsegment_threads = 1\n\
+         metric_model = \"m.onnx\"\nmetric_ort_library = \"/lib/ort.so\"\n"
+    ))
+    .unwrap();
+    let s = &c.reason.segment;
+    assert_eq!(
+        (s.mode, s.model.as_path(), s.runtime.threads),
+        (MaskMode::Model, "s.onnx".as_ref(), 1)
+    );
+    // The segmenter shares the metric's runtime library unless it names its own.
+    assert_eq!(s.runtime.library.as_deref(), Some(std::path::Path::new("/lib/ort.so")));
+    for (bad, what) in [
+        ("[reason]\nmasks = \"sam\"\n", "masks"),
+        ("[reason]\nsegment_threads = 0\n", "reason.segment_threads"),
+    ] {
+        let e = Config::from_toml_str(&format!("{base}{bad}")).unwrap_err().to_string();
+        assert!(e.contains(what), "{bad}: {e}");
+    }
+}
+
 /// Issue 15 items 7 and 8: the sim camera's cell and the stored frames' compression, with
 /// their defaults (pile, fast) and named parse errors for bad values.
 #[test]

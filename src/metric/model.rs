@@ -3,11 +3,9 @@
 //! `load-dynamic`, the runtime library taken from the PyPI `onnxruntime` wheel
 //! (`reference/onnxruntime.md`).
 //!
-//! - The library path comes from the caller (the config's `[metric] ort_library`) or else from
-//!   `ORT_DYLIB_PATH`; it is loaded once per process ([`ort_environment`]). A missing file, a
-//!   file that is not ONNX Runtime, or a runtime older than this build's API is a
-//!   [`MetricModelError`] naming the path and the expected version — never a panic, never a
-//!   silent fallback.
+//! - The runtime library is loaded by [`crate::onnx`] (the config's `[reason]
+//!   metric_ort_library`, else `ORT_DYLIB_PATH`); its errors name the path and the expected
+//!   version — never a panic, never a silent fallback.
 //! - A [`MetricModel`] holds one session, created once and reused (`Session::run` takes
 //!   `&mut self`, so it sits behind a mutex), and scores batches of crops per call.
 //! - The model's inputs and output must carry the contract's names (`training/metric_io.json`);
@@ -16,20 +14,14 @@
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use ort::environment::Environment;
-use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
 use ort::value::TensorRef;
 
 use crate::metric::{MetricIo, MetricIoError};
+use crate::onnx::{build_session, ort_environment, tensor_names, OnnxError};
 
-/// Environment variable naming the ONNX Runtime library when the config does not.
-pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
-/// The ONNX Runtime minor version this build's API needs at least (`ort` feature `api-22`).
-pub const ORT_MIN_MINOR: u32 = 22;
-/// The ONNX Runtime release glint is tested with (the `onnxruntime` wheel of
-/// `training/requirements.txt`).
-pub const ORT_TESTED_VERSION: &str = "1.32.0";
+pub use crate::onnx::{ORT_DYLIB_ENV, ORT_MIN_MINOR, ORT_TESTED_VERSION};
+
 /// Crops per `Session::run` by default: large enough to amortize the call, small enough to
 /// keep the activations of the 128×128 stages in cache.
 pub const DEFAULT_BATCH: usize = 32;
@@ -41,37 +33,9 @@ pub const DEFAULT_THREADS: usize = 1;
 /// Errors of the metric runtime and model.
 #[derive(Debug, thiserror::Error)]
 pub enum MetricModelError {
-    /// No library was configured and `ORT_DYLIB_PATH` is unset.
-    #[error(
-        "no ONNX Runtime library: pass --ort-library (daemon: [metric] ort_library) or set {ORT_DYLIB_ENV} to \
-         libonnxruntime.so.{ORT_TESTED_VERSION} (from the onnxruntime wheel; \
-         `training/ort_lib_path.sh` prints its path)"
-    )]
-    NoLibrary,
-    /// The library could not be loaded or is not a usable ONNX Runtime.
-    #[error(
-        "ONNX Runtime library {}: {detail} (expected ONNX Runtime >= 1.{ORT_MIN_MINOR}, \
-         tested with {ORT_TESTED_VERSION} from the onnxruntime wheel)",
-        path.display()
-    )]
-    Library {
-        /// The path tried.
-        path: PathBuf,
-        /// What went wrong.
-        detail: String,
-    },
-    /// The runtime is already loaded from another library in this process.
-    #[error(
-        "ONNX Runtime is already loaded from {} in this process; cannot also load {}",
-        loaded.display(),
-        requested.display()
-    )]
-    OtherLibrary {
-        /// The library in use.
-        loaded: PathBuf,
-        /// The one asked for.
-        requested: PathBuf,
-    },
+    /// The ONNX Runtime library could not be loaded.
+    #[error(transparent)]
+    Runtime(#[from] OnnxError),
     /// The model file is missing or ONNX Runtime rejects it.
     #[error("metric model {}: {detail}", path.display())]
     Model {
@@ -124,51 +88,6 @@ impl Default for RuntimeOptions {
     }
 }
 
-/// The process's one ONNX Runtime environment and the library it came from.
-static ENVIRONMENT: Mutex<Option<(PathBuf, Environment)>> = Mutex::new(None);
-
-/// The library path: the given one, else `ORT_DYLIB_PATH`; made absolute (ort resolves a
-/// relative path against the executable's folder, which is never what a config means).
-fn library_path(library: Option<&Path>) -> Result<PathBuf, MetricModelError> {
-    let path = match library {
-        Some(p) => p.to_path_buf(),
-        None => std::env::var_os(ORT_DYLIB_ENV)
-            .filter(|v| !v.is_empty())
-            .map(PathBuf::from)
-            .ok_or(MetricModelError::NoLibrary)?,
-    };
-    if !path.is_file() {
-        return Err(MetricModelError::Library { path, detail: "no such file".into() });
-    }
-    std::fs::canonicalize(&path)
-        .map_err(|e| MetricModelError::Library { path: path.clone(), detail: e.to_string() })
-}
-
-/// Loads ONNX Runtime from `library` (or `ORT_DYLIB_PATH`) once per process and returns the
-/// environment; later calls with the same library reuse it.
-///
-/// # Errors
-/// [`MetricModelError::NoLibrary`], [`MetricModelError::Library`] (missing, not ONNX Runtime,
-/// too old), [`MetricModelError::OtherLibrary`].
-pub fn ort_environment(library: Option<&Path>) -> Result<Environment, MetricModelError> {
-    let path = library_path(library)?;
-    let mut slot = ENVIRONMENT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    if let Some((loaded, env)) = slot.as_ref() {
-        if *loaded == path {
-            return Ok(env.clone());
-        }
-        return Err(MetricModelError::OtherLibrary { loaded: loaded.clone(), requested: path });
-    }
-    let lib_err = |detail: String| MetricModelError::Library { path: path.clone(), detail };
-    let env = ort::init_from(&path)
-        .map_err(|e| lib_err(e.to_string()))?
-        .with_name("glint-metric")
-        .build()
-        .map_err(|e| lib_err(e.to_string()))?;
-    *slot = Some((path, env.clone()));
-    Ok(env)
-}
-
 /// One loaded metric model: a reusable session and the contract's tensor names.
 #[derive(Debug)]
 pub struct MetricModel {
@@ -197,16 +116,15 @@ impl MetricModel {
             |detail: String| MetricModelError::Model { path: path.to_path_buf(), detail };
         let session = build_session(&env, path, options.threads.max(1))
             .map_err(|e| model_err(e.to_string()))?;
-        let inputs: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
-        let outputs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
+        let (inputs, outputs) = tensor_names(&session);
         let want_in = [io.render_input(), io.image_input()];
-        if inputs.len() != 2 || !want_in.iter().all(|n| inputs.contains(n)) {
+        if inputs.len() != 2 || !want_in.iter().all(|n| inputs.iter().any(|i| i == n)) {
             return Err(MetricModelError::Contract {
                 path: path.to_path_buf(),
                 detail: format!("inputs {inputs:?}, expected {want_in:?}"),
             });
         }
-        if !outputs.contains(&io.score_output()) {
+        if !outputs.iter().any(|o| o == io.score_output()) {
             return Err(MetricModelError::Contract {
                 path: path.to_path_buf(),
                 detail: format!("outputs {outputs:?}, expected [{:?}]", io.score_output()),
@@ -280,15 +198,4 @@ impl MetricModel {
         }
         Ok(out)
     }
-}
-
-/// A session with every graph optimization, `threads` intra-op threads that do not spin, one
-/// inter-op thread.
-fn build_session(env: &Environment, path: &Path, threads: usize) -> ort::Result<Session> {
-    Session::builder(env)?
-        .with_optimization_level(GraphOptimizationLevel::All)?
-        .with_intra_threads(threads)?
-        .with_inter_threads(1)?
-        .with_intra_op_spinning(false)?
-        .commit_from_file(path)
 }

@@ -21,7 +21,7 @@ use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 use super::viz::{draw_contours, score_colour};
 use super::{RenderError, RenderInput, RenderInstance, RenderMesh, RenderParams, Renderer};
-use crate::geometry::Intrinsics;
+use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
 
 /// Contour thickness of an ordinary pose, px.
 pub const CONTOUR_PX: u32 = 3;
@@ -130,6 +130,36 @@ pub fn draw_pose_overlay(
     Ok(())
 }
 
+/// Weight of an instance's colour over the image in [`draw_mask_layer`] by default.
+pub const MASK_LAYER_ALPHA: f32 = 0.45;
+
+/// Tints each instance of `masks` (`width × height` of `img`, [`NO_INSTANCE`] = none) in its
+/// own colour ([`super::viz::instance_colour`]) with weight `alpha`, and draws its boundary
+/// (a pixel whose 4-neighbour belongs to another instance or none) in full colour: the
+/// segmentation layer under the pose contours.
+pub fn draw_mask_layer(img: &mut RgbImage, masks: &[InstanceId], alpha: f32) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if masks.len() != w * h {
+        return;
+    }
+    for (p, &id) in masks.iter().enumerate() {
+        if id == NO_INSTANCE {
+            continue;
+        }
+        let (x, y) = (p % w, p / w);
+        let boundary = (x == 0 || masks[p - 1] != id)
+            || (x + 1 == w || masks[p + 1] != id)
+            || (y == 0 || masks[p - w] != id)
+            || (y + 1 == h || masks[p + w] != id);
+        let c = super::viz::instance_colour(id);
+        let a = if boundary { 1.0 } else { alpha };
+        let px = img.get_pixel_mut(x as u32, y as u32);
+        for ch in 0..3 {
+            px[ch] = (a * f32::from(c[ch]) + (1.0 - a) * f32::from(px[ch])).round() as u8;
+        }
+    }
+}
+
 /// Sets the pixels within `radius_px` of `centre` (pixel-centre convention) to `colour`.
 pub fn draw_disc(img: &mut RgbImage, centre: Point2<f64>, radius_px: u32, colour: [u8; 3]) {
     let r = f64::from(radius_px);
@@ -174,6 +204,25 @@ pub fn draw_line(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mask_layer_tints_instances_and_outlines_them() {
+        let mut img = RgbImage::from_pixel(8, 8, Rgb([0, 0, 0]));
+        let mut masks = vec![NO_INSTANCE; 64];
+        for y in 2..6 {
+            for x in 2..6 {
+                masks[y * 8 + x] = 3;
+            }
+        }
+        draw_mask_layer(&mut img, &masks, 0.5);
+        let c = super::super::viz::instance_colour(3);
+        assert_eq!(img.get_pixel(2, 2).0, c, "boundary in full colour");
+        let inner = img.get_pixel(3, 3).0;
+        for ch in 0..3 {
+            assert_eq!(inner[ch], (0.5 * f32::from(c[ch])).round() as u8);
+        }
+        assert_eq!(img.get_pixel(0, 0).0, [0, 0, 0]);
+    }
     use crate::geometry::TriMesh;
 
     const W: u32 = 160;

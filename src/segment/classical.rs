@@ -35,14 +35,12 @@
 
 use std::time::Instant;
 
-use serde::Serialize;
-
 use super::edges::{colour_edges, depth_edges, gray_of, normal_edges, EdgeParams};
 use super::planes::{
     back_project, find_planes, floor_index, interior_rows, PlaneParams, PointGrid,
 };
 use super::regions::{finish, grow, merge_adjacent, seed_regions, MergeRule};
-use super::{SegmentError, SegmentFrame, Segmentation};
+use super::{SegmentError, SegmentFrame, Segmentation, StageTimes};
 
 /// D415 stereo baseline, metres (reference/realsense.md; also the simulator's LC model).
 pub const D415_BASELINE_M: f64 = 0.055;
@@ -189,19 +187,6 @@ impl ClassicalParams {
     }
 }
 
-/// Seconds per stage of [`run`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct ClassicalTimings {
-    /// Background planes.
-    pub planes_s: f64,
-    /// Discontinuity cues.
-    pub edges_s: f64,
-    /// Components, growth, hole filling, relabelling.
-    pub regions_s: f64,
-    /// All of it.
-    pub total_s: f64,
-}
-
 /// Segments one frame (module docs).
 ///
 /// # Errors
@@ -302,11 +287,13 @@ pub fn run(
         masks,
         instances,
         planes,
-        timings: ClassicalTimings {
-            planes_s: t_planes,
-            edges_s: t_edges - t_planes,
-            regions_s: total - t_edges,
+        timings: StageTimes {
             total_s: total,
+            stages: vec![
+                ("planes", t_planes),
+                ("edges", t_edges - t_planes),
+                ("regions", total - t_edges),
+            ],
         },
     })
 }

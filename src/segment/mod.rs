@@ -3,19 +3,31 @@
 //! [`InstanceId`] map as [`crate::mopr::MoprFrame::masks`] — written out here as a doc path
 //! only, `segment` sits beside `mopr` and imports nothing of it).
 //!
+//! - The learned segmenter: [`io`] (the pinned contract `training/segment_io.json`, shared
+//!   with the Python training in `training/glint_segment/`), [`prepare`] (frame → network
+//!   input), [`model`] (the ONNX session through [`crate::onnx`]), [`decode`] (centre peaks
+//!   and offset voting → instance masks). A network of class-agnostic centre + offset heads is
+//!   trained on simulated totes of the library parts only, so it must separate parts it has
+//!   never seen; MoPR decides what they are.
 //! - [`classical`]: a baseline with no learning (background planes by RANSAC, depth / normal /
-//!   colour discontinuities, region growing), the reference the learned segmenter of issue #17
-//!   is measured against.
+//!   colour discontinuities, region growing), the reference the learned segmenter is measured
+//!   against.
 //!
 //! The module knows nothing of HTTP, storage or devices: its input is a [`SegmentFrame`]
 //! (borrowed buffers), its output a [`Segmentation`].
 
 pub mod classical;
+pub mod decode;
 mod edges;
+pub mod io;
+pub mod model;
 mod planes;
+pub mod prepare;
 mod regions;
 
-pub use classical::{ClassicalParams, ClassicalTimings};
+pub use classical::ClassicalParams;
+pub use io::{SegmentIo, SegmentIoError};
+pub use model::{SegmentModel, SegmentModelError, SegmentRuntime};
 pub use planes::BackgroundPlane;
 
 use crate::geometry::{InstanceId, Intrinsics};
@@ -37,6 +49,21 @@ pub enum SegmentError {
         width: u32,
         /// Image height, px.
         height: u32,
+    },
+    /// The frame is smaller than the learned segmenter's input.
+    #[error(
+        "segment: a {width}x{height} frame is smaller than the segmenter's input \
+         {min_width}x{min_height}"
+    )]
+    FrameTooSmall {
+        /// Frame width, px.
+        width: u32,
+        /// Frame height, px.
+        height: u32,
+        /// Input width, px.
+        min_width: u32,
+        /// Input height, px.
+        min_height: u32,
     },
     /// A parameter is out of range.
     #[error("segment parameter `{field}` = {value} is invalid: {reason}")]
@@ -105,5 +132,15 @@ pub struct Segmentation {
     /// Background planes found (the classical segmenter's tote floor, ground and walls).
     pub planes: Vec<BackgroundPlane>,
     /// Seconds per stage.
-    pub timings: ClassicalTimings,
+    pub timings: StageTimes,
+}
+
+/// Seconds a segmenter spent, in all and per stage (the classical: planes, edges, regions;
+/// the learned: prepare, network, decode).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StageTimes {
+    /// All of it.
+    pub total_s: f64,
+    /// `(stage, seconds)` in the order run.
+    pub stages: Vec<(&'static str, f64)>,
 }

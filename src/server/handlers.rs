@@ -55,7 +55,7 @@ pub(crate) fn path_id(p: Result<Path<SceneId>, PathRejection>) -> ApiResult<Scen
     })
 }
 
-fn bad_query(e: QueryRejection) -> ApiError {
+pub(crate) fn bad_query(e: QueryRejection) -> ApiError {
     ApiError::BadRequest { message: format!("invalid query: {}", e.body_text()) }
 }
 

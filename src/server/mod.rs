@@ -33,6 +33,7 @@ pub mod reasoner;
 pub mod reasoning_metrics;
 pub mod repo;
 pub mod routes;
+pub mod segmenting;
 pub mod sled_repo;
 
 use std::sync::{Arc, OnceLock};

@@ -5,7 +5,7 @@
 //!
 //! ```text
 //! capture / pick ──► ReasonQueue (1–2 scenes; full: the OLDEST waiting scene is dropped)
-//!     ──► worker thread: templates (once, at start) ──► MoPR ──► results slot ──► SSE
+//!     ──► worker thread: templates (once, at start) ──► masks ──► MoPR ──► results slot ──► SSE
 //! ```
 //!
 //! Queue policy: submitting never blocks the capture path. When the queue is full the
@@ -15,8 +15,9 @@
 //!
 //! Templates of the camera's part are loaded from (or built into) the template cache at
 //! start-up on the worker thread; `/status` shows the progress, and scenes queued meanwhile
-//! wait. Incremental MoPR (DESIGN §5.5) does not exist yet: every scene, also the one after
-//! a pick, is reasoned in full, and the status and the results' diagnostics say so.
+//! wait. A scene captured right after a pick is reasoned incrementally from the previous
+//! one's result (DESIGN §5.5, `[reason] incremental`). Each frame's instance masks come from
+//! [`super::segmenting`] first: the camera's own, or the learned (or classical) segmenter.
 //! MoPR runs in the worker's own rayon pool at a lower CPU priority
 //! ([`super::priority`]): pose queries and captures are answered first, reasoning gets the
 //! rest.
@@ -36,6 +37,7 @@ use super::priority::{lower_this_thread, REASONING_NICE};
 use super::reasoning_metrics::ReasoningMetrics;
 use super::repo::SceneSummary;
 use super::repo::{captured_scene, CaptureError, CaptureRequest, CaptureTrigger, SceneRepository};
+use super::segmenting::{RecentMasks, Segmenter, SegmentingError};
 use super::SceneEvent;
 use crate::camera::Frame;
 use crate::config::ReasonConfig;
@@ -107,6 +109,18 @@ pub enum ReasonerError {
         #[source]
         source: crate::metric::vote::VoteError,
     },
+    /// The frame's instance masks could not be made.
+    #[error("scene {scene}: instance masks")]
+    Masks {
+        /// The scene.
+        scene: SceneId,
+        /// The cause.
+        #[source]
+        source: SegmentingError,
+    },
+    /// `[reason] masks = "model"` and the model cannot be loaded (reasoning stays off).
+    #[error("[reason] masks = \"model\"")]
+    Segmenter(#[source] SegmentingError),
     /// The results could not be stored.
     #[error("scene {scene}: storing the results")]
     Store {
@@ -244,6 +258,8 @@ pub struct ReasoningStatus {
     pub last_seconds: Option<f64>,
     /// When it finished, ms since the Unix epoch.
     pub last_finished_unix_ms: Option<u64>,
+    /// Where the last scene's instance masks came from (`[reason] masks`).
+    pub masks: Option<super::segmenting::MaskOrigin>,
 }
 
 /// Render meshes of the prepared parts by BOP object id (the dashboard's pose overlays).
@@ -258,6 +274,8 @@ pub struct Reasoner {
     metrics: ReasoningMetrics,
     /// Camera-frame positions of failed grasps not yet applied to a result.
     doubts: Mutex<Vec<[f64; 3]>>,
+    /// The masks of the last reasoned scenes (the dashboard's mask layer).
+    recent_masks: RecentMasks,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -284,12 +302,23 @@ impl Reasoner {
                 last_scene_id: None,
                 last_seconds: None,
                 last_finished_unix_ms: None,
+                masks: None,
             }),
             library: OnceLock::new(),
             meshes: OnceLock::new(),
             metrics: ReasoningMetrics::default(),
             doubts: Mutex::new(Vec::new()),
+            recent_masks: RecentMasks::default(),
         }
+    }
+
+    /// The instance masks scene `id` was reasoned with, while still kept in memory (the
+    /// last [`super::segmenting::RECENT_MASKS`] scenes).
+    pub fn masks(
+        &self,
+        id: SceneId,
+    ) -> Option<(super::segmenting::MaskOrigin, Arc<Vec<crate::geometry::InstanceId>>)> {
+        self.recent_masks.get(id)
     }
 
     /// Queues a stored scene; never blocks (a full queue drops the oldest waiting scene).
@@ -404,8 +433,20 @@ impl Reasoner {
         publish: &(dyn Fn(SceneEvent) + Sync),
         stop: &AtomicBool,
     ) {
-        // The metric first: a configured model that cannot be loaded fails at once, before
-        // the (slow) templates are built.
+        // The learned models first: a configured model that cannot be loaded fails at once,
+        // before the (slow) templates are built.
+        let mut segmenter = Segmenter::new(&cfg.segment);
+        if segmenter.always_model() {
+            if let Err(source) = segmenter.model() {
+                let e = ReasonerError::Segmenter(source);
+                tracing::error!("reasoning disabled: {}", ErrorChain(&e));
+                let mut s = lock(&self.status);
+                s.templates = TemplatesState::Failed;
+                s.error = Some(ErrorChain(&e).to_string());
+                s.stage = None;
+                return;
+            }
+        }
         let prepared = cfg
             .metric
             .as_ref()
@@ -440,7 +481,7 @@ impl Reasoner {
             };
             let mut run = || {
                 let ctx = JobContext { parts: &refs, metric: metric.as_ref(), cfg, repo, publish };
-                self.reason_one(&job, &ctx, &mut previous)
+                self.reason_one(&job, &ctx, &mut segmenter, &mut previous)
             };
             let done = match &pool {
                 Some(pool) => pool.install(run),
@@ -457,6 +498,7 @@ impl Reasoner {
         &self,
         job: &ReasonJob,
         ctx: &JobContext<'_>,
+        segmenter: &mut Segmenter,
         previous: &mut Option<Reasoned>,
     ) -> Result<(), ReasonerError> {
         let JobContext { parts, metric, cfg, repo, publish } = *ctx;
@@ -465,9 +507,6 @@ impl Reasoner {
         let f = &job.frame;
         let k = f.color_intrinsics.pinhole;
         let bad = |problem: &str| ReasonerError::Frame { scene, problem: problem.to_string() };
-        let masks = f.instance_masks.as_ref().ok_or_else(|| {
-            bad("the camera gives no instance masks (no segmenter yet): not reasoned")
-        })?;
         let depth = match &f.depth_aligned_to_color {
             Some(d) => d,
             None if f.depth_intrinsics.pinhole.width == k.width
@@ -477,7 +516,12 @@ impl Reasoner {
             }
             None => return Err(bad("depth is not registered to the colour image")),
         };
-        let frame = MoprFrame { intrinsics: k, rgb: &f.rgb, depth_m: depth, masks };
+        self.set_stage(Some("segmenting"), Some(scene));
+        let (masks, origin) =
+            segmenter.masks(f, depth).map_err(|source| ReasonerError::Masks { scene, source })?;
+        self.recent_masks.insert(scene, origin, Arc::clone(&masks));
+        self.set_stage(Some("reasoning"), Some(scene));
+        let frame = MoprFrame { intrinsics: k, rgb: &f.rgb, depth_m: depth, masks: &masks };
         let started = Instant::now();
         // After a pick, from the previous scene's result (DESIGN §5.5); the previous result is
         // dropped first, so a failure never leaves a stale one to start from.
@@ -520,12 +564,7 @@ impl Reasoner {
                 d.note = "after a pick: reasoned in full ([reason] incremental = false)".into();
             }
         }
-        *previous = Some(Reasoned {
-            intrinsics: k,
-            depth_m: depth.clone(),
-            masks: Arc::clone(masks),
-            output: out,
-        });
+        *previous = Some(Reasoned { intrinsics: k, depth_m: depth.clone(), masks, output: out });
         let mode = results.diagnostics.as_ref().map_or(ReasoningMode::Full, |d| d.mode);
         self.apply_doubts(&mut results);
         self.metrics.observe(&results, seconds);
@@ -546,6 +585,7 @@ impl Reasoner {
             s.last_seconds = Some(seconds);
             s.last_finished_unix_ms = Some(now_unix_ms());
             s.mode = mode;
+            s.masks = Some(origin);
         }
         tracing::info!("scene {scene}: {posed} poses, {unposed} unposed in {seconds:.2} s");
         publish(SceneEvent::PosesReady { scene_id: scene, poses: posed, unposed, seconds });

@@ -214,6 +214,19 @@ async function main() {
     step("poses", { overlay, diff, rows, stages,
       title: await page.$eval("#poses-scene", (e) => e.textContent) });
 
+    // The mask layer (issue #17): the masks the scene was reasoned with, tinted under the
+    // contours, so more pixels differ from the plain image than with the contours alone.
+    await page.check("#layer-masks");
+    await page.waitForFunction(() =>
+      /overlay\.png\?layer=masks$/.test(document.getElementById("overlay").dataset.source || ""));
+    await page.waitForFunction(paintedImage, "#overlay");
+    const masked = await page.evaluate(overlayDiffers, id);
+    if (masked.differing <= diff.differing) {
+      throw new Error(`the mask layer adds nothing: ${masked.differing} vs ${diff.differing} pixels`);
+    }
+    step("mask layer", masked);
+    await page.uncheck("#layer-masks");
+
     // Act out the offered pick on the sim camera; the pick charts count it.
     await page.click("#act-pick");
     await page.waitForFunction(() => /^picked pose \d+ of scene #\d+/.test(

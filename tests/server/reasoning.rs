@@ -195,7 +195,16 @@ fn daemon_poses_the_sim_tote_offers_a_pick_and_takes_feedback() {
         let (code, body) = http(addr, "GET", &uri, None, "");
         assert_eq!(code, 200, "{uri}: {body}");
         assert!(body.contains("IHDR"), "{uri} is not a PNG");
+        // The mask layer (issue #17): the masks this scene was reasoned with, here the sim
+        // camera's own ([reason] masks = "auto").
+        let (code, masked) = http(addr, "GET", &format!("{uri}?layer=masks"), None, "");
+        assert_eq!(code, 200, "{uri}?layer=masks: {masked}");
+        assert!(masked.contains("IHDR") && masked != body, "{uri}: the mask layer is missing");
+        let (code, bad) = http(addr, "GET", &format!("{uri}?layer=bogus"), None, "");
+        assert_eq!(code, 400, "{uri}?layer=bogus: {bad}");
     }
+    let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+    assert_eq!(json(&body)["reasoning"]["masks"], "camera", "{body}");
 
     // Act it out (the sim removes the instance) and report a failed grasp.
     let (code, body) = http(
