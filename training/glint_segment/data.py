@@ -28,7 +28,8 @@ Evaluation also keeps the full-resolution GT instance map and the ignored instan
 (``visib_fract`` < ``evaluate.MIN_VISIB``, the BOP targets' 0.1, as ``glint segment-eval``).
 
 Augmentation (``Augment``, seeded; on prepared crops, so the network sees the contract's input
-statistics): random crop (even offsets, so input and output crops align), horizontal /
+statistics): random crop (even offsets, so input and output crops align; most of them placed
+to contain a random part pixel, ``CROP_ON_PARTS_P``), horizontal /
 vertical flips (offsets change sign), brightness / per-channel gain / contrast / gamma /
 Gaussian noise on the colour, re-colouring of the background (tote colour) keeping its
 shading, depth scale and offset jitter, depth noise, extra depth holes (rectangles and pixel
@@ -219,6 +220,9 @@ HOLE_SIDE = (3, 30)
 DROPOUT = (0.0, 0.05)
 #: Flip probability, each axis.
 FLIP_P = 0.5
+#: Probability that a crop is placed to contain a random part pixel (the tote fills about a
+#: third of the frame: uniform crops would spend most steps on the floor around it).
+CROP_ON_PARTS_P = 0.8
 
 
 class Augment:
@@ -232,8 +236,15 @@ class Augment:
         """(x f32 [5, h, w], part_in, inst, heat, offset, offset_weight) of a random crop."""
         ih, iw = f.x.shape[1:]
         ch, cw = crop_hw if crop_hw else (ih, iw)
-        y0 = 2 * int(self.rng.integers(0, (ih - ch) // 2 + 1))
-        x0 = 2 * int(self.rng.integers(0, (iw - cw) // 2 + 1))
+        ylo, yhi, xlo, xhi = 0, (ih - ch) // 2, 0, (iw - cw) // 2  # crop origin / 2, inclusive
+        if crop_hw and self.rng.random() < CROP_ON_PARTS_P:
+            parts = np.flatnonzero(f.part_in)
+            if parts.size:
+                py, px = divmod(int(parts[self.rng.integers(parts.size)]), iw)
+                ylo, yhi = max(ylo, (py - ch + 2) // 2), min(yhi, py // 2)
+                xlo, xhi = max(xlo, (px - cw + 2) // 2), min(xhi, px // 2)
+        y0 = 2 * int(self.rng.integers(ylo, yhi + 1))
+        x0 = 2 * int(self.rng.integers(xlo, xhi + 1))
         oy, ox, oh, ow = y0 // 2, x0 // 2, ch // 2, cw // 2
         x = f.x[:, y0 : y0 + ch, x0 : x0 + cw].astype(np.float32)
         part = f.part_in[y0 : y0 + ch, x0 : x0 + cw]

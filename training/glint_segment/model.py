@@ -13,8 +13,9 @@ Why this design, for bin picking on a CPU edge box:
   element-wise work that ``src/segment/`` reproduces bit for bit (``segment_io.json``).
 * **pixel embeddings with clustering** would need a clustering step (mean shift, HDBSCAN)
   that is slower and much harder to make bit-exact; Mask R-CNN would be ~40x the FLOPs.
-* **network**: a plain-conv U-Net-style encoder to output stride 8 (3 stride-2 3x3 convs;
-  16 / 32 / 64 channels), four residual bottleneck context blocks at stride 8 with dilations
+* **network**: a plain-conv U-Net-style encoder to output stride 8 (a 4x4 stride-2 stem and
+  two 2x2 stride-2 convs, each level followed by 3x3 convs: pixel-centre aligned; 16 / 32 / 64
+  channels), four residual bottleneck context blocks at stride 8 with dilations
   1, 2, 4, 8 (receptive field ~ 250 input px: a whole part and its neighbours, which the
   offsets need), a light FPN decoder (1x1 lateral projections, bilinear x2, add the skip; two
   3x3 convs at stride 4, the shared head trunk, one at stride 2) back to output stride 2
@@ -38,6 +39,8 @@ from .io import CHANNELS
 
 #: Encoder channels at output strides 2, 4, 8 (width 1.0).
 CHANNELS_S2, CHANNELS_S4, CHANNELS_S8 = 16, 32, 64
+#: Kernel of the stride-2 stem conv (even: centred between the two input pixels it halves).
+STEM_KERNEL = 4
 #: Dilations of the context blocks at stride 8.
 CONTEXT_DILATIONS = (1, 2, 4, 8)
 #: Decoder channels at output stride 2 (the 1x1 output projection reads these).
@@ -48,8 +51,8 @@ OFFSET_SCALE = 4.0
 CENTER_PRIOR_BIAS = -4.6
 
 
-def conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: int = 1) -> nn.Sequential:
-    pad = dilation * (k // 2)
+def conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, dilation: int = 1, pad: int | None = None) -> nn.Sequential:
+    pad = dilation * (k // 2) if pad is None else pad
     return nn.Sequential(
         nn.Conv2d(cin, cout, k, stride=stride, padding=pad, dilation=dilation, bias=False),
         nn.BatchNorm2d(cout),
@@ -82,9 +85,14 @@ class CenterOffsetNet(nn.Module):
         super().__init__()
         self.config = {"width": float(width)}
         c2, c4, c8, ch = (max(4, int(round(c * width))) for c in (CHANNELS_S2, CHANNELS_S4, CHANNELS_S8, HEAD_CHANNELS))
-        self.stem = conv_bn(len(CHANNELS), c2, stride=2)
-        self.enc4 = nn.Sequential(conv_bn(c2, c4, stride=2), conv_bn(c4, c4))
-        self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), *[ContextBlock(c8, d) for d in CONTEXT_DILATIONS])
+        # Pixel-centre aligned downsampling (output pixel i covers input 2i, 2i + 1, as the
+        # targets and the bilinear upsampling assume): 4x4 / stride 2 / pad 1 and 2x2 / stride
+        # 2 convs. A 3x3 stride-2 conv would centre output i on input 2i, half an input pixel
+        # off per level: 3.5 input px (1.75 output px) at stride 8, which the net then learns
+        # to undo through the skips (seen: masks shifted down-right on thin parts).
+        self.stem = nn.Sequential(conv_bn(len(CHANNELS), c2, k=STEM_KERNEL, stride=2, pad=(STEM_KERNEL - 2) // 2), conv_bn(c2, c2))
+        self.enc4 = nn.Sequential(conv_bn(c2, c4, k=2, stride=2, pad=0), conv_bn(c4, c4))
+        self.enc8 = nn.Sequential(conv_bn(c4, c8, k=2, stride=2, pad=0), *[ContextBlock(c8, d) for d in CONTEXT_DILATIONS])
         self.lat8 = conv_bn(c8, c4, 1)
         self.dec4 = nn.Sequential(conv_bn(c4, c4), conv_bn(c4, c4))
         self.lat4 = conv_bn(c4, c2, 1)
