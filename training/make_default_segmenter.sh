@@ -12,8 +12,8 @@ glint="${GLINT:-$root/target/release/glint}"
 py="$("$root/training/setup_venv.sh")"
 out="$root/models/segment"
 models="${CAD_MODELS:-$root/../shared/models/public}"
-epochs="${EPOCHS:-6}"
-steps="${STEPS_PER_EPOCH:-125}"
+epochs="${EPOCHS:-12}"
+steps="${STEPS_PER_EPOCH:-200}"
 mkdir -p "$work" "$out"
 cd "$root/training"
 synth() { local name="$1"; shift; [ -d "$work/$name" ] || nice "$glint" synth "$@" --out "$work/$name"; }
@@ -28,7 +28,7 @@ synth mixed_real --parts all --mixed --scenes 20 --seed 500 --lc-model realistic
 synth val --parts all --scenes 2 --seed 900 --lc-model realistic
 train="$work/sparse_real,$work/sparse_holes,$work/dense_real,$work/dense_holes,$work/mixed_real"
 nice "$py" -m glint_segment.train --data "$train" --val "$work/val" --epochs "$epochs" \
-  --steps-per-epoch "$steps" --batch 8 --crop 192x320 --seed 0 --threads 1 --out "$work/runs/seg"
+  --steps-per-epoch "$steps" --batch 8 --crop 160x256 --seed 0 --threads 1 --out "$work/runs/seg"
 nice "$py" -m glint_segment.export onnx --checkpoint "$work/runs/seg/model.pt" --out "$out/segment_fp32.onnx"
 nice "$py" -m glint_segment.export int8 --fp32 "$out/segment_fp32.onnx" --calib "$work/val" \
   --images 16 --seed 0 --out "$out/segment_int8.onnx"
@@ -39,7 +39,11 @@ cp "$work/runs/seg/history.json" "$out/history.json"
 # Unseen parts: the CAD meshes (obj 4's mesh is refused by synth).
 if [ -d "$models" ]; then
   synth cad_test --models "$models" --obj-id 1,2,3,5 --scenes 2 --seed 7
-  nice "$py" -m glint_segment.evaluate --model "$out/segment_fp32.onnx" --data "$work/cad_test" \
-    --out "$work/cad_test_fp32.json"
+  synth cad_holes --models "$models" --obj-id 1,2,3,5 --scenes 3 --seed 11 --lc-model holes
+  synth cad_dense --models "$models" --obj-id 1,2,3,5 --scenes 2 --seed 8 --instances 14-20 --spawn-fraction 0.2
+  for m in fp32 int8; do
+    nice "$py" -m glint_segment.evaluate --model "$out/segment_$m.onnx" \
+      --data "$work/cad_test,$work/cad_holes,$work/cad_dense" --out "$work/cad_$m.json"
+  done
 fi
 echo "models in $out"

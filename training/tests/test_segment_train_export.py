@@ -124,3 +124,22 @@ def test_export_int8_parity_and_reference(dataset, tmp_path):
     m2, s2 = decode(fg, ce, of, 1280, 720)
     assert np.array_equal(masks, m2) and meta["instances"] == len(s2)
     assert json.loads((out / "meta.json").read_text())["scores"] == [float(s) for s in s2]
+
+
+def test_crops_align_input_and_targets_and_find_the_parts():
+    ih, iw, oh, ow = 360, 640, 180, 320
+    x = np.zeros((5, ih, iw), np.float32)
+    x[0], x[1] = np.mgrid[0:ih, 0:iw]  # the input encodes its own row and column
+    oy, ox = np.mgrid[0:oh, 0:ow]
+    part = np.zeros((ih, iw), bool)
+    part[301, 77] = True  # one part pixel, near a corner
+    f = data.Frame("grid", x, part, oy.astype(np.int16), ox.astype(np.float16), np.zeros((2, oh, ow), np.float16), np.zeros((oh, ow), bool))
+    aug = data.Augment(2, enabled=False)
+    on = 0
+    for _ in range(40):
+        xc, part_c, (inst, heat, _, _) = aug.crop(f, (64, 96))
+        y0, x0 = int(xc[0, 0, 0]), int(xc[1, 0, 0])
+        assert y0 % 2 == 0 and x0 % 2 == 0 and xc.shape == (5, 64, 96) and inst.shape == (32, 48)
+        assert inst[0, 0] == y0 // 2 and heat[0, 0] == x0 // 2  # output crop = input crop / 2
+        on += bool(part_c.any())
+    assert on >= 40 * data.CROP_ON_PARTS_P * 0.7  # uniform crops would contain it ~2 % of the time
