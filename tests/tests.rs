@@ -19,6 +19,7 @@ mod mopr;
 mod parts;
 mod render;
 mod segment;
+mod segment_model;
 mod server;
 mod sim;
 mod store;

@@ -371,3 +371,72 @@ fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
     stop_tx.send(()).unwrap();
     rt.block_on(daemon).unwrap().unwrap();
 }
+
+/// Issue #17 item 6: with `masks = "model"` the daemon segments every frame (here the sim
+/// camera's, which has its own masks too) with the shipped segmenter before reasoning, and
+/// says so in /status; a model that cannot be loaded keeps reasoning off with its path.
+#[test]
+fn daemon_segments_frames_with_the_learned_model() {
+    let started = Instant::now();
+    let cache = tempfile::tempdir().unwrap();
+    let lib = crate::support::ort_library();
+    let broken = format!(
+        "masks = \"model\"\nsegment_model = \"/nonexistent/segment.onnx\"\n\
+         segment_ort_library = \"{}\"\n",
+        lib.display()
+    );
+    let (rt, addr, stop_tx, daemon) =
+        start_daemon(&broken, cache.path(), Arc::new(MemoryRepository::new()));
+    let error = loop {
+        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+        let v = json(&body);
+        if v["reasoning"]["templates"] == "failed" {
+            break v["reasoning"]["error"].as_str().unwrap_or_default().to_string();
+        }
+        assert_ne!(v["reasoning"]["templates"], "ready", "a broken segmenter was skipped: {v}");
+        assert!(started.elapsed() < DEADLINE, "no failure reported: {v}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(error.contains("/nonexistent/segment.onnx"), "{error}");
+    stop_tx.send(()).unwrap();
+    rt.block_on(daemon).unwrap().unwrap();
+
+    let model = crate::support::repo_root().join("models/segment/segment_fp32.onnx");
+    let good = format!(
+        "masks = \"model\"\nsegment_model = \"{}\"\nsegment_ort_library = \"{}\"\n",
+        model.display(),
+        lib.display()
+    );
+    let repo = Arc::new(MemoryRepository::new());
+    let (rt, addr, stop_tx, daemon) = start_daemon(&good, cache.path(), repo.clone());
+    loop {
+        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+        let v = json(&body);
+        assert_ne!(v["reasoning"]["templates"], "failed", "{v}");
+        if v["reasoning"]["templates"] == "ready"
+            && v["camera"]["fps"].as_f64().unwrap_or(0.0) > 0.0
+        {
+            break;
+        }
+        assert!(started.elapsed() < 2 * DEADLINE, "templates never ready: {v}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (code, body) = http(addr, "POST", "/api/v1/capture", Some(TOKEN), "");
+    assert_eq!(code, 201, "{body}");
+    let scene = glint::store::SceneId(json(&body)["id"].as_u64().unwrap());
+    let stored = loop {
+        if let Some(r) = repo.pose_results(scene).unwrap() {
+            break r;
+        }
+        assert!(started.elapsed() < 2 * DEADLINE, "the scene was never reasoned about");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(!stored.objects.is_empty(), "no pose from the segmenter's masks: {stored:?}");
+    let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
+    assert_eq!(json(&body)["reasoning"]["masks"], "model", "{body}");
+    let uri = format!("/api/v1/scenes/{scene}/overlay.png?layer=masks");
+    let (code, png) = http(addr, "GET", &uri, None, "");
+    assert!(code == 200 && png.contains("IHDR"), "{uri}: {code}");
+    stop_tx.send(()).unwrap();
+    rt.block_on(daemon).unwrap().unwrap();
+}

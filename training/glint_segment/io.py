@@ -121,8 +121,9 @@ def block_edges(size: int, cells: int) -> np.ndarray:
 
 
 def depth_from_png(raw_u16: np.ndarray, depth_scale: float) -> np.ndarray:
-    """A BOP depth PNG as metres: float32(float64(raw) * depth_scale / 1000)."""
-    return (np.asarray(raw_u16).astype(np.float64) * float(depth_scale) / MM_PER_M).astype(np.float32)
+    """A BOP depth PNG as metres: float32(raw) * float32(depth_scale / 1000), as glint's BOP
+    reader (``src/bop/png.rs`` ``decode_depth_png``) computes it."""
+    return np.asarray(raw_u16).astype(np.float32) * np.float32(float(depth_scale) / MM_PER_M)
 
 
 def prepare(rgb_u8: np.ndarray, depth_m: np.ndarray, io: SegmentIo = IO) -> np.ndarray:

@@ -112,7 +112,8 @@ def test_prepare_without_depth_and_bad_sizes():
 def test_depth_from_png():
     raw = np.array([[0, 1, 7777, 65535]], dtype=np.uint16)
     got = depth_from_png(raw, 0.1)
-    want = np.array([np.float32(float(r) * 0.1 / 1000.0) for r in raw[0]], dtype=np.float32)
+    # float32 product, as glint's BOP reader: float32(raw) * float32(0.1 / 1000).
+    want = np.array([np.float32(r) * np.float32(0.1 / 1000.0) for r in raw[0]], dtype=np.float32)
     assert got.dtype == np.float32 and np.array_equal(got[0], want)
 
 
