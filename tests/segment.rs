@@ -15,6 +15,19 @@ use glint::sim::scene::SimFrame;
 /// The floor leaves room for small changes of the simulator.
 const MIN_AP50: f64 = 0.2;
 
+/// GT instances of `f` the mask AP ignores (less visible than `visib_fract` 0.1).
+pub(super) fn ignored_gt(f: &SimFrame) -> Vec<u32> {
+    f.visibility
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| {
+            v.px_count_all == 0
+                || (v.px_count_visib as f64 / v.px_count_all as f64) < DEFAULT_MIN_VISIB
+        })
+        .map(|(k, _)| k as u32)
+        .collect()
+}
+
 fn tote(name: &str, seed: u64) -> SimFrame {
     super::mopr::tote_of(name, seed, (5, 6))
 }
@@ -30,16 +43,7 @@ fn classical_segmenter_finds_the_parts_of_a_simulated_tote() {
         let again = classical::run(&frame, &ClassicalParams::default()).unwrap();
         assert_eq!(seg.masks, again.masks, "deterministic");
         assert!(!seg.planes.is_empty(), "the tote floor is found");
-        let ignored: Vec<u32> = f
-            .visibility
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| {
-                v.px_count_all == 0
-                    || (v.px_count_visib as f64 / v.px_count_all as f64) < DEFAULT_MIN_VISIB
-            })
-            .map(|(k, _)| k as u32)
-            .collect();
+        let ignored = ignored_gt(&f);
         if let Ok(dir) = std::env::var("GLINT_SEGMENT_PREVIEW") {
             let (w, h) = (f.intrinsics.width, f.intrinsics.height);
             let mut img = image::RgbImage::from_raw(w, h, f.rgb.clone()).unwrap();

@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use glint::bop::png::{decode_depth_png, encode_depth_png, encode_rgb_png, PngCompression};
-use glint::eval::mask_ap::DEFAULT_MIN_VISIB;
 use glint::eval::{ImageMasks, MaskApAccumulator, MaskApParams};
 use glint::geometry::mesh_io::load_bop_model;
 use glint::segment::decode::decode;
@@ -138,16 +137,7 @@ fn shipped_segmenter_separates_parts_it_never_saw() {
         let seg = model.segment(&frame).unwrap();
         let again = model.segment(&frame).unwrap();
         assert!(seg.masks == again.masks && seg.instances == again.instances, "deterministic");
-        let ignored: Vec<u32> = f
-            .visibility
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| {
-                v.px_count_all == 0
-                    || (v.px_count_visib as f64 / v.px_count_all as f64) < DEFAULT_MIN_VISIB
-            })
-            .map(|(k, _)| k as u32)
-            .collect();
+        let ignored = super::segment::ignored_gt(&f);
         let scores = seg.instances.iter().map(|i| (i.id, i.score)).collect();
         acc.add_image(&ImageMasks {
             gt: &f.gt_ids,

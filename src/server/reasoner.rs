@@ -438,12 +438,7 @@ impl Reasoner {
         let mut segmenter = Segmenter::new(&cfg.segment);
         if segmenter.always_model() {
             if let Err(source) = segmenter.model() {
-                let e = ReasonerError::Segmenter(source);
-                tracing::error!("reasoning disabled: {}", ErrorChain(&e));
-                let mut s = lock(&self.status);
-                s.templates = TemplatesState::Failed;
-                s.error = Some(ErrorChain(&e).to_string());
-                s.stage = None;
+                self.disable(&ReasonerError::Segmenter(source));
                 return;
             }
         }
@@ -464,11 +459,7 @@ impl Reasoner {
                 prepared
             }
             Err(e) => {
-                tracing::error!("reasoning disabled: {}", ErrorChain(&e));
-                let mut s = lock(&self.status);
-                s.templates = TemplatesState::Failed;
-                s.error = Some(ErrorChain(&e).to_string());
-                s.stage = None;
+                self.disable(&e);
                 return;
             }
         };
@@ -492,6 +483,15 @@ impl Reasoner {
             }
             self.set_stage(None, None);
         }
+    }
+
+    /// Reasoning stays off for good: logged once, the error in `/status`.
+    fn disable(&self, e: &ReasonerError) {
+        tracing::error!("reasoning disabled: {}", ErrorChain(e));
+        let mut s = lock(&self.status);
+        s.templates = TemplatesState::Failed;
+        s.error = Some(ErrorChain(e).to_string());
+        s.stage = None;
     }
 
     fn reason_one(

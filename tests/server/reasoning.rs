@@ -13,6 +13,7 @@ use glint::camera::Camera;
 use glint::config::Config;
 use glint::parts;
 use glint::picking::policy::bin_around;
+use glint::results::PoseResults;
 use glint::server::daemon::serve_with_parts;
 use glint::server::{MemoryRepository, SceneRepository};
 use glint::sim::scene::SceneParams;
@@ -302,41 +303,35 @@ fn start_daemon(
     (rt, addr, stop_tx, daemon)
 }
 
-#[test]
-fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
-    let started = Instant::now();
-    let cache = tempfile::tempdir().unwrap();
-    let lib = crate::support::ort_library();
-    // A metric that cannot be loaded: reasoning is off, /status names the model.
-    let broken = format!(
-        "metric_model = \"/nonexistent/metric.onnx\"\nmetric_ort_library = \"{}\"\n",
-        lib.display()
-    );
+/// A daemon with a `[reason]` model that cannot be loaded: reasoning is off, and the error
+/// in /status (returned) names the model.
+fn startup_error(extra_reason: &str, cache: &std::path::Path, started: Instant) -> String {
     let (rt, addr, stop_tx, daemon) =
-        start_daemon(&broken, cache.path(), Arc::new(MemoryRepository::new()));
+        start_daemon(extra_reason, cache, Arc::new(MemoryRepository::new()));
     let error = loop {
         let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
         let v = json(&body);
         if v["reasoning"]["templates"] == "failed" {
             break v["reasoning"]["error"].as_str().unwrap_or_default().to_string();
         }
-        assert_ne!(v["reasoning"]["templates"], "ready", "a broken metric was skipped: {v}");
+        assert_ne!(v["reasoning"]["templates"], "ready", "a broken model was skipped: {v}");
         assert!(started.elapsed() < DEADLINE, "no failure reported: {v}");
         std::thread::sleep(Duration::from_millis(50));
     };
-    assert!(error.contains("/nonexistent/metric.onnx"), "{error}");
     stop_tx.send(()).unwrap();
     rt.block_on(daemon).unwrap().unwrap();
+    error
+}
 
-    // The shipped model: the stored poses are the vote's, with the votes kept.
-    let model = crate::support::repo_root().join("models/metric/metric_fp32.onnx");
-    let good = format!(
-        "metric_model = \"{}\"\nmetric_ort_library = \"{}\"\n",
-        model.display(),
-        lib.display()
-    );
+/// A daemon with `extra_reason` that captures one scene and reasons about it: the stored
+/// results, and the address while it still runs (stopped by the returned closure).
+fn reason_one_scene(
+    extra_reason: &str,
+    cache: &std::path::Path,
+    started: Instant,
+) -> (PoseResults, glint::store::SceneId, std::net::SocketAddr, impl FnOnce()) {
     let repo = Arc::new(MemoryRepository::new());
-    let (rt, addr, stop_tx, daemon) = start_daemon(&good, cache.path(), repo.clone());
+    let (rt, addr, stop_tx, daemon) = start_daemon(extra_reason, cache, repo.clone());
     loop {
         let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
         let v = json(&body);
@@ -359,6 +354,34 @@ fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
         assert!(started.elapsed() < 2 * DEADLINE, "the scene was never reasoned about");
         std::thread::sleep(Duration::from_millis(100));
     };
+    let stop = move || {
+        stop_tx.send(()).unwrap();
+        rt.block_on(daemon).unwrap().unwrap();
+    };
+    (stored, scene, addr, stop)
+}
+
+#[test]
+fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
+    let started = Instant::now();
+    let cache = tempfile::tempdir().unwrap();
+    let lib = crate::support::ort_library();
+    // A metric that cannot be loaded: reasoning is off, /status names the model.
+    let broken = format!(
+        "metric_model = \"/nonexistent/metric.onnx\"\nmetric_ort_library = \"{}\"\n",
+        lib.display()
+    );
+    let error = startup_error(&broken, cache.path(), started);
+    assert!(error.contains("/nonexistent/metric.onnx"), "{error}");
+
+    // The shipped model: the stored poses are the vote's, with the votes kept.
+    let model = crate::support::repo_root().join("models/metric/metric_fp32.onnx");
+    let good = format!(
+        "metric_model = \"{}\"\nmetric_ort_library = \"{}\"\n",
+        model.display(),
+        lib.display()
+    );
+    let (stored, _, _, stop) = reason_one_scene(&good, cache.path(), started);
     assert!(!stored.objects.is_empty());
     use glint::results::PoseSource;
     for o in &stored.objects {
@@ -368,8 +391,7 @@ fn daemon_votes_with_the_configured_metric_and_refuses_a_broken_one() {
         assert_eq!(o.source, want, "{o:?}");
     }
     assert!(stored.objects.iter().any(|o| o.source == PoseSource::MoprMetric));
-    stop_tx.send(()).unwrap();
-    rt.block_on(daemon).unwrap().unwrap();
+    stop();
 }
 
 /// Issue #17 item 6: with `masks = "model"` the daemon segments every frame (here the sim
@@ -385,21 +407,8 @@ fn daemon_segments_frames_with_the_learned_model() {
          segment_ort_library = \"{}\"\n",
         lib.display()
     );
-    let (rt, addr, stop_tx, daemon) =
-        start_daemon(&broken, cache.path(), Arc::new(MemoryRepository::new()));
-    let error = loop {
-        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
-        let v = json(&body);
-        if v["reasoning"]["templates"] == "failed" {
-            break v["reasoning"]["error"].as_str().unwrap_or_default().to_string();
-        }
-        assert_ne!(v["reasoning"]["templates"], "ready", "a broken segmenter was skipped: {v}");
-        assert!(started.elapsed() < DEADLINE, "no failure reported: {v}");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let error = startup_error(&broken, cache.path(), started);
     assert!(error.contains("/nonexistent/segment.onnx"), "{error}");
-    stop_tx.send(()).unwrap();
-    rt.block_on(daemon).unwrap().unwrap();
 
     let model = crate::support::repo_root().join("models/segment/segment_fp32.onnx");
     let good = format!(
@@ -407,36 +416,12 @@ fn daemon_segments_frames_with_the_learned_model() {
         model.display(),
         lib.display()
     );
-    let repo = Arc::new(MemoryRepository::new());
-    let (rt, addr, stop_tx, daemon) = start_daemon(&good, cache.path(), repo.clone());
-    loop {
-        let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
-        let v = json(&body);
-        assert_ne!(v["reasoning"]["templates"], "failed", "{v}");
-        if v["reasoning"]["templates"] == "ready"
-            && v["camera"]["fps"].as_f64().unwrap_or(0.0) > 0.0
-        {
-            break;
-        }
-        assert!(started.elapsed() < 2 * DEADLINE, "templates never ready: {v}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let (code, body) = http(addr, "POST", "/api/v1/capture", Some(TOKEN), "");
-    assert_eq!(code, 201, "{body}");
-    let scene = glint::store::SceneId(json(&body)["id"].as_u64().unwrap());
-    let stored = loop {
-        if let Some(r) = repo.pose_results(scene).unwrap() {
-            break r;
-        }
-        assert!(started.elapsed() < 2 * DEADLINE, "the scene was never reasoned about");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let (stored, scene, addr, stop) = reason_one_scene(&good, cache.path(), started);
     assert!(!stored.objects.is_empty(), "no pose from the segmenter's masks: {stored:?}");
     let (_, body) = http(addr, "GET", "/api/v1/status", None, "");
     assert_eq!(json(&body)["reasoning"]["masks"], "model", "{body}");
     let uri = format!("/api/v1/scenes/{scene}/overlay.png?layer=masks");
     let (code, png) = http(addr, "GET", &uri, None, "");
     assert!(code == 200 && png.contains("IHDR"), "{uri}: {code}");
-    stop_tx.send(()).unwrap();
-    rt.block_on(daemon).unwrap().unwrap();
+    stop();
 }
