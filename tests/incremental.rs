@@ -62,7 +62,7 @@ fn e2e_incremental_on_an_unchanged_frame_keeps_every_result_and_runs_no_icp() {
     assert!(full.results.objects.len() >= 2);
     // Nothing re-scored on purpose: low-scored poses and unposed instances are kept too.
     let keep_all =
-        IncrementalParams { keep_min_score: 0.0, retry_unposed: false, ..Default::default() };
+        IncrementalParams { keep_min_score: 0.0, unposed_retries: 0, ..Default::default() };
     let inc = incremental_with(&f, &full, &f, &part, &params, &keep_all);
     assert!(inc.changes.fallback.is_none(), "{:?}", inc.changes.fallback);
     assert!(inc.changes.removed.is_empty());

@@ -190,9 +190,23 @@ pub struct ReasonArgs {
     #[arg(long)]
     pub incremental_cem_iterations: Option<usize>,
     /// Keep unchanged instances the previous image could not pose unposed instead of
-    /// reasoning about them again (`IncrementalParams::retry_unposed`).
-    #[arg(long)]
+    /// reasoning about them again (`IncrementalParams::unposed_retries` 0).
+    #[arg(long, conflicts_with = "incremental_unposed_retries")]
     pub incremental_no_retry: bool,
+    /// Updates in a row an unchanged instance without a pose is reasoned again (default
+    /// `IncrementalParams`' 1; the count restarts when something near it changes).
+    #[arg(long)]
+    pub incremental_unposed_retries: Option<u32>,
+    /// Updates in a row an unchanged pose scoring below the keep score is re-scored
+    /// (default `IncrementalParams`' 1; `u32::MAX` = every update, as before issue #14's
+    /// speed fix).
+    #[arg(long)]
+    pub incremental_rescores: Option<u32>,
+    /// Let a refinement of an unchanged instance (no pose before, or a low-scored one) that
+    /// keeps no candidate escalate to LINE-2D and the full CEM
+    /// (`IncrementalParams::escalate_unchanged`; default: it keeps its previous result).
+    #[arg(long)]
+    pub incremental_escalate_unchanged: bool,
     /// Previous poses scoring below this are re-scored, not kept, in an incremental update
     /// (default `IncrementalParams`' 0.5).
     #[arg(long)]
@@ -482,7 +496,16 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                         if let Some(n) = args.incremental_cem_iterations {
                             inc.warm_cem_iterations = n;
                         }
-                        inc.retry_unposed = !args.incremental_no_retry;
+                        if args.incremental_no_retry {
+                            inc.unposed_retries = 0;
+                        }
+                        if let Some(n) = args.incremental_unposed_retries {
+                            inc.unposed_retries = n;
+                        }
+                        if let Some(n) = args.incremental_rescores {
+                            inc.doubtful_rescores = n;
+                        }
+                        inc.escalate_unchanged |= args.incremental_escalate_unchanged;
                         if let Some(x) = args.incremental_keep_min_score {
                             inc.keep_min_score = x;
                         }

@@ -73,6 +73,8 @@ pub fn baseline(
                     candidates: Vec::new(),
                     evaluated: 0,
                     passed: 0,
+                    escalated: false,
+                    rechecks: 0,
                 };
                 for (rank, h) in hyps.iter().take(take).enumerate() {
                     let refined = ctx.refine(h, ws);

@@ -17,18 +17,22 @@
 //!                      neighbouring pair (O_s ≠ ∅) with a changed one, is NextToChange;
 //!                      one the previous frame could not pose (low score, every candidate
 //!                      rejected) is NoPoseBefore, one whose pose scored below the keep
-//!                      score is Doubtful
+//!                      score is Doubtful — each only while it has been re-checked so, with
+//!                      nothing changed near it, fewer than unposed_retries / doubtful_
+//!                      rescores (1) updates in a row (ObjectTrace::rechecks); after that
+//!                      it stays Unchanged (kept) until it or a neighbour changes
 //! 5. fall back         when more than the given fraction of instances changed (the change
 //!                      detection is unsure) — full run
 //! 6. solve             the outer loop (steps 1–9, [`super::reason::solve`]) over the whole
 //!                      tote: Unchanged objects are kept (not run, their T' constrains the
 //!                      others, their result is returned untouched); NextToChange,
 //!                      Reshaped, NoPoseBefore and Doubtful are refined from their previous
-//!                      candidates ({T*} not re-drawn, fewer CEM rounds; a refinement that
-//!                      keeps no candidate escalates to step 3 and the full CEM); Moved
-//!                      re-run step 3 with the previous
-//!                      T' as incumbent; New run from scratch; p(u) starts from the previous
-//!                      frame's where both objects were matched
+//!                      candidates ({T*} not re-drawn, fewer CEM rounds; a refinement of a
+//!                      NextToChange or Reshaped one that keeps no candidate escalates to
+//!                      step 3 and the full CEM, one of a NoPoseBefore or Doubtful one keeps
+//!                      its previous result, escalate_unchanged); Moved re-run step 3 with
+//!                      the previous T' as incumbent; New run from scratch; p(u) starts
+//!                      from the previous frame's where both objects were matched
 //! ```
 //!
 //! Every fall-back is a full [`super::reason`] run whose diagnostics say
@@ -42,16 +46,15 @@
 //! sees it, where a per-instance test would call everything "moved" and still trust the
 //! matches.
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
+pub use super::changes::{detect_changes, Change, ChangeReport, Fallback, InstanceChange};
 use super::occlusion::OcclusionLatents;
 use super::reason::{solve, KeptObject, KeptReport, MoprOutput, ObjectStart, Plan, WarmObject};
-use super::scene::{median, MoprFrame, Scene};
+use super::scene::{MoprFrame, Scene};
 use super::{reason, MoprError, MoprParams, PartModel};
-use crate::geometry::{InstanceId, Intrinsics, NO_INSTANCE};
-use crate::results::{ChangeCounts, NoPoseReason, ReasoningMode};
-use crate::vision::{dilate, Image, StructuringElement};
+use crate::geometry::{InstanceId, Intrinsics};
+use crate::results::{NoPoseReason, ReasoningMode};
 
 /// DESIGN §5.5 / issue #14: a mask whose IoU with its previous one is at least this (and
 /// whose depth did not move) keeps T'.
@@ -84,9 +87,25 @@ pub const DEFAULT_NEIGHBOUR_MARGIN_PX: usize = 10;
 /// masks by up to 2 px each, so two frames by up to 4), and on a part 60–100 px across that
 /// alone takes the plain IoU of a still part to about 0.8.
 pub const DEFAULT_BOUNDARY_TOLERANCE_PX: usize = 3;
-/// Default of [`IncrementalParams::retry_unposed`]: without it, an instance that one frame's
-/// noise left without a pose would stay unposed while it lies still.
-pub const DEFAULT_RETRY_UNPOSED: bool = true;
+/// Default of [`IncrementalParams::unposed_retries`]. Without a retry, an instance that one
+/// frame's noise left without a pose would stay unposed while it lies still (2.8 recall
+/// points on the 30-sequence benchmark). A retry of an instance whose mask, depth and
+/// neighbours did not change differs from the try before only by the new frame's sensor
+/// noise (same mask, same seeds, same neighbours), so after one that failed the next
+/// frames are more of the same; it is tried again as soon as something near it changes
+/// (then it is [`Change::NextToChange`], [`Change::Reshaped`] or [`Change::Moved`]).
+pub const DEFAULT_UNPOSED_RETRIES: u32 = 1;
+/// Default of [`IncrementalParams::doubtful_rescores`]: as for [`DEFAULT_UNPOSED_RETRIES`], a
+/// re-score of a low-scored pose whose mask, depth and neighbours did not change differs from
+/// the one before only by the frame's noise; one re-score gives a wrong low-scored pose its
+/// second draw, and it is re-scored again as soon as something near it changes.
+pub const DEFAULT_DOUBTFUL_RESCORES: u32 = 1;
+/// Default of [`IncrementalParams::escalate_unchanged`]: a refinement of an instance whose
+/// mask, depth and neighbours did not change ([`Change::NoPoseBefore`], [`Change::Doubtful`])
+/// that keeps no candidate keeps its previous result instead of running LINE-2D and the full
+/// CEM again: nothing a fresh localisation could see has changed. On the tune sequences
+/// (seed 500) these escalations took 30 % of an update's CPU time.
+pub const DEFAULT_ESCALATE_UNCHANGED: bool = false;
 /// Default of [`IncrementalParams::keep_min_score`]. A full run re-draws every pose from a
 /// new frame's noise, and the poses that flip from one frame to the next are the low-scored
 /// ones; kept, a wrong low-scored pose would stay wrong for the rest of the sequence.
@@ -101,8 +120,6 @@ pub const DEFAULT_WARM_CEM_ITERATIONS: usize = 1;
 /// Fewest pixels with depth in both frames for a mask's depth shift; fewer and the shift is
 /// unknown, so the instance counts as moved.
 pub const MIN_SHARED_DEPTH_PX: usize = 30;
-/// Background pixels are sampled on this grid for the camera check.
-const BACKGROUND_STRIDE_PX: usize = 2;
 
 /// The thresholds of the change detection and the budget of the re-reasoning.
 #[derive(Debug, Clone, PartialEq)]
@@ -125,9 +142,20 @@ pub struct IncrementalParams {
     pub neighbour_margin_px: usize,
     /// [`DEFAULT_BOUNDARY_TOLERANCE_PX`].
     pub boundary_tolerance_px: usize,
-    /// Reason again about unchanged instances the previous frame could not pose
-    /// ([`Change::NoPoseBefore`]); default [`DEFAULT_RETRY_UNPOSED`].
-    pub retry_unposed: bool,
+    /// How many updates in a row an unchanged instance the previous frame could not pose is
+    /// reasoned again ([`Change::NoPoseBefore`]; 0: never); default
+    /// [`DEFAULT_UNPOSED_RETRIES`]. The count ([`super::reason::ObjectTrace::rechecks`])
+    /// restarts when the instance or something near it changes.
+    pub unposed_retries: u32,
+    /// How many updates in a row an unchanged instance whose pose scored below
+    /// [`Self::keep_min_score`] is re-scored ([`Change::Doubtful`]; 0: never, `u32::MAX`:
+    /// every update); default [`DEFAULT_DOUBTFUL_RESCORES`]. The same count as
+    /// [`Self::unposed_retries`].
+    pub doubtful_rescores: u32,
+    /// Whether a refinement of an unchanged instance ([`Change::NoPoseBefore`],
+    /// [`Change::Doubtful`]) that keeps no candidate escalates to LINE-2D and the full CEM;
+    /// default [`DEFAULT_ESCALATE_UNCHANGED`]. Refinements of changed ones always do.
+    pub escalate_unchanged: bool,
     /// An unchanged instance whose previous pose scored below this is re-scored in the new
     /// frame ([`Change::Doubtful`]) instead of kept; default [`DEFAULT_KEEP_MIN_SCORE`].
     pub keep_min_score: f64,
@@ -149,7 +177,9 @@ impl Default for IncrementalParams {
             max_changed_fraction: DEFAULT_MAX_CHANGED_FRACTION,
             neighbour_margin_px: DEFAULT_NEIGHBOUR_MARGIN_PX,
             boundary_tolerance_px: DEFAULT_BOUNDARY_TOLERANCE_PX,
-            retry_unposed: DEFAULT_RETRY_UNPOSED,
+            unposed_retries: DEFAULT_UNPOSED_RETRIES,
+            doubtful_rescores: DEFAULT_DOUBTFUL_RESCORES,
+            escalate_unchanged: DEFAULT_ESCALATE_UNCHANGED,
             keep_min_score: DEFAULT_KEEP_MIN_SCORE,
             outer_iterations: DEFAULT_OUTER_ITERATIONS,
             warm_cem_iterations: DEFAULT_WARM_CEM_ITERATIONS,
@@ -212,142 +242,6 @@ pub struct PreviousFrame<'a> {
     pub output: &'a MoprOutput,
 }
 
-/// What happened to one instance of the new frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Change {
-    /// Same mask, same depth, away from any change: kept.
-    Unchanged,
-    /// Same mask and depth, but next to a removed or changed instance: refined.
-    NextToChange,
-    /// Another mask (IoU between the warm and keep thresholds), same depth: refined.
-    Reshaped,
-    /// Same mask and depth, but its previous candidates scored too low or were all rejected
-    /// (a frame's sensor noise decides such borderline cases): reasoned again, refined from
-    /// its candidates when it had any.
-    NoPoseBefore,
-    /// Same mask and depth, but its previous pose scored below
-    /// [`IncrementalParams::keep_min_score`]: refined (re-scored in the new frame).
-    Doubtful,
-    /// Its depth moved, or its mask overlaps the previous one little: re-localised.
-    Moved,
-    /// No previous mask overlaps it: from scratch.
-    New,
-}
-
-/// One instance of the new frame against the previous one.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct InstanceChange {
-    /// Its mask id in the new frame.
-    pub mask_id: InstanceId,
-    /// The previous mask of highest IoU, if any overlaps.
-    pub previous_mask_id: Option<InstanceId>,
-    /// Their IoU with the boundary tolerance ([`IncrementalParams::boundary_tolerance_px`]).
-    pub iou: f64,
-    /// Median Δz (new − previous) inside both masks, m (`None`: too few pixels with depth in
-    /// both).
-    pub depth_shift_m: Option<f64>,
-    /// The verdict.
-    pub change: Change,
-}
-
-/// Why an incremental run fell back to a full one.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-#[serde(tag = "reason", rename_all = "snake_case")]
-pub enum Fallback {
-    /// The camera's intrinsics differ.
-    IntrinsicsChanged,
-    /// Too little background with depth in both frames to tell whether the camera moved.
-    TooLittleBackground {
-        /// Background pixels with depth in both frames (sampled).
-        pixels: usize,
-    },
-    /// The background's depth moved.
-    CameraMovedDepth {
-        /// Median Δz of the background, m.
-        shift_m: f64,
-    },
-    /// The matched masks moved together.
-    CameraMovedImage {
-        /// Median centroid shift of the matched masks, px.
-        shift_px: f64,
-    },
-    /// Too many instances changed for the kept ones to be trusted.
-    TooMuchChanged {
-        /// Changed instances.
-        changed: usize,
-        /// All instances.
-        total: usize,
-    },
-    /// The previous result was made with other parts (a trace names a part index beyond
-    /// `parts`).
-    OtherParts,
-}
-
-impl std::fmt::Display for Fallback {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::IntrinsicsChanged => write!(f, "the camera's intrinsics changed"),
-            Self::TooLittleBackground { pixels } => write!(
-                f,
-                "only {pixels} background pixels with depth in both frames: cannot tell whether the camera moved"
-            ),
-            Self::CameraMovedDepth { shift_m } => write!(
-                f,
-                "the camera moved: the background's depth changed by {:.1} mm (median)",
-                shift_m * 1e3
-            ),
-            Self::CameraMovedImage { shift_px } => write!(
-                f,
-                "the camera moved: the matched masks shifted by {shift_px:.1} px (median)"
-            ),
-            Self::TooMuchChanged { changed, total } => write!(
-                f,
-                "{changed} of {total} instances changed: the change detection is unsure"
-            ),
-            Self::OtherParts => write!(f, "the previous result was made with other parts"),
-        }
-    }
-}
-
-/// What the change detection found.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct ChangeReport {
-    /// Per instance of the new frame (every mask id, ascending).
-    pub instances: Vec<InstanceChange>,
-    /// Previous mask ids no new mask matched.
-    pub removed: Vec<InstanceId>,
-    /// Median Δz of the background, m (`None` before the camera check could run).
-    pub background_shift_m: Option<f64>,
-    /// Median centroid shift of the matched masks, px.
-    pub centroid_shift_px: Option<f64>,
-    /// Set when the run fell back to a full one.
-    pub fallback: Option<Fallback>,
-}
-
-impl ChangeReport {
-    /// The counts for the diagnostics (a full fallback counts nothing as kept).
-    pub fn counts(&self) -> ChangeCounts {
-        let mut c = ChangeCounts { removed: self.removed.len() as u32, ..ChangeCounts::default() };
-        for i in &self.instances {
-            match i.change {
-                Change::Unchanged => c.kept += 1,
-                Change::NextToChange
-                | Change::Reshaped
-                | Change::NoPoseBefore
-                | Change::Doubtful => c.refined += 1,
-                Change::Moved => c.relocalized += 1,
-                Change::New => c.new += 1,
-            }
-        }
-        c
-    }
-
-    fn change_of(&self, mask_id: InstanceId) -> Option<&InstanceChange> {
-        self.instances.iter().find(|c| c.mask_id == mask_id)
-    }
-}
-
 /// An incremental run's result and what it found changed.
 #[derive(Debug, Clone)]
 pub struct IncrementalOutput {
@@ -355,263 +249,6 @@ pub struct IncrementalOutput {
     pub output: MoprOutput,
     /// The change detection.
     pub changes: ChangeReport,
-}
-
-fn has_depth(z: f32) -> bool {
-    z.is_finite() && z > 0.0
-}
-
-/// `mask` dilated by a (2r+1)² square ([`crate::vision::dilate`]).
-fn dilate_box(mask: &[bool], w: usize, h: usize, r: usize) -> Result<Vec<bool>, MoprError> {
-    let image = Image::from_vec(w, h, 1, mask.iter().map(|&m| u8::from(m)).collect())?;
-    let se = StructuringElement::rect(2 * r + 1, 2 * r + 1)?;
-    Ok(dilate(&image, &se, 1).data().iter().map(|&v| v > 0).collect())
-}
-
-/// Pixel count, centroid sums and bounding box of one mask.
-#[derive(Debug, Clone, Copy)]
-struct Area {
-    count: usize,
-    sum_x: f64,
-    sum_y: f64,
-    x0: usize,
-    y0: usize,
-    x1: usize,
-    y1: usize,
-}
-
-impl Default for Area {
-    fn default() -> Self {
-        Self { count: 0, sum_x: 0.0, sum_y: 0.0, x0: usize::MAX, y0: usize::MAX, x1: 0, y1: 0 }
-    }
-}
-
-impl Area {
-    fn add(&mut self, x: usize, y: usize) {
-        self.count += 1;
-        self.sum_x += x as f64;
-        self.sum_y += y as f64;
-        self.x0 = self.x0.min(x);
-        self.y0 = self.y0.min(y);
-        self.x1 = self.x1.max(x);
-        self.y1 = self.y1.max(y);
-    }
-
-    fn centroid(&self) -> (f64, f64) {
-        let n = self.count.max(1) as f64;
-        (self.sum_x / n, self.sum_y / n)
-    }
-}
-
-/// IoU of masks `a` (in `new`) and `b` (in `old`) with a boundary tolerance of `r` px: a
-/// pixel of one mask agrees when the other mask has a pixel within `r` (Chebyshev). With
-/// D = (|A ∩ D_r(B)| + |B ∩ D_r(A)|) / (|A| + |B|), the value is D / (2 − D), which is the
-/// plain IoU for `r` = 0.
-#[allow(clippy::too_many_arguments)]
-fn tolerant_iou(
-    new: &[InstanceId],
-    a: InstanceId,
-    area_a: &Area,
-    old: &[InstanceId],
-    b: InstanceId,
-    area_b: &Area,
-    (w, h): (usize, usize),
-    r: usize,
-) -> Result<f64, MoprError> {
-    let x0 = area_a.x0.min(area_b.x0).saturating_sub(r);
-    let y0 = area_a.y0.min(area_b.y0).saturating_sub(r);
-    let x1 = (area_a.x1.max(area_b.x1) + r).min(w - 1);
-    let y1 = (area_a.y1.max(area_b.y1) + r).min(h - 1);
-    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
-    let local = |map: &[InstanceId], id: InstanceId| -> Vec<bool> {
-        let mut m = vec![false; bw * bh];
-        for y in 0..bh {
-            for x in 0..bw {
-                m[y * bw + x] = map[(y0 + y) * w + x0 + x] == id;
-            }
-        }
-        m
-    };
-    let (ma, mb) = (local(new, a), local(old, b));
-    let (da, db) = (dilate_box(&ma, bw, bh, r)?, dilate_box(&mb, bw, bh, r)?);
-    let agree = ma.iter().zip(&db).filter(|(p, q)| **p && **q).count()
-        + mb.iter().zip(&da).filter(|(p, q)| **p && **q).count();
-    let total = area_a.count + area_b.count;
-    if total == 0 {
-        return Ok(0.0);
-    }
-    let dice = agree as f64 / total as f64;
-    Ok(dice / (2.0 - dice))
-}
-
-/// Steps 1–4 of the module docs on the pixels (the pair neighbourhood of step 4 needs the
-/// prepared scene, [`reason_incremental`] adds it); `fallback` is set by the camera check.
-///
-/// # Errors
-/// [`MoprError::BadFrame`] for buffers that do not match the intrinsics.
-pub fn detect_changes(
-    previous: &PreviousFrame<'_>,
-    frame: &MoprFrame<'_>,
-    inc: &IncrementalParams,
-) -> Result<ChangeReport, MoprError> {
-    let k = frame.intrinsics;
-    let (w, h) = (k.width as usize, k.height as usize);
-    let mut report = ChangeReport {
-        instances: Vec::new(),
-        removed: Vec::new(),
-        background_shift_m: None,
-        centroid_shift_px: None,
-        fallback: None,
-    };
-    if previous.intrinsics != k {
-        report.fallback = Some(Fallback::IntrinsicsChanged);
-        return Ok(report);
-    }
-    for (what, len) in [
-        ("masks", frame.masks.len()),
-        ("depth_m", frame.depth_m.len()),
-        ("previous masks", previous.masks.len()),
-        ("previous depth_m", previous.depth_m.len()),
-    ] {
-        if len != w * h {
-            return Err(MoprError::BadFrame(format!(
-                "{what} has {len} entries, expected {} for {w}x{h}",
-                w * h
-            )));
-        }
-    }
-    // Areas, overlaps and the background.
-    let mut new_area: BTreeMap<InstanceId, Area> = BTreeMap::new();
-    let mut old_area: BTreeMap<InstanceId, Area> = BTreeMap::new();
-    let mut overlap: BTreeMap<(InstanceId, InstanceId), usize> = BTreeMap::new();
-    let mut background = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let p = y * w + x;
-            let (a, b) = (frame.masks[p], previous.masks[p]);
-            if a != NO_INSTANCE {
-                new_area.entry(a).or_default().add(x, y);
-            }
-            if b != NO_INSTANCE {
-                old_area.entry(b).or_default().add(x, y);
-            }
-            if a != NO_INSTANCE && b != NO_INSTANCE {
-                *overlap.entry((a, b)).or_default() += 1;
-            } else if a == NO_INSTANCE
-                && b == NO_INSTANCE
-                && x % BACKGROUND_STRIDE_PX == 0
-                && y % BACKGROUND_STRIDE_PX == 0
-            {
-                let (za, zb) = (frame.depth_m[p], previous.depth_m[p]);
-                if has_depth(za) && has_depth(zb) {
-                    background.push(za - zb);
-                }
-            }
-        }
-    }
-    // Best previous mask per new mask.
-    let mut best: BTreeMap<InstanceId, (InstanceId, f64)> = BTreeMap::new();
-    for (&(a, b), &inter) in &overlap {
-        let union = new_area[&a].count + old_area[&b].count - inter;
-        let iou = inter as f64 / union.max(1) as f64;
-        let e = best.entry(a).or_insert((b, iou));
-        if iou > e.1 {
-            *e = (b, iou);
-        }
-    }
-    // Depth shift inside each matched pair.
-    let mut shifts: BTreeMap<InstanceId, Vec<f32>> = BTreeMap::new();
-    for p in 0..w * h {
-        let a = frame.masks[p];
-        if a == NO_INSTANCE {
-            continue;
-        }
-        if let Some(&(b, _)) = best.get(&a) {
-            let (za, zb) = (frame.depth_m[p], previous.depth_m[p]);
-            if previous.masks[p] == b && has_depth(za) && has_depth(zb) {
-                shifts.entry(a).or_default().push(za - zb);
-            }
-        }
-    }
-    // Per matched mask the centroid offset; a camera move offsets them all the same way, a
-    // segmenter's boundary noise in random directions, so the component-wise median is the
-    // camera's image shift.
-    let (mut centroid_dx, mut centroid_dy) = (Vec::new(), Vec::new());
-    for (&id, area) in &new_area {
-        let (previous_mask_id, iou) = match best.get(&id) {
-            Some(&(b, _)) => {
-                let u = tolerant_iou(
-                    frame.masks,
-                    id,
-                    area,
-                    previous.masks,
-                    b,
-                    &old_area[&b],
-                    (w, h),
-                    inc.boundary_tolerance_px,
-                )?;
-                (Some(b), u)
-            }
-            None => (None, 0.0),
-        };
-        let depth_shift_m =
-            shifts.remove(&id).filter(|v| v.len() >= MIN_SHARED_DEPTH_PX).and_then(median);
-        let still = depth_shift_m.is_some_and(|s| s.abs() <= inc.depth_tolerance_m);
-        let change = match previous_mask_id {
-            None => Change::New,
-            Some(_) if still && iou >= inc.keep_mask_iou => Change::Unchanged,
-            Some(_) if still && iou >= inc.warm_mask_iou => Change::Reshaped,
-            Some(_) => Change::Moved,
-        };
-        if let Some(b) = previous_mask_id.filter(|_| iou >= inc.warm_mask_iou) {
-            let ((xa, ya), (xb, yb)) = (area.centroid(), old_area[&b].centroid());
-            centroid_dx.push((xa - xb) as f32);
-            centroid_dy.push((ya - yb) as f32);
-        }
-        report.instances.push(InstanceChange {
-            mask_id: id,
-            previous_mask_id,
-            iou,
-            depth_shift_m,
-            change,
-        });
-    }
-    let matched: Vec<InstanceId> = best.values().map(|&(b, _)| b).collect();
-    report.removed = old_area.keys().copied().filter(|b| !matched.contains(b)).collect();
-    // The camera check.
-    report.background_shift_m = median(background.clone());
-    report.centroid_shift_px =
-        median(centroid_dx).zip(median(centroid_dy)).map(|(dx, dy)| dx.hypot(dy));
-    if background.len() < inc.min_background_px.div_ceil(BACKGROUND_STRIDE_PX.pow(2)) {
-        report.fallback = Some(Fallback::TooLittleBackground { pixels: background.len() });
-    } else if let Some(s) =
-        report.background_shift_m.filter(|&s| s.abs() > inc.camera_depth_tolerance_m)
-    {
-        report.fallback = Some(Fallback::CameraMovedDepth { shift_m: s });
-    } else if let Some(s) = report.centroid_shift_px.filter(|&s| s > inc.camera_shift_px) {
-        report.fallback = Some(Fallback::CameraMovedImage { shift_px: s });
-    }
-    // Neighbours of the removed masks.
-    if !report.removed.is_empty() {
-        let removed: Vec<bool> =
-            previous.masks.iter().map(|b| report.removed.contains(b)).collect();
-        let near = dilate_box(&removed, w, h, inc.neighbour_margin_px)?;
-        let mut touching: Vec<InstanceId> = frame
-            .masks
-            .iter()
-            .zip(&near)
-            .filter(|(a, n)| **n && **a != NO_INSTANCE)
-            .map(|(a, _)| *a)
-            .collect();
-        touching.sort_unstable();
-        touching.dedup();
-        for c in &mut report.instances {
-            if c.change == Change::Unchanged && touching.binary_search(&c.mask_id).is_ok() {
-                c.change = Change::NextToChange;
-            }
-        }
-    }
-    Ok(report)
 }
 
 fn fall_back(
@@ -637,7 +274,11 @@ fn fall_back(
 
 /// How a classified instance enters the outer loop, from its previous instance's trace and
 /// result.
-fn start_of(change: Option<&InstanceChange>, previous: &PreviousFrame<'_>) -> ObjectStart {
+fn start_of(
+    change: Option<&InstanceChange>,
+    previous: &PreviousFrame<'_>,
+    inc: &IncrementalParams,
+) -> ObjectStart {
     let Some((change, mask)) = change.and_then(|c| Some((c.change, c.previous_mask_id?))) else {
         return ObjectStart::Fresh;
     };
@@ -645,12 +286,14 @@ fn start_of(change: Option<&InstanceChange>, previous: &PreviousFrame<'_>) -> Ob
         return ObjectStart::Fresh;
     };
     let results = &previous.output.results;
+    let still_around = matches!(change, Change::NoPoseBefore | Change::Doubtful);
     let warm = |relocalize: bool| match trace.part {
         Some(part) if !trace.candidates.is_empty() => ObjectStart::Warm(WarmObject {
             part,
             candidates: trace.candidates.clone(),
             hypotheses: trace.hypotheses.clone(),
             relocalize,
+            escalate: inc.escalate_unchanged || !still_around,
         }),
         _ => ObjectStart::Fresh,
     };
@@ -675,6 +318,76 @@ fn start_of(change: Option<&InstanceChange>, previous: &PreviousFrame<'_>) -> Ob
         }
         Change::Moved => warm(true),
         Change::New => ObjectStart::Fresh,
+    }
+}
+
+/// Step 4's verdicts on the instances still [`Change::Unchanged`] that need the previous
+/// result: in a neighbouring pair with a changed instance (`next_to`) → NextToChange; the
+/// previous frame could not pose it (low score, every candidate rejected) and it has been
+/// re-checked fewer than [`IncrementalParams::unposed_retries`] times in a row →
+/// NoPoseBefore; its previous pose scored below the keep score and it has been re-checked
+/// fewer than [`IncrementalParams::doubtful_rescores`] times in a row → Doubtful.
+fn classify_unchanged(
+    changes: &mut ChangeReport,
+    next_to: &[InstanceId],
+    previous: &MoprOutput,
+    inc: &IncrementalParams,
+) {
+    for c in &mut changes.instances {
+        if c.change != Change::Unchanged {
+            continue;
+        }
+        let Some(was) = c.previous_mask_id else { continue };
+        if next_to.contains(&c.mask_id) {
+            c.change = Change::NextToChange;
+            continue;
+        }
+        let unposed = previous.results.unposed.iter().any(|u| {
+            u.mask_id == was
+                && matches!(u.reason, NoPoseReason::LowScore | NoPoseReason::AllCandidatesRejected)
+        });
+        let rechecks = previous.objects.iter().find(|t| t.mask_id == was).map_or(0, |t| t.rechecks);
+        if unposed && rechecks < inc.unposed_retries {
+            c.change = Change::NoPoseBefore;
+        }
+        let doubtful = previous
+            .results
+            .objects
+            .iter()
+            .any(|o| o.mask_id == Some(was) && o.score < inc.keep_min_score);
+        if doubtful && rechecks < inc.doubtful_rescores {
+            c.change = Change::Doubtful;
+        }
+    }
+}
+
+/// [`super::reason::ObjectTrace::rechecks`] of each instance of `output`: one more than
+/// before for a re-checked ([`Change::NoPoseBefore`], [`Change::Doubtful`]) instance that is
+/// still unposed or below the keep score, as before for an unchanged one kept so, else 0 (it
+/// changed, or has a pose that scored at least the keep score).
+fn count_rechecks(
+    changes: &ChangeReport,
+    previous: &MoprOutput,
+    inc: &IncrementalParams,
+    output: &mut MoprOutput,
+) {
+    for t in &mut output.objects {
+        let Some(c) = changes.change_of(t.mask_id) else { continue };
+        let before = c
+            .previous_mask_id
+            .and_then(|m| previous.objects.iter().find(|p| p.mask_id == m))
+            .map_or(0, |p| p.rechecks);
+        let unsettled = output.results.unposed.iter().any(|u| u.mask_id == t.mask_id)
+            || output
+                .results
+                .objects
+                .iter()
+                .any(|o| o.mask_id == Some(t.mask_id) && o.score < inc.keep_min_score);
+        t.rechecks = match c.change {
+            Change::NoPoseBefore | Change::Doubtful if unsettled => before.saturating_add(1),
+            Change::Unchanged if unsettled => before,
+            _ => 0,
+        };
     }
 }
 
@@ -718,27 +431,7 @@ pub fn reason_incremental(
             }
         }
     }
-    for c in &mut changes.instances {
-        if c.change == Change::Unchanged && next_to.contains(&c.mask_id) {
-            c.change = Change::NextToChange;
-        }
-    }
-    // Unchanged instances the previous frame could not pose are tried again.
-    for c in &mut changes.instances {
-        let unposed = previous.output.results.unposed.iter().find(|u| {
-            Some(u.mask_id) == c.previous_mask_id
-                && matches!(u.reason, NoPoseReason::LowScore | NoPoseReason::AllCandidatesRejected)
-        });
-        if inc.retry_unposed && c.change == Change::Unchanged && unposed.is_some() {
-            c.change = Change::NoPoseBefore;
-        }
-        let doubtful = previous.output.results.objects.iter().any(|o| {
-            o.mask_id.is_some() && o.mask_id == c.previous_mask_id && o.score < inc.keep_min_score
-        });
-        if c.change == Change::Unchanged && doubtful {
-            c.change = Change::Doubtful;
-        }
-    }
+    classify_unchanged(&mut changes, &next_to, previous.output, inc);
     // Refined instances are what a pick is expected to change; moved and new ones are not.
     let total = changes.instances.len();
     let moved = changes
@@ -750,8 +443,9 @@ pub fn reason_incremental(
         let f = Fallback::TooMuchChanged { changed: moved, total };
         return fall_back(frame, parts, params, changes, f, start);
     }
-    let starts: Vec<ObjectStart> =
-        (0..n).map(|i| start_of(changes.change_of(scene.instances[i].mask_id), previous)).collect();
+    let starts: Vec<ObjectStart> = (0..n)
+        .map(|i| start_of(changes.change_of(scene.instances[i].mask_id), previous, inc))
+        .collect();
     let mut latents = OcclusionLatents::new(scene.pairs.iter().map(|p| (p.i, p.j)));
     let old_of = |i: usize| changes.change_of(scene.instances[i].mask_id)?.previous_mask_id;
     let previous_latents = previous.output.occlusion_history.last();
@@ -771,12 +465,21 @@ pub fn reason_incremental(
         warm_cem_iterations: inc.warm_cem_iterations,
     };
     let mut output = solve(&scene, parts, params, plan, start, prepare_seconds)?;
-    let counts = changes.counts();
+    count_rechecks(&changes, previous.output, inc, &mut output);
+    let mut counts = changes.counts();
+    counts.escalated = output.objects.iter().filter(|t| t.escalated).count() as u32;
     if let Some(d) = output.results.diagnostics.as_mut() {
         d.mode = ReasoningMode::Incremental;
         d.note = format!(
-            "incremental: {} kept, {} refined, {} re-localised, {} new; {} previous instance(s) removed",
-            counts.kept, counts.refined, counts.relocalized, counts.new, counts.removed
+            "incremental: {} kept, {} refined ({} unposed retried, {} re-scored, {} escalated), {} re-localised, {} new; {} previous instance(s) removed",
+            counts.kept,
+            counts.refined,
+            counts.retried,
+            counts.rescored,
+            counts.escalated,
+            counts.relocalized,
+            counts.new,
+            counts.removed
         );
         d.changes = Some(counts);
     }
@@ -788,25 +491,130 @@ mod tests {
     use super::*;
 
     #[test]
-    fn dilate_box_grows_by_the_radius() {
-        let (w, h) = (9, 7);
-        let mut m = vec![false; w * h];
-        m[3 * w + 4] = true;
-        let d = dilate_box(&m, w, h, 2).unwrap();
-        for y in 0..h {
-            for x in 0..w {
-                let inside = (2..=6).contains(&x) && (1..=5).contains(&y);
-                assert_eq!(d[y * w + x], inside, "({x}, {y})");
-            }
-        }
-    }
-
-    #[test]
     fn params_validate() {
         assert!(IncrementalParams::default().validate().is_ok());
         let bad = IncrementalParams { warm_mask_iou: 0.95, ..IncrementalParams::default() };
         assert!(bad.validate().is_err());
         let bad = IncrementalParams { outer_iterations: 0, ..IncrementalParams::default() };
         assert!(bad.validate().is_err());
+    }
+
+    use super::super::reason::ObjectTrace;
+    use crate::results::{ObjectPose, PoseResults, PoseSource, UnposedInstance};
+    use nalgebra::Isometry3;
+
+    /// Instance 1 of the new frame, previous mask 7, mask and depth unchanged.
+    fn one_unchanged() -> ChangeReport {
+        ChangeReport {
+            instances: vec![InstanceChange {
+                mask_id: 1,
+                previous_mask_id: Some(7),
+                iou: 1.0,
+                depth_shift_m: Some(0.0),
+                change: Change::Unchanged,
+            }],
+            removed: Vec::new(),
+            background_shift_m: Some(0.0),
+            centroid_shift_px: Some(0.0),
+            fallback: None,
+        }
+    }
+
+    fn trace(mask_id: InstanceId, rechecks: u32) -> ObjectTrace {
+        ObjectTrace {
+            mask_id,
+            part: None,
+            hypotheses: Vec::new(),
+            candidates: Vec::new(),
+            evaluated: 0,
+            passed: 0,
+            escalated: false,
+            rechecks,
+        }
+    }
+
+    fn output(
+        objects: Vec<ObjectPose>,
+        unposed: Vec<UnposedInstance>,
+        traces: Vec<ObjectTrace>,
+    ) -> MoprOutput {
+        let mut results = PoseResults::new(objects);
+        results.unposed = unposed;
+        MoprOutput {
+            results,
+            timings: super::super::Timings::default(),
+            occlusion_history: Vec::new(),
+            objects: traces,
+        }
+    }
+
+    /// Mask `mask_id` without a pose: every candidate was rejected.
+    fn unposed(mask_id: InstanceId) -> UnposedInstance {
+        UnposedInstance {
+            mask_id,
+            reason: NoPoseReason::AllCandidatesRejected,
+            detail: String::new(),
+        }
+    }
+
+    fn pose(mask_id: InstanceId, score: f64) -> ObjectPose {
+        let mut o = ObjectPose::new(1, &Isometry3::identity(), score, PoseSource::Mopr);
+        o.mask_id = Some(mask_id);
+        o
+    }
+
+    fn verdict(previous: &MoprOutput, next_to: &[InstanceId]) -> Change {
+        let mut changes = one_unchanged();
+        classify_unchanged(&mut changes, next_to, previous, &IncrementalParams::default());
+        changes.instances[0].change
+    }
+
+    #[test]
+    fn an_unchanged_unposed_instance_is_retried_once_and_again_after_a_change_near_it() {
+        // Unposed before, never retried: retried.
+        let first = output(Vec::new(), vec![unposed(7)], vec![trace(7, 0)]);
+        assert_eq!(verdict(&first, &[]), Change::NoPoseBefore);
+        // It stays unposed: its count goes up, and the next unchanged update keeps it.
+        let mut changes = one_unchanged();
+        changes.instances[0].change = Change::NoPoseBefore;
+        let mut out = output(Vec::new(), vec![unposed(1)], vec![trace(1, 0)]);
+        count_rechecks(&changes, &first, &IncrementalParams::default(), &mut out);
+        assert_eq!(out.objects[0].rechecks, 1);
+        let retried = output(Vec::new(), vec![unposed(7)], vec![trace(7, 1)]);
+        assert_eq!(verdict(&retried, &[]), Change::Unchanged);
+        // Kept unposed, the count carries over.
+        let mut out = output(Vec::new(), vec![unposed(1)], vec![trace(1, 0)]);
+        count_rechecks(&one_unchanged(), &retried, &IncrementalParams::default(), &mut out);
+        assert_eq!(out.objects[0].rechecks, 1);
+        // A neighbour changed: reasoned again, and the count restarts.
+        assert_eq!(verdict(&retried, &[1]), Change::NextToChange);
+        let mut changes = one_unchanged();
+        changes.instances[0].change = Change::NextToChange;
+        let mut out = output(Vec::new(), vec![unposed(1)], vec![trace(1, 0)]);
+        count_rechecks(&changes, &retried, &IncrementalParams::default(), &mut out);
+        assert_eq!(out.objects[0].rechecks, 0);
+        // Without retries it is never tried again while unchanged.
+        let mut changes = one_unchanged();
+        let none = IncrementalParams { unposed_retries: 0, ..IncrementalParams::default() };
+        classify_unchanged(&mut changes, &[], &first, &none);
+        assert_eq!(changes.instances[0].change, Change::Unchanged);
+    }
+
+    #[test]
+    fn a_low_scored_unchanged_pose_is_rescored_once() {
+        let first = output(vec![pose(7, 0.3)], Vec::new(), vec![trace(7, 0)]);
+        assert_eq!(verdict(&first, &[]), Change::Doubtful);
+        let rescored = output(vec![pose(7, 0.3)], Vec::new(), vec![trace(7, 1)]);
+        assert_eq!(verdict(&rescored, &[]), Change::Unchanged);
+        assert_eq!(verdict(&rescored, &[1]), Change::NextToChange);
+        // A pose at the keep score is kept, whatever its count.
+        let good = output(vec![pose(7, 0.9)], Vec::new(), vec![trace(7, 0)]);
+        assert_eq!(verdict(&good, &[]), Change::Unchanged);
+        // Re-scored to at least the keep score: the count restarts.
+        let mut changes = one_unchanged();
+        changes.instances[0].change = Change::Doubtful;
+        let mut out = output(vec![pose(1, 0.8)], Vec::new(), vec![trace(1, 0)]);
+        count_rechecks(&changes, &first, &IncrementalParams::default(), &mut out);
+        assert_eq!(out.objects[0].rechecks, 0);
     }
 }

@@ -17,7 +17,7 @@
 //! - [`reason`]: the outer loop (steps 1–9) over the whole tote, producing
 //!   [`crate::results::PoseResults`];
 //! - [`incremental`]: the next frame of the same tote from the previous result, re-reasoning
-//!   only what changed (DESIGN §5.5);
+//!   only what changed (DESIGN §5.5), with its change detection in [`changes`];
 //! - [`report`]: the typed result from the final states (the score of a pose);
 //! - [`baseline`]: LINE-2D top-1 + ICP with no reasoning, the classical baseline;
 //! - [`scene`] and [`part`]: what is prepared once per image and once per part.
@@ -28,6 +28,7 @@
 pub mod baseline;
 pub mod boundary;
 pub mod cem;
+pub mod changes;
 pub mod collision;
 pub mod depth;
 pub mod hypotheses;

@@ -67,6 +67,13 @@ pub struct ObjectTrace {
     pub evaluated: usize,
     /// Candidates that passed.
     pub passed: usize,
+    /// A refinement from its previous candidates kept none and escalated to step 3 and the
+    /// full CEM ([`WarmObject::escalate`]).
+    pub escalated: bool,
+    /// Consecutive incremental updates in which this instance, unchanged, was reasoned again
+    /// (no pose before, or a pose below the keep score) and is still unposed or below the
+    /// keep score ([`super::incremental`]); 0 from a full run.
+    pub rechecks: u32,
 }
 
 /// MoPR's output for one image.
@@ -152,6 +159,10 @@ pub struct WarmObject {
     /// the full CEM run after all. `true`: it moved; step 3 runs afresh on the new
     /// frame and the CEM runs its full M rounds, with the previous T' as incumbent.
     pub relocalize: bool,
+    /// When a refinement (`relocalize == false`) keeps no candidate: `true` escalates to
+    /// step 3 afresh and the full CEM; `false` keeps the previous candidates (the object's
+    /// surroundings did not change, [`super::incremental::IncrementalParams::escalate_unchanged`]).
+    pub escalate: bool,
 }
 
 /// How one object enters the outer loop.
@@ -280,9 +291,11 @@ struct Hypotheses {
     pinned: bool,
 }
 
-/// One object's steps 3–8 for every part; the best part's outcome. `cache[p]` keeps step 3
-/// of part p between outer iterations; a pinned entry (a warm object's previous candidates)
-/// runs the CEM with `warm`'s rounds, `only_part` restricts the parts tried.
+/// One object's steps 3–8 for every part; the best part's outcome, and whether a refinement
+/// escalated. `cache[p]` keeps step 3 of part p between outer iterations; a pinned entry (a
+/// warm object's previous candidates) runs the CEM with `warm`'s rounds and, when it keeps no
+/// candidate, escalates to step 3 afresh if `escalate` (else the object finds nothing and
+/// keeps its previous state); `only_part` restricts the parts tried.
 #[allow(clippy::too_many_arguments)]
 fn reason_object(
     scene: &Scene,
@@ -291,10 +304,10 @@ fn reason_object(
     states: &[Option<State>],
     latents: &OcclusionLatents,
     t1: usize,
-    (params, warm, only_part): (&MoprParams, Option<&MoprParams>, Option<usize>),
+    (params, warm, only_part, escalate): (&MoprParams, Option<&MoprParams>, Option<usize>, bool),
     cache: &mut [Option<Hypotheses>],
     ws: &mut Workspace,
-) -> Result<Option<State>, MoprError> {
+) -> Result<(Option<State>, bool), MoprError> {
     let occluders = latents.occluders_of(i);
     let expected_mask = if params.ablation.objective == Objective::OriginalElbo {
         scene.occluded_boundary(i, &occluders, lm_dilation(parts))?
@@ -303,13 +316,14 @@ fn reason_object(
     };
     let incumbent = states[i].as_ref().and_then(|s| s.best().map(|b| (s.part, b.cam_t_obj)));
     let mut best: Option<State> = None;
+    let mut escalated = false;
     for (pi, part) in parts.iter().enumerate() {
         let seed = object_seed(params.seed, i, t1, pi);
         if only_part.is_some_and(|p| p != pi) {
             continue;
         }
         // A refinement from the previous candidates (incremental runs) that keeps none of
-        // them escalates to step 3 afresh and the full CEM.
+        // them escalates to step 3 afresh and the full CEM (when `escalate`).
         for _attempt in 0..2 {
             let fresh = cache[pi].as_ref().is_none_or(|h| !h.pinned && h.occluders != occluders);
             if fresh {
@@ -339,6 +353,10 @@ fn reason_object(
             let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
             let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
             if pinned && outcome.best().is_none() {
+                if !escalate {
+                    break;
+                }
+                escalated = true;
                 cache[pi] = None;
                 continue;
             }
@@ -353,8 +371,12 @@ fn reason_object(
             break;
         }
     }
-    Ok(best)
+    Ok((best, escalated))
 }
+
+/// What one object's run in an outer iteration returns: its new state (`None`: not run or
+/// nothing found), whether a refinement escalated, its stage times.
+type ObjectRun = (Option<State>, bool, StageSeconds);
 
 /// The bounding regions of Eq. 15 from {T*}: SaL-BGMM fitted to it, nσ with the floors
 /// ([`MoprParams::bound_rotation_sigma_steps`], [`MoprParams::bound_translation_sigma_m`]);
@@ -531,6 +553,7 @@ pub fn solve(
     let mut evaluated = vec![0usize; n];
     let mut passed = vec![0usize; n];
     let mut rejections = vec![RejectionTally::default(); n];
+    let mut escalated = vec![false; n];
     let mut caches: Vec<Vec<Option<Hypotheses>>> = vec![vec![None; parts.len()]; n];
     {
         let mut ws = Workspace::new();
@@ -565,20 +588,21 @@ pub fn solve(
                 !kept[i] && !settled
             })
             .collect();
-        let results: Vec<Result<(Option<State>, StageSeconds), MoprError>> = caches
+        let results: Vec<Result<ObjectRun, MoprError>> = caches
             .par_iter_mut()
             .enumerate()
             .map_init(Workspace::new, |ws, (i, cache)| {
                 if !run[i] {
-                    return Ok((None, StageSeconds::default()));
+                    return Ok((None, false, StageSeconds::default()));
                 }
                 ws.seconds = StageSeconds::default();
                 let setup = match &starts[i] {
-                    ObjectStart::Warm(w) => (params, Some(&warm_params), Some(w.part)),
-                    _ => (params, None, None),
+                    ObjectStart::Warm(w) => (params, Some(&warm_params), Some(w.part), w.escalate),
+                    _ => (params, None, None, true),
                 };
-                let r = reason_object(scene, i, parts, &states, &latents, t1, setup, cache, ws)?;
-                Ok((r, ws.seconds))
+                let (r, esc) =
+                    reason_object(scene, i, parts, &states, &latents, t1, setup, cache, ws)?;
+                Ok((r, esc, ws.seconds))
             })
             .collect();
         for (i, key) in keys.into_iter().enumerate() {
@@ -588,8 +612,9 @@ pub fn solve(
         }
         let mut next = Vec::with_capacity(n);
         for (i, r) in results.into_iter().enumerate() {
-            let (s, secs) = r?;
+            let (s, esc, secs) = r?;
             stages.add(&secs);
+            escalated[i] |= esc;
             if let Some(s) = &s {
                 evaluated[i] += s.outcome.evaluated;
                 passed[i] += s.outcome.passed;
@@ -609,8 +634,12 @@ pub fn solve(
     }
     history.push(latents.to_records(mask_id));
     let chosen = resolve_collisions(parts, &states, &kept, params.ablation.collision);
-    let counts =
-        super::report::Counts { evaluated: &evaluated, passed: &passed, rejections: &rejections };
+    let counts = super::report::Counts {
+        evaluated: &evaluated,
+        passed: &passed,
+        rejections: &rejections,
+        escalated: &escalated,
+    };
     let (objects, unposed, traces) =
         super::report::report(scene, parts, params, &starts, &states, &chosen, &counts);
     let total_seconds = start.elapsed().as_secs_f64();

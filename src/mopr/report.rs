@@ -86,6 +86,7 @@ pub(super) struct Counts<'a> {
     pub(super) evaluated: &'a [usize],
     pub(super) passed: &'a [usize],
     pub(super) rejections: &'a [RejectionTally],
+    pub(super) escalated: &'a [bool],
 }
 
 /// The reported poses, the unposed instances and the traces, in instance order.
@@ -111,6 +112,8 @@ pub(super) fn report(
             candidates: Vec::new(),
             evaluated: counts.evaluated[i],
             passed: counts.passed[i],
+            escalated: counts.escalated[i],
+            rechecks: 0,
         };
         if let ObjectStart::Kept(k) = &starts[i] {
             trace.part = k.part;

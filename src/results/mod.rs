@@ -300,6 +300,16 @@ pub struct ChangeCounts {
     pub new: u32,
     /// Previous instances with no counterpart (the picked part, or merged masks).
     pub removed: u32,
+    /// Of `refined`: unchanged instances the previous frame could not pose, tried again.
+    #[serde(default)]
+    pub retried: u32,
+    /// Of `refined`: unchanged instances whose previous pose scored below the keep score,
+    /// re-scored.
+    #[serde(default)]
+    pub rescored: u32,
+    /// Refinements that kept no candidate and escalated to LINE-2D and the full CEM.
+    #[serde(default)]
+    pub escalated: u32,
 }
 
 /// The pose-results slot of a scene.
