@@ -141,7 +141,7 @@ enum Command {
     EvalHypotheses(cli::EvalHypothesesArgs),
     /// MoPR (paper Algorithm 1) on a BOP dataset: poses of every instance as a BOP results
     /// CSV, with ablations and baselines, candidate sets and previews (issue #12).
-    Reason(cli::ReasonArgs),
+    Reason(Box<cli::ReasonArgs>),
     /// Where each GT instance is lost in `glint reason --candidates` output, and how often the
     /// occlusion latents agree with the GT front/back relation (issue #12).
     AnalyzeReason(cli::AnalyzeReasonArgs),
