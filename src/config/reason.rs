@@ -269,16 +269,18 @@ impl RawReason {
             mopr.hypothesis_pool = mopr.samples;
         }
         mopr.seed = self.seed.unwrap_or(mopr.seed);
-        let mut segment = SegmentConfig {
+        let segment = SegmentConfig {
             mode: self.masks.unwrap_or(DEFAULT_MASK_MODE),
             model: self.segment_model.unwrap_or(d.segment.model),
             runtime: SegmentRuntime {
                 library: self.segment_ort_library.or_else(|| self.metric_ort_library.clone()),
-                threads: DEFAULT_SEGMENT_THREADS,
+                threads: iterations(
+                    "reason.segment_threads",
+                    self.segment_threads,
+                    DEFAULT_SEGMENT_THREADS,
+                )?,
             },
         };
-        segment.runtime.threads =
-            iterations("reason.segment_threads", self.segment_threads, segment.runtime.threads)?;
         let metric = match self.metric_model {
             Some(model) => {
                 let mut runtime = RuntimeOptions {

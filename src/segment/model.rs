@@ -175,19 +175,19 @@ impl SegmentModel {
             .map_err(|e| run_err(e.to_string()))?;
         let [fg, center, offset] = self.io.output_names();
         let n = self.io.output_pixels();
-        let mut planes = Vec::with_capacity(3);
-        for (name, len) in [(fg, n), (center, n), (offset, 2 * n)] {
+        let plane = |name: &str, len: usize| {
             let (_, v) =
                 outputs[name].try_extract_tensor::<f32>().map_err(|e| run_err(e.to_string()))?;
             if v.len() != len {
                 return Err(run_err(format!("output {name}: {} values, expected {len}", v.len())));
             }
-            planes.push(v.to_vec());
-        }
-        let offset = planes.pop().unwrap_or_default();
-        let center = planes.pop().unwrap_or_default();
-        let foreground = planes.pop().unwrap_or_default();
-        Ok(RawOutputs { foreground, center, offset })
+            Ok(v.to_vec())
+        };
+        Ok(RawOutputs {
+            foreground: plane(fg, n)?,
+            center: plane(center, n)?,
+            offset: plane(offset, 2 * n)?,
+        })
     }
 
     /// Segments one frame: prepare, run, decode. Instances are scored by their centre peak.

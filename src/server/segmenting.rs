@@ -15,6 +15,7 @@
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
+use super::error::ErrorChain;
 use crate::camera::Frame;
 use crate::config::{MaskMode, SegmentConfig};
 use crate::geometry::InstanceId;
@@ -78,15 +79,7 @@ impl Segmenter {
     pub fn model(&mut self) -> Result<&SegmentModel, SegmentingError> {
         let cfg = &self.cfg;
         let slot = self.model.get_or_insert_with(|| {
-            SegmentModel::load(&cfg.model, &cfg.runtime).map_err(|e| {
-                let mut msg = e.to_string();
-                let mut source = std::error::Error::source(&e);
-                while let Some(s) = source {
-                    msg.push_str(&format!(": {s}"));
-                    source = s.source();
-                }
-                msg
-            })
+            SegmentModel::load(&cfg.model, &cfg.runtime).map_err(|e| ErrorChain(&e).to_string())
         });
         slot.as_ref().map_err(|e| SegmentingError::Load(e.clone()))
     }

@@ -12,7 +12,7 @@ import torch
 from segment_fixture import make_dataset
 
 from glint_segment import data, export, train
-from glint_segment.io import NO_INSTANCE, decode, prepare
+from glint_segment.io import decode, prepare
 from glint_segment.model import CenterOffsetNet
 
 
@@ -35,13 +35,9 @@ def test_targets_of_the_fixture(dataset):
         ys, xs = np.nonzero(mine & f.offset_weight)
         assert np.allclose(xs + f.offset[0, ys, xs].astype(np.float32), x) and np.allclose(ys + f.offset[1, ys, xs].astype(np.float32), y)
     # the targets decode to the GT: perfect foreground/centre/offset give high IoU
-    fg = np.where(f.inst >= 0, 5.0, -5.0).astype(np.float32)
-    mask, _ = decode(fg, f.heat.astype(np.float32), f.offset.astype(np.float32), 1280, 720)
-    from glint_segment.evaluate import MaskAp
+    from glint_segment.decode_study import ap_of, perfect_outputs
 
-    acc = MaskAp()
-    acc.add(f.gt_full, f.ignored, mask, np.ones(int(mask[mask != NO_INSTANCE].max()) + 1, np.float32))
-    assert acc.report()["mean_best_iou"] > 0.8
+    assert ap_of([f], [perfect_outputs(f)])["mean_best_iou"] > 0.8
 
 
 def test_augment_is_seeded_and_flips_offsets(dataset):
