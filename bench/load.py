@@ -23,6 +23,9 @@ stays full and drops the oldest waiting scene):
 
     python3 bench/load.py --rate 500 --duration 60 --routes next-pick,poses,status --capture-every 2
 
+`--reason-priority idle|nice` sets the server's `[reason] priority` (how the reasoning threads
+give way; run both back to back to compare them on the same machine state).
+
 stdlib only.
 """
 
@@ -112,11 +115,13 @@ def one_request(port, method, path, body=None, headers=None):
         conn.close()
 
 
-def start_server(binary, camera, workdir):
+def start_server(binary, camera, workdir, reason_priority=None):
     port = free_port()
     config = workdir / "glint.toml"
+    reason = f'[reason]\npriority = "{reason_priority}"\n' if reason_priority else ""
     config.write_text(
         f'[server]\nlisten = "127.0.0.1:{port}"\nauth_token = "{TOKEN}"\ndrain_timeout_s = 2.0\n'
+        + reason
     )
     log = open(workdir / "server.log", "wb")
     proc = subprocess.Popen(
@@ -256,6 +261,8 @@ def main():
     ap.add_argument("--binary", default=None,
                     help="glint binary (default $CARGO_TARGET_DIR or target, release/glint)")
     ap.add_argument("--json", default=None, help="also write the results to this JSON file")
+    ap.add_argument("--reason-priority", choices=["idle", "nice"], default=None,
+                    help="[reason] priority of the server (default: the server's default, idle)")
     args = ap.parse_args()
 
     try:
@@ -267,7 +274,7 @@ def main():
     binary = glint_binary(ap, args.binary)
 
     workdir = Path(tempfile.mkdtemp(prefix="glint-load-"))
-    proc, port = start_server(binary, args.camera, workdir)
+    proc, port = start_server(binary, args.camera, workdir, args.reason_priority)
     if any("{posed}" in path or route == "next-pick" for route, path in paths):
         t_wait = time.monotonic()
         posed = wait_for_poses(port)

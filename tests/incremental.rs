@@ -176,17 +176,21 @@ fn e2e_incremental_falls_back_to_a_full_run_when_the_camera_moved() {
         let f1 = generator.render_with_camera(&scene, state.scene(), &moved, 3).unwrap();
         let inc = incremental(&f0, &full, &f1, &part, &params);
         let f = inc.changes.fallback.clone();
-        assert!(
-            matches!(
-                f,
-                Some(
-                    Fallback::CameraMovedDepth { .. }
-                        | Fallback::CameraMovedImage { .. }
-                        | Fallback::TooMuchChanged { .. }
-                )
+        match what {
+            "depth" => assert!(
+                matches!(
+                    f,
+                    Some(Fallback::CameraMovedDepth { .. } | Fallback::TooMuchChanged { .. })
+                ),
+                "{what}: {f:?}"
             ),
-            "{what}: {f:?}"
-        );
+            // 5 mm along the camera's x at about 0.65 m: the image moves right by ~7 px.
+            _ => assert!(
+                matches!(f, Some(Fallback::CameraMovedImage { dx_px, dy_px }) if dx_px >= 4 && dy_px.abs() <= 1),
+                "{what}: {f:?} ({:?})",
+                inc.changes.image_shift
+            ),
+        }
         let d = inc.output.results.diagnostics.as_ref().unwrap();
         assert_eq!(d.mode, ReasoningMode::IncrementalFallback, "{what}");
         assert!(d.note.contains("fell back"), "{}", d.note);

@@ -515,6 +515,7 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
         for (vi, &variant) in variants.iter().enumerate() {
             bar.set_message(format!("{} scene {s}", variant.name()));
             let params = mopr_params(args, variant);
+            let mut changes = None;
             let mut out = match variant {
                 Variant::Baseline => baseline(&mf, &these, &params, BaselineKind::Top1Icp)?,
                 Variant::BaselineDepth => {
@@ -548,7 +549,9 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                         if let Some(x) = args.incremental_keep_min_score {
                             inc.keep_min_score = x;
                         }
-                        reason_incremental(&pf, &mf, &these, &params, &inc)?.output
+                        let inc_out = reason_incremental(&pf, &mf, &these, &params, &inc)?;
+                        changes = Some(serde_json::to_value(&inc_out.changes)?);
+                        inc_out.output
                     }
                     None => mopr::reason(&mf, &these, &params)?,
                 },
@@ -605,6 +608,7 @@ pub fn reason(args: &ReasonArgs) -> anyhow::Result<()> {
                     results: out.results.to_json()?,
                     occlusion_history: out.occlusion_history.clone(),
                     traces,
+                    changes,
                 };
                 std::fs::write(&path, serde_json::to_vec(&record)?)
                     .with_context(|| format!("writing {}", path.display()))?;

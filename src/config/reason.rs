@@ -79,7 +79,27 @@ pub struct RawReason {
     pub segment_ort_library: Option<PathBuf>,
     /// Intra-op threads of the segmenter's session.
     pub segment_threads: Option<usize>,
+    /// How the reasoning threads give way to the API ([`ReasoningPriority`]).
+    pub priority: Option<ReasoningPriority>,
 }
+
+/// `[reason] priority`: how the reasoning threads give the CPUs to request handlers, capture
+/// and the camera (issue 15 item 9; `server::priority`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReasoningPriority {
+    /// Linux `SCHED_IDLE`: reasoning runs only on a CPU nothing else wants, and a request
+    /// handler that wakes up preempts it at once. The default. Other work that keeps every
+    /// CPU busy (not the appliance's case) would stall reasoning.
+    Idle,
+    /// nice +10 under the normal scheduler: a tenth of a CPU's share against a handler that
+    /// wants it, but a waking handler may wait for the kernel's wake-up granularity (the
+    /// policy before `idle`).
+    Nice,
+}
+
+/// Default [`ReasoningPriority`].
+pub const DEFAULT_REASONING_PRIORITY: ReasoningPriority = ReasoningPriority::Idle;
 
 /// `[reason] masks`: where the instance masks MoPR starts from come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -165,6 +185,8 @@ pub struct ReasonConfig {
     /// needs the ONNX Runtime library, which the appliance image may lack; a configured one
     /// that cannot be loaded disables reasoning with the error in `/status`, never silently).
     pub metric: Option<MetricConfig>,
+    /// How the reasoning threads give way; default [`DEFAULT_REASONING_PRIORITY`].
+    pub priority: ReasoningPriority,
 }
 
 /// `[reason] metric_*`: the voting metric.
@@ -189,6 +211,7 @@ impl Default for ReasonConfig {
             incremental: DEFAULT_REASON_INCREMENTAL,
             segment: SegmentConfig::default(),
             metric: None,
+            priority: DEFAULT_REASONING_PRIORITY,
         }
     }
 }
@@ -310,6 +333,7 @@ impl RawReason {
             incremental: self.incremental.unwrap_or(d.incremental),
             segment,
             metric,
+            priority: self.priority.unwrap_or(d.priority),
         })
     }
 }

@@ -203,7 +203,11 @@ fn mask_source_and_segmenter_keys_validate() {
     );
     // The segmenter shares the metric's runtime library unless it names its own.
     assert_eq!(s.runtime.library.as_deref(), Some(std::path::Path::new("/lib/ort.so")));
+    assert_eq!(c.reason.priority, ReasoningPriority::Idle);
+    let c = Config::from_toml_str(&format!("{base}[reason]\npriority = \"nice\"\n")).unwrap();
+    assert_eq!(c.reason.priority, ReasoningPriority::Nice);
     for (bad, what) in [
+        ("[reason]\npriority = \"realtime\"\n", "priority"),
         ("[reason]\nmasks = \"sam\"\n", "masks"),
         ("[reason]\nsegment_threads = 0\n", "reason.segment_threads"),
     ] {

@@ -98,6 +98,10 @@ pub struct ImageRecord {
     /// Per-object traces.
     #[serde(default)]
     pub traces: Vec<TraceRecord>,
+    /// An incremental run's change detection (`mopr::incremental::ChangeReport`: the verdict
+    /// per instance, the camera check, any fallback); absent for full runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub changes: Option<serde_json::Value>,
 }
 
 /// The fate of one GT instance.

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 
+use super::image_shift::{image_shift, ImageShift};
 use super::incremental::{IncrementalParams, PreviousFrame, MIN_SHARED_DEPTH_PX};
 use super::scene::{median, MoprFrame};
 use super::MoprError;
@@ -69,10 +70,12 @@ pub enum Fallback {
         /// Median Δz of the background, m.
         shift_m: f64,
     },
-    /// The matched masks moved together.
+    /// The masks' edges line up best shifted ([`super::image_shift`]).
     CameraMovedImage {
-        /// Median centroid shift of the matched masks, px.
-        shift_px: f64,
+        /// New − previous, px.
+        dx_px: i32,
+        /// New − previous, px.
+        dy_px: i32,
     },
     /// Too many instances changed for the kept ones to be trusted.
     TooMuchChanged {
@@ -99,9 +102,9 @@ impl std::fmt::Display for Fallback {
                 "the camera moved: the background's depth changed by {:.1} mm (median)",
                 shift_m * 1e3
             ),
-            Self::CameraMovedImage { shift_px } => write!(
+            Self::CameraMovedImage { dx_px, dy_px } => write!(
                 f,
-                "the camera moved: the matched masks shifted by {shift_px:.1} px (median)"
+                "the camera moved: the masks' edges line up best shifted by ({dx_px}, {dy_px}) px"
             ),
             Self::TooMuchChanged { changed, total } => write!(
                 f,
@@ -121,8 +124,9 @@ pub struct ChangeReport {
     pub removed: Vec<InstanceId>,
     /// Median Δz of the background, m (`None` before the camera check could run).
     pub background_shift_m: Option<f64>,
-    /// Median centroid shift of the matched masks, px.
-    pub centroid_shift_px: Option<f64>,
+    /// The shift that best lines up the previous frame's mask edges with the new frame's
+    /// (`None`: the previous frame has no mask).
+    pub image_shift: Option<ImageShift>,
     /// Set when the run fell back to a full one.
     pub fallback: Option<Fallback>,
 }
@@ -167,12 +171,10 @@ fn dilate_box(mask: &[bool], w: usize, h: usize, r: usize) -> Result<Vec<bool>, 
     Ok(dilate(&image, &se, 1).data().iter().map(|&v| v > 0).collect())
 }
 
-/// Pixel count, centroid sums and bounding box of one mask.
+/// Pixel count and bounding box of one mask.
 #[derive(Debug, Clone, Copy)]
 struct Area {
     count: usize,
-    sum_x: f64,
-    sum_y: f64,
     x0: usize,
     y0: usize,
     x1: usize,
@@ -181,24 +183,17 @@ struct Area {
 
 impl Default for Area {
     fn default() -> Self {
-        Self { count: 0, sum_x: 0.0, sum_y: 0.0, x0: usize::MAX, y0: usize::MAX, x1: 0, y1: 0 }
+        Self { count: 0, x0: usize::MAX, y0: usize::MAX, x1: 0, y1: 0 }
     }
 }
 
 impl Area {
     fn add(&mut self, x: usize, y: usize) {
         self.count += 1;
-        self.sum_x += x as f64;
-        self.sum_y += y as f64;
         self.x0 = self.x0.min(x);
         self.y0 = self.y0.min(y);
         self.x1 = self.x1.max(x);
         self.y1 = self.y1.max(y);
-    }
-
-    fn centroid(&self) -> (f64, f64) {
-        let n = self.count.max(1) as f64;
-        (self.sum_x / n, self.sum_y / n)
     }
 }
 
@@ -259,7 +254,7 @@ pub fn detect_changes(
         instances: Vec::new(),
         removed: Vec::new(),
         background_shift_m: None,
-        centroid_shift_px: None,
+        image_shift: None,
         fallback: None,
     };
     if previous.intrinsics != k {
@@ -332,10 +327,6 @@ pub fn detect_changes(
             }
         }
     }
-    // Per matched mask the centroid offset; a camera move offsets them all the same way, a
-    // segmenter's boundary noise in random directions, so the component-wise median is the
-    // camera's image shift.
-    let (mut centroid_dx, mut centroid_dy) = (Vec::new(), Vec::new());
     for (&id, area) in &new_area {
         let (previous_mask_id, iou) = match best.get(&id) {
             Some(&(b, _)) => {
@@ -362,11 +353,6 @@ pub fn detect_changes(
             Some(_) if still && iou >= inc.warm_mask_iou => Change::Reshaped,
             Some(_) => Change::Moved,
         };
-        if let Some(b) = previous_mask_id.filter(|_| iou >= inc.warm_mask_iou) {
-            let ((xa, ya), (xb, yb)) = (area.centroid(), old_area[&b].centroid());
-            centroid_dx.push((xa - xb) as f32);
-            centroid_dy.push((ya - yb) as f32);
-        }
         report.instances.push(InstanceChange {
             mask_id: id,
             previous_mask_id,
@@ -379,16 +365,19 @@ pub fn detect_changes(
     report.removed = old_area.keys().copied().filter(|b| !matched.contains(b)).collect();
     // The camera check.
     report.background_shift_m = median(background.clone());
-    report.centroid_shift_px =
-        median(centroid_dx).zip(median(centroid_dy)).map(|(dx, dy)| dx.hypot(dy));
+    report.image_shift =
+        image_shift(previous.masks, frame.masks, &report.removed, (w, h), inc.shift_search_px)?;
     if background.len() < inc.min_background_px.div_ceil(BACKGROUND_STRIDE_PX.pow(2)) {
         report.fallback = Some(Fallback::TooLittleBackground { pixels: background.len() });
     } else if let Some(s) =
         report.background_shift_m.filter(|&s| s.abs() > inc.camera_depth_tolerance_m)
     {
         report.fallback = Some(Fallback::CameraMovedDepth { shift_m: s });
-    } else if let Some(s) = report.centroid_shift_px.filter(|&s| s > inc.camera_shift_px) {
-        report.fallback = Some(Fallback::CameraMovedImage { shift_px: s });
+    } else if let Some(s) = report
+        .image_shift
+        .filter(|s| s.length_px() > inc.camera_shift_px && s.gain_z() >= inc.camera_shift_min_z)
+    {
+        report.fallback = Some(Fallback::CameraMovedImage { dx_px: s.dx_px, dy_px: s.dy_px });
     }
     // Neighbours of the removed masks.
     if !report.removed.is_empty() {

@@ -3,7 +3,9 @@
 //!
 //! ```text
 //! 1. camera check      intrinsics equal; the background (no mask in either frame) at the
-//!                      same depth; unchanged masks where they were        — else full run
+//!                      same depth; the mask edges line up unshifted (no
+//!                      shift > 2 px that clearly improves them,
+//!                      [`super::image_shift`])                            — else full run
 //! 2. match masks       each new mask ↔ the previous mask of highest IoU; the depth shift
 //!                      inside = median Δz (signed) over the pixels of both with depth
 //!                      in both
@@ -42,13 +44,14 @@
 //! Why these checks: a pick removes one part, and its neighbours may re-settle by a
 //! fraction of a millimetre; the masks of the parts that did not move stay where they were
 //! up to the segmenter's boundary noise. A camera that moved shifts every mask and the
-//! background's depth at once, so the median over the matched masks and the background
+//! background's depth at once, so the alignment of all the mask edges and the background
 //! sees it, where a per-instance test would call everything "moved" and still trust the
 //! matches.
 
 use std::time::Instant;
 
 pub use super::changes::{detect_changes, Change, ChangeReport, Fallback, InstanceChange};
+pub use super::image_shift::{ImageShift, DEFAULT_MIN_SHIFT_Z, DEFAULT_SHIFT_SEARCH_PX};
 use super::occlusion::OcclusionLatents;
 use super::reason::{solve, KeptObject, KeptReport, MoprOutput, ObjectStart, Plan, WarmObject};
 use super::scene::{MoprFrame, Scene};
@@ -72,8 +75,9 @@ pub const DEFAULT_DEPTH_TOLERANCE_M: f64 = 0.002;
 /// Largest |median Δz| of the background (pixels outside every mask in both frames) of a
 /// camera that did not move, m.
 pub const DEFAULT_CAMERA_DEPTH_TOLERANCE_M: f64 = 0.002;
-/// Largest image shift of a camera that did not move, px: the length of the component-wise
-/// median of the centroid offsets of the masks matched with at least the warm IoU.
+/// Largest image shift of a camera that did not move, px: the length of the shift that best
+/// lines up the two frames' mask edges ([`super::image_shift`]; a fixed camera gave 0 or
+/// 1 px on the tune sequences, a 2 px shift is about 1.4 mm at the tote).
 pub const DEFAULT_CAMERA_SHIFT_PX: f64 = 2.0;
 /// Fewest background pixels with depth in both frames for the camera check.
 pub const DEFAULT_MIN_BACKGROUND_PX: usize = 2000;
@@ -134,6 +138,11 @@ pub struct IncrementalParams {
     pub camera_depth_tolerance_m: f64,
     /// [`DEFAULT_CAMERA_SHIFT_PX`].
     pub camera_shift_px: f64,
+    /// Search radius of the image shift, px; [`super::image_shift::DEFAULT_SHIFT_SEARCH_PX`].
+    pub shift_search_px: usize,
+    /// Smallest [`ImageShift::gain_z`] of a shift longer than [`Self::camera_shift_px`] that
+    /// is taken for a camera move; [`super::image_shift::DEFAULT_MIN_SHIFT_Z`].
+    pub camera_shift_min_z: f64,
     /// [`DEFAULT_MIN_BACKGROUND_PX`].
     pub min_background_px: usize,
     /// [`DEFAULT_MAX_CHANGED_FRACTION`].
@@ -173,6 +182,8 @@ impl Default for IncrementalParams {
             depth_tolerance_m: DEFAULT_DEPTH_TOLERANCE_M,
             camera_depth_tolerance_m: DEFAULT_CAMERA_DEPTH_TOLERANCE_M,
             camera_shift_px: DEFAULT_CAMERA_SHIFT_PX,
+            shift_search_px: DEFAULT_SHIFT_SEARCH_PX,
+            camera_shift_min_z: DEFAULT_MIN_SHIFT_Z,
             min_background_px: DEFAULT_MIN_BACKGROUND_PX,
             max_changed_fraction: DEFAULT_MAX_CHANGED_FRACTION,
             neighbour_margin_px: DEFAULT_NEIGHBOUR_MARGIN_PX,
@@ -213,6 +224,7 @@ impl IncrementalParams {
             ("depth_tolerance_m", self.depth_tolerance_m),
             ("camera_depth_tolerance_m", self.camera_depth_tolerance_m),
             ("camera_shift_px", self.camera_shift_px),
+            ("camera_shift_min_z", self.camera_shift_min_z),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, v.to_string(), "must be finite and ≥ 0");
@@ -515,7 +527,7 @@ mod tests {
             }],
             removed: Vec::new(),
             background_shift_m: Some(0.0),
-            centroid_shift_px: Some(0.0),
+            image_shift: None,
             fallback: None,
         }
     }

@@ -17,7 +17,8 @@
 //! - [`reason`]: the outer loop (steps 1–9) over the whole tote, producing
 //!   [`crate::results::PoseResults`];
 //! - [`incremental`]: the next frame of the same tote from the previous result, re-reasoning
-//!   only what changed (DESIGN §5.5), with its change detection in [`changes`];
+//!   only what changed (DESIGN §5.5), with its change detection in [`changes`] and the
+//!   camera check's image registration in [`image_shift`];
 //! - [`report`]: the typed result from the final states (the score of a pose);
 //! - [`baseline`]: LINE-2D top-1 + ICP with no reasoning, the classical baseline;
 //! - [`scene`] and [`part`]: what is prepared once per image and once per part.
@@ -32,6 +33,7 @@ pub mod changes;
 pub mod collision;
 pub mod depth;
 pub mod hypotheses;
+pub mod image_shift;
 pub mod incremental;
 pub mod objective;
 pub mod occlusion;

@@ -1,9 +1,13 @@
 //! CPU priority of the reasoning threads (issue 15 item 9): MoPR keeps every core busy for
 //! seconds per scene, while the API must answer pose queries within milliseconds and a capture
-//! within 100 ms. The worker and its rayon pool run at a lower scheduling priority (a higher
-//! nice value), so the kernel runs request handlers, the capture path and the camera first
-//! whenever they are ready, and gives reasoning everything left over. Linux applies a nice
-//! value per thread (`setpriority(PRIO_PROCESS, tid, …)`); elsewhere this does nothing.
+//! within 100 ms. The worker and its rayon pool run under a lower scheduling priority
+//! (`[reason] priority`, [`ReasoningPriority`]): by default Linux's `SCHED_IDLE`, so a request
+//! handler, the capture path or the camera that wakes up takes a CPU from reasoning at once,
+//! and reasoning gets everything left over; or a higher nice value under the normal
+//! scheduler. Linux applies both per thread, and threads inherit them from the thread that
+//! spawns them; elsewhere this does nothing.
+
+pub use crate::config::ReasoningPriority;
 
 /// Nice value of the reasoning threads: +10 gives them about a tenth of a core's share
 /// against a nice-0 thread that wants it (CFS weights 110 against 1024), and all of it when
@@ -38,6 +42,43 @@ pub fn lower_this_thread(_nice: i32) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Moves the calling thread to `SCHED_IDLE` (allowed to any process: it only lowers it).
+///
+/// # Errors
+/// The OS refused (reported by the caller).
+#[cfg(target_os = "linux")]
+pub fn idle_this_thread() -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; the kernel only reads `param`.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Off Linux the threads keep their priority.
+///
+/// # Errors
+/// Never.
+#[cfg(not(target_os = "linux"))]
+pub fn idle_this_thread() -> std::io::Result<()> {
+    Ok(())
+}
+
+/// Applies `priority` to the calling thread: [`idle_this_thread`] or
+/// [`lower_this_thread`]`(`[`REASONING_NICE`]`)`.
+///
+/// # Errors
+/// The OS refused (reported by the caller, which carries on at normal priority).
+pub fn lower_reasoning_thread(priority: ReasoningPriority) -> std::io::Result<()> {
+    match priority {
+        ReasoningPriority::Idle => idle_this_thread(),
+        ReasoningPriority::Nice => lower_this_thread(REASONING_NICE),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +102,25 @@ mod tests {
         before.join().unwrap();
         #[cfg(target_os = "linux")]
         assert!(nice_of_this_thread() < REASONING_NICE, "the test thread kept its priority");
+    }
+
+    #[test]
+    fn idle_applies_to_the_calling_thread_and_its_children_only() {
+        std::thread::spawn(|| {
+            lower_reasoning_thread(ReasoningPriority::Idle).unwrap();
+            #[cfg(target_os = "linux")]
+            {
+                // SAFETY: pid 0 is the calling thread.
+                let policy = || unsafe { libc::sched_getscheduler(0) };
+                assert_eq!(policy(), libc::SCHED_IDLE);
+                let child = std::thread::spawn(policy).join().unwrap();
+                assert_eq!(child, libc::SCHED_IDLE, "a thread it spawns inherits the policy");
+            }
+        })
+        .join()
+        .unwrap();
+        #[cfg(target_os = "linux")]
+        // SAFETY: as above.
+        assert_eq!(unsafe { libc::sched_getscheduler(0) }, libc::SCHED_OTHER);
     }
 }

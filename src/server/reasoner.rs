@@ -33,7 +33,7 @@ use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
 use super::error::ErrorChain;
-use super::priority::{lower_this_thread, REASONING_NICE};
+use super::priority::{lower_reasoning_thread, ReasoningPriority};
 use super::reasoning_metrics::ReasoningMetrics;
 use super::repo::SceneSummary;
 use super::repo::{captured_scene, CaptureError, CaptureRequest, CaptureTrigger, SceneRepository};
@@ -464,7 +464,7 @@ impl Reasoner {
             }
         };
         let refs: Vec<&PartModel> = models.iter().collect();
-        let pool = reasoning_pool();
+        let pool = reasoning_pool(cfg.priority);
         let mut previous: Option<Reasoned> = None;
         while !stop.load(Ordering::Relaxed) {
             let Some(job) = self.queue.pop(WORKER_POLL) else {
@@ -616,19 +616,21 @@ pub fn mark_doubtful(results: &mut PoseResults, cam_positions_m: &[[f64; 3]]) ->
     marked
 }
 
-/// The rayon pool MoPR runs in: its own threads at [`REASONING_NICE`] (also the worker
-/// thread, which calls this), so the global pool and the request handlers never queue behind
-/// a scene. `None` (logged) when the pool cannot be built: reasoning then shares the global
-/// pool at normal priority.
-fn reasoning_pool() -> Option<rayon::ThreadPool> {
-    if let Err(e) = lower_this_thread(REASONING_NICE) {
-        tracing::warn!("reasoning worker keeps normal priority: {e}");
+/// The rayon pool MoPR runs in: its own threads at `priority` (also the worker thread, which
+/// calls this), so the global pool and the request handlers never queue behind a scene.
+/// `None` (logged) when the pool cannot be built: reasoning then shares the global pool at
+/// normal priority.
+fn reasoning_pool(priority: ReasoningPriority) -> Option<rayon::ThreadPool> {
+    if let Err(e) = lower_reasoning_thread(priority) {
+        tracing::warn!("reasoning worker keeps normal priority ({priority:?} refused): {e}");
     }
     rayon::ThreadPoolBuilder::new()
         .thread_name(|i| format!("reason-{i}"))
-        .start_handler(|_| {
-            if let Err(e) = lower_this_thread(REASONING_NICE) {
-                tracing::warn!("a reasoning thread keeps normal priority: {e}");
+        .start_handler(move |_| {
+            if let Err(e) = lower_reasoning_thread(priority) {
+                tracing::warn!(
+                    "a reasoning thread keeps normal priority ({priority:?} refused): {e}"
+                );
             }
         })
         .build()
