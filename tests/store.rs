@@ -164,7 +164,7 @@ fn retention_by_bytes_removes_oldest_first() {
 
 /// Rewrites the schema key of a closed store (simulating a store of another glint version).
 fn set_schema_version(path: &Path, version: u32) {
-    let db = sled::open(path).unwrap();
+    let db = reopen_after_drop(path);
     db.insert(SCHEMA_KEY, &version.to_be_bytes()).unwrap();
     db.flush().unwrap();
 }
@@ -215,7 +215,7 @@ const PREVIOUS_PICKS: &str = concat!(
 /// Writes `value` into `tree[id]` of a closed store the way the previous glint's
 /// `Store::update_scene_blob` did (value and the scene's logical size together).
 fn write_as_previous_version(path: &Path, tree: &str, id: SceneId, value: &str) {
-    let db = sled::open(path).unwrap();
+    let db = reopen_after_drop(path);
     let key = id.0.to_be_bytes();
     db.open_tree(tree).unwrap().insert(key, value.as_bytes()).unwrap();
     let sizes = db.open_tree("sizes").unwrap();
@@ -269,12 +269,30 @@ fn a_store_written_by_the_previous_version_reads_typed() {
     assert_eq!(store.picks(id).unwrap()[0], picks[0]);
     let stats = store.stats().unwrap();
     drop((repo, store));
-    let db = sled::open(dir.path()).unwrap();
+    let db = reopen_after_drop(dir.path());
     let raw = db.open_tree("results").unwrap().get(id.0.to_be_bytes()).unwrap().unwrap();
     let raw: serde_json::Value = serde_json::from_slice(&raw).unwrap();
     assert_eq!(raw["schema_version"], POSE_RESULTS_SCHEMA);
     assert!(stats.bytes > 0);
 }
+
+/// Tries to open a sled database whose last handle was just dropped: sled's background
+/// flusher holds the file lock a moment longer (CI once saw `could not acquire lock … would
+/// block` right after the drop).
+fn reopen_after_drop(path: &Path) -> sled::Db {
+    for _ in 0..REOPEN_TRIES {
+        match sled::open(path) {
+            Ok(db) => return db,
+            Err(_) => std::thread::sleep(std::time::Duration::from_millis(REOPEN_WAIT_MS)),
+        }
+    }
+    sled::open(path).unwrap()
+}
+
+/// Attempts of [`reopen_after_drop`] before the last one, which reports the error.
+const REOPEN_TRIES: usize = 100;
+/// Wait between attempts, ms (so at most 5 s in all).
+const REOPEN_WAIT_MS: u64 = 50;
 
 #[test]
 fn concurrent_commits_get_distinct_ids() {
