@@ -26,6 +26,7 @@
 
 use super::MoprError;
 use crate::geometry::{InstanceId, NO_INSTANCE};
+use crate::vision::is_boundary_pixel;
 
 /// Default search radius of [`image_shift`], px: `glint synth --camera-jitter` moves the
 /// camera by up to 5 mm and 0.5° per image, about 15 px at the tote's 0.65 m. A larger move
@@ -96,28 +97,26 @@ pub fn image_shift(
             )));
         }
     }
-    let fg_prev = |p: usize| previous[p] != NO_INSTANCE;
+    // Foreground (1) or background (0): a boundary pixel of this map
+    // ([`is_boundary_pixel`]) lies on either side of a foreground/background edge.
+    let fg_prev: Vec<InstanceId> =
+        previous.iter().map(|&b| InstanceId::from(b != NO_INSTANCE)).collect();
     let gone = |p: usize| removed.contains(&previous[p]);
-    // The band: both sides of every edge between foreground and background.
     let mut band: Vec<(i64, i64, bool)> = Vec::new();
     for y in 0..h {
         for x in 0..w {
+            if !is_boundary_pixel(&fg_prev, w, h, x, y, false) {
+                continue;
+            }
             let p = y * w + x;
-            let f = fg_prev(p);
             let neighbours = [
                 (x > 0).then(|| p - 1),
                 (x + 1 < w).then(|| p + 1),
                 (y > 0).then(|| p - w),
                 (y + 1 < h).then(|| p + w),
             ];
-            let mut edge = false;
-            let mut at_removed = gone(p);
-            for q in neighbours.into_iter().flatten() {
-                edge |= fg_prev(q) != f;
-                at_removed |= gone(q);
-            }
-            if edge && !at_removed {
-                band.push((x as i64, y as i64, f));
+            if !gone(p) && !neighbours.into_iter().flatten().any(gone) {
+                band.push((x as i64, y as i64, fg_prev[p] == 1));
             }
         }
     }

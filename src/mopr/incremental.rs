@@ -76,8 +76,8 @@ pub const DEFAULT_DEPTH_TOLERANCE_M: f64 = 0.002;
 /// camera that did not move, m.
 pub const DEFAULT_CAMERA_DEPTH_TOLERANCE_M: f64 = 0.002;
 /// Largest image shift of a camera that did not move, px: the length of the shift that best
-/// lines up the two frames' mask edges ([`super::image_shift`]; a fixed camera gave 0 or
-/// 1 px on the tune sequences, a 2 px shift is about 1.4 mm at the tote).
+/// lines up the two frames' mask edges ([`super::image_shift`]; a fixed camera gave 0–2 px
+/// on the tune sequences, a 2 px shift is about 1.4 mm at the tote).
 pub const DEFAULT_CAMERA_SHIFT_PX: f64 = 2.0;
 /// Fewest background pixels with depth in both frames for the camera check.
 pub const DEFAULT_MIN_BACKGROUND_PX: usize = 2000;
