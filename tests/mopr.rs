@@ -156,3 +156,55 @@ fn e2e_mopr_reports_an_instance_without_depth_instead_of_dropping_it() {
         assert!(out.results.objects.iter().all(|o| o.mask_id != Some(target)));
     }
 }
+
+#[test]
+fn e2e_mopr_bounds_hold_for_the_sample_and_local_icp_may_leave_them() {
+    use glint::mopr::objective::{Context, Rejection, Workspace};
+    use glint::mopr::pose_mixture::PoseMixture;
+    use glint::mopr::BoundCheck;
+    use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+    use rand::SeedableRng;
+
+    let part = part_model("hex_nut");
+    let f = tote("hex_nut", 3);
+    let params = MoprParams { cem_iterations: 1, ..small_params() };
+    let scene = mopr::scene::Scene::prepare(&frame_of(&f), &[&part], &params).unwrap();
+    // The most visible prepared instance and its GT pose (predicted masks carry the GT index).
+    let i = (0..scene.instances.len()).max_by_key(|&i| scene.instances[i].pixel_count).unwrap();
+    let gt = f.cam_t_obj[scene.instances[i].mask_id as usize];
+    // Bounds as narrow as 0.3° around a hypothesis 6° off the GT (about an axis in the image
+    // plane): the hypothesis is inside, the GT outside, a view 90° away far outside.
+    let tilt = |deg: f64| {
+        let r = UnitQuaternion::from_scaled_axis(Vector3::new(deg.to_radians(), 0.0, 0.0));
+        Isometry3::from_parts(gt.translation, gt.rotation * r)
+    };
+    let hypothesis = tilt(6.0);
+    let symmetries = &part.model.symmetries;
+    let fit =
+        PoseMixture::fit(&[hypothesis], symmetries, mopr::MixtureKind::SalBgmm, 1, 0).unwrap();
+    let bounds = fit.bounds(3.0, 0.1f64.to_radians(), 0.002);
+    let mut ws = Workspace::new();
+    let run = |check: BoundCheck, start: &[Isometry3<f64>], ws: &mut Workspace| {
+        let p = MoprParams { bound_check: check, ..params.clone() };
+        let ctx = Context::new(&scene, i, &part, Vec::new(), Some(&bounds), None, &p, ws).unwrap();
+        assert!(ctx.outside_bounds(&hypothesis).is_none());
+        assert_eq!(ctx.outside_bounds(&gt), Some(Rejection::RotationBound));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let icp_before = ws.seconds.icp;
+        let out = mopr::cem::run(&ctx, start, &mut Vec::new(), None, &mut rng, 0, ws).unwrap();
+        (out, ws.seconds.icp - icp_before)
+    };
+    // On the sample: local ICP moves the hypothesis out of the bounds, and it still stands.
+    let (out, _) = run(BoundCheck::Sample, &[hypothesis], &mut ws);
+    let best = *out.best().expect("the refined hypothesis passes");
+    let p = MoprParams { bound_check: BoundCheck::Sample, ..params.clone() };
+    let ctx = Context::new(&scene, i, &part, Vec::new(), Some(&bounds), None, &p, &mut ws).unwrap();
+    assert_eq!(ctx.outside_bounds(&best.cam_t_obj), Some(Rejection::RotationBound));
+    // On the candidate: the same refined pose is rejected.
+    let (out, _) = run(BoundCheck::Candidate, &[hypothesis], &mut ws);
+    assert!(out.best().is_none() && out.rejections.rotation_bound == 1, "{}", out.rejections);
+    // A sample outside the bounds is rejected before local ICP (none runs).
+    let (out, icp_seconds) = run(BoundCheck::Sample, &[tilt(90.0)], &mut ws);
+    assert_eq!((out.evaluated, out.rejections.rotation_bound), (1, 1));
+    assert_eq!(icp_seconds, 0.0);
+}

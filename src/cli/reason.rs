@@ -187,6 +187,9 @@ pub struct ReasonArgs {
     /// Minimum score of a reported pose.
     #[arg(long)]
     pub min_score: Option<f64>,
+    /// Which pose the bounds of Eq. 15 are tested on (default: sample).
+    #[arg(long, value_enum)]
+    pub bound_check: Option<BoundCheckArg>,
     /// Outer iterations N (default 5).
     #[arg(long)]
     pub outer_iterations: Option<usize>,
@@ -199,7 +202,7 @@ pub struct ReasonArgs {
     /// Clip of each nearest-neighbour distance of L_D, mm (default: the library's).
     #[arg(long)]
     pub chamfer_clip_mm: Option<f64>,
-    /// L_D threshold, mm (default: the paper's 5).
+    /// L_D threshold, mm (default 7; the paper's is 5).
     #[arg(long)]
     pub depth_threshold_mm: Option<f64>,
     /// Pick-sequence datasets (issue #14): reason each scene's first image in full and every
@@ -316,6 +319,15 @@ pub(super) fn dataset_parts(
     Ok(parts)
 }
 
+/// `--bound-check` ([`mopr::BoundCheck`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BoundCheckArg {
+    /// The sample drawn from SaL-BGMM, before local ICP.
+    Sample,
+    /// The refined candidate, after local ICP.
+    Candidate,
+}
+
 fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     let mut p =
         MoprParams { seed: args.seed, ablation: variant.ablation(), ..MoprParams::default() };
@@ -324,6 +336,12 @@ fn mopr_params(args: &ReasonArgs, variant: Variant) -> MoprParams {
     }
     if let Some(s) = args.min_score {
         p.min_score = s;
+    }
+    if let Some(b) = args.bound_check {
+        p.bound_check = match b {
+            BoundCheckArg::Sample => mopr::BoundCheck::Sample,
+            BoundCheckArg::Candidate => mopr::BoundCheck::Candidate,
+        };
     }
     if let Some(n) = args.outer_iterations {
         p.outer_iterations = n;

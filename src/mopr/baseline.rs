@@ -3,7 +3,7 @@
 //! - [`BaselineKind::Top1Icp`]: the best LINE-2D match of each mask, refined by the same local
 //!   ICP; score = LINE-2D similarity / 100;
 //! - [`BaselineKind::DepthRankedIcp`]: the top-K matches each refined by ICP, the one with the
-//!   smallest L_D kept if it passes the 5 mm threshold (a careful multi-hypothesis pipeline);
+//!   smallest L_D kept if it passes the depth threshold (a careful multi-hypothesis pipeline);
 //!   score = `exp(−L_D / threshold)`.
 //!
 //! Both read the same prepared image as MoPR and write the same typed result, so the

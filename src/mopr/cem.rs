@@ -3,7 +3,8 @@
 //!
 //! ```text
 //! for t2 in 1..=M:
-//!     {T} ← K samples: {T*} if t2 = 1, else from the fitted SaL-BGMM; local ICP each
+//!     {T} ← K samples: {T*} if t2 = 1, else from the fitted SaL-BGMM; a sample outside the
+//!           bounds of Eq. 15 is dropped before ICP (`BoundCheck::Sample`); local ICP each
 //!     evaluate Ẽ of each (other objects at their current T'); drop those failing thresholds
 //!     keep the top η
 //!     fit SaL-BGMM to the kept ones if t2 < M
@@ -21,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::objective::{Context, Rejection, Scored, Workspace};
 use super::pose_mixture::PoseMixture;
-use super::MoprError;
+use super::{BoundCheck, MoprError};
 
 /// What the CEM of one object found.
 #[derive(Debug, Clone)]
@@ -73,12 +74,18 @@ impl RejectionTally {
         if scored.terms.visible_px > 0 {
             self.min_depth_m = self.min_depth_m.min(scored.terms.depth_m);
         }
-        match scored.rejected {
-            Some(Rejection::RotationBound) => self.rotation_bound += 1,
-            Some(Rejection::TranslationBound) => self.translation_bound += 1,
-            Some(Rejection::Collision) => self.collision += 1,
-            Some(Rejection::Depth) => self.depth += 1,
-            None => {}
+        if let Some(r) = scored.rejected {
+            self.count_rejection(r);
+        }
+    }
+
+    /// Counts one rejection (a sample rejected by a bound before it was refined and scored).
+    pub fn count_rejection(&mut self, r: Rejection) {
+        match r {
+            Rejection::RotationBound => self.rotation_bound += 1,
+            Rejection::TranslationBound => self.translation_bound += 1,
+            Rejection::Collision => self.collision += 1,
+            Rejection::Depth => self.depth += 1,
         }
     }
 
@@ -113,13 +120,36 @@ impl CemOutcome {
     }
 }
 
-/// Runs steps 4–8 from the hypotheses `start` ({T*}) and an optional incumbent T'.
+/// Local ICP of the first round's samples {T*} for one object and part, in order: the
+/// refined pose, or the bound that rejected the sample before ICP ([`BoundCheck::Sample`]).
+/// ICP depends only on the sample and the instance's observed points, so while {T*} and its
+/// bounds stay (the cache of step 3 between outer iterations) the outer iterations reuse it;
+/// empty, [`run`] fills it.
+pub type RefinedStart = Vec<Result<Isometry3<f64>, Rejection>>;
+
+/// Bound test (where [`BoundCheck::Sample`] puts it) and local ICP of one sample.
+fn refine_sample(
+    ctx: &Context<'_>,
+    sample: &Isometry3<f64>,
+    ws: &mut Workspace,
+) -> Result<Isometry3<f64>, Rejection> {
+    if ctx.params.bound_check == BoundCheck::Sample {
+        if let Some(r) = ctx.outside_bounds(sample) {
+            return Err(r);
+        }
+    }
+    Ok(ctx.refine(sample, ws))
+}
+
+/// Runs steps 4–8 from the hypotheses `start` ({T*}, refined into or from `refined_start`)
+/// and an optional incumbent T'.
 ///
 /// # Errors
 /// Rendering or image errors of the evaluations.
 pub fn run(
     ctx: &Context<'_>,
     start: &[Isometry3<f64>],
+    refined_start: &mut RefinedStart,
     incumbent: Option<&Isometry3<f64>>,
     rng: &mut ChaCha8Rng,
     seed: u64,
@@ -149,8 +179,27 @@ pub fn run(
             ws.seconds.salbgmm += t.elapsed().as_secs_f64();
         }
         let mut round: Vec<Scored> = Vec::with_capacity(samples.len() + 1);
-        for s in &samples {
-            let refined = ctx.refine(s, ws);
+        for (k, s) in samples.iter().enumerate() {
+            // {T*} (the first round's first samples) is refined once per cache entry.
+            let from_start = t2 == 1 && k < start.len().min(p.samples);
+            let refined = match refined_start.get(k).filter(|_| from_start) {
+                Some(cached) => *cached,
+                None => {
+                    let r = refine_sample(ctx, s, ws);
+                    if from_start {
+                        refined_start.push(r);
+                    }
+                    r
+                }
+            };
+            let refined = match refined {
+                Ok(pose) => pose,
+                Err(r) => {
+                    evaluated += 1;
+                    rejections.count_rejection(r);
+                    continue;
+                }
+            };
             let scored = ctx.evaluate(&refined, ws)?;
             evaluated += 1;
             rejections.count(&scored);

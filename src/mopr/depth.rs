@@ -9,15 +9,15 @@
 //!
 //! plain L2 distances (not squared), both directions, metres. A perfect pose seen with
 //! noise-free depth scores 0; a plane seen at an offset δ along its normal scores 2δ (each
-//! direction contributes δ). The paper's threshold is 5 mm ([`DEFAULT_DEPTH_THRESHOLD_M`]).
+//! direction contributes δ). The paper's threshold is 5 mm, ours 7 mm ([`DEFAULT_DEPTH_THRESHOLD_M`]).
 //!
 //! Both point sets are depth pixels of one camera on one pixel lattice (every `stride`-th
 //! pixel of the instance's window), so nearest neighbours are searched exactly in the image
 //! ([`crate::registration::lattice`]) — without a tree, and without allocation. Each nearest-neighbour
 //! distance is clipped at [`DEFAULT_CHAMFER_CLIP_M`]: a few points far off (depth bleeding from
 //! a neighbour through a mask error, a mirror image of the LC camera) cannot dominate the mean,
-//! and a candidate that is off by more than the clip is rejected by the 5 mm threshold all the
-//! same.
+//! and a candidate that is off by more than the clip everywhere scores twice the clip, which the
+//! threshold (below that) rejects all the same.
 //!
 //! This is the one depth check of the code base: LINE-2D hypotheses are re-ranked by it too
 //! ([`crate::mopr::hypotheses`]).
@@ -25,17 +25,26 @@
 use crate::registration::lattice::PointLattice;
 
 /// Paper §III-B-2: "conservative thresholds for collision and depth losses with 0 and 5 mm".
-pub const DEFAULT_DEPTH_THRESHOLD_M: f64 = 0.005;
+pub const PAPER_DEPTH_THRESHOLD_M: f64 = 0.005;
 
-/// Default clip of one nearest-neighbour distance, m: the threshold itself. A point farther
-/// than the threshold from the other set is an outlier whatever its distance (the LC camera's
+/// Default L_D threshold: 7 mm, looser than the paper's 5 mm ([`PAPER_DEPTH_THRESHOLD_M`]).
+/// On LC depth of shiny parts (mirror images, bleeding, holes) the right pose's L_D is often
+/// 5–6 mm, so at 5 mm every candidate of such an instance was rejected. Measured with `glint
+/// reason --min-score 0 --depth-threshold-mm 5|7` on the README's 40 totes (seed 0, chosen on)
+/// and on 40 held-out totes (seed 11), poses at the default minimum score 0.2: precision /
+/// recall 92.0 / 71.6 → 91.3 / 78.3 (seed 0) and 90.9 / 72.5 → 90.7 / 81.2 (seed 11). The
+/// reliability score's depth factor `exp(−L_D / threshold)` scales with it.
+pub const DEFAULT_DEPTH_THRESHOLD_M: f64 = 0.007;
+
+/// Default clip of one nearest-neighbour distance, m: the paper's threshold. A point farther
+/// than that from the other set is an outlier whatever its distance (the LC camera's
 /// mirror images, bleeding across a mask error), so it counts as the threshold and no more: a
 /// right pose with a fifth of its observed points wrong scores about 1 mm from them, not 3 mm,
 /// while a pose off by more than the threshold everywhere still scores twice the threshold.
 /// On 10 simulated totes with the realistic LC model (issue #12), clipping at three times the
 /// threshold rejected every candidate of 184 of 330 instances; at the threshold, recall went
 /// from 46 % to 72 % at equal precision (`glint reason --chamfer-clip-mm 15` vs the default).
-pub const DEFAULT_CHAMFER_CLIP_M: f64 = DEFAULT_DEPTH_THRESHOLD_M;
+pub const DEFAULT_CHAMFER_CLIP_M: f64 = PAPER_DEPTH_THRESHOLD_M;
 
 /// The two directed means of a Chamfer distance.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -172,6 +172,23 @@ impl Default for Ablation {
     }
 }
 
+/// Where the bounding constraints of Eq. 15 (`R ∈ B({R*})`, the Δ_thr translation bound) are
+/// tested. The paper states them as constraints of Ẽ and samples "with local ICP" (Algorithm
+/// 1 step 5) without saying which pose they hold for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundCheck {
+    /// On the sample drawn from SaL-BGMM, before local ICP: a sample outside is rejected
+    /// without ICP, and ICP may then move an accepted one wherever the depth leads (the
+    /// default: on LC depth the refined pose of a right hypothesis often leaves the bounds
+    /// fitted to LINE-2D's {T*}, which rejected every candidate of such an instance).
+    #[default]
+    Sample,
+    /// On the refined candidate, after local ICP (the bounds as constraints of the final
+    /// pose).
+    Candidate,
+}
+
 /// Paper Algorithm 1: N = 5 outer iterations.
 pub const DEFAULT_OUTER_ITERATIONS: usize = 5;
 /// Paper Algorithm 1: M = 5 CEM iterations.
@@ -244,6 +261,8 @@ pub struct MoprParams {
     pub elite_fraction: f64,
     /// Δ_thr of the translation bound, px.
     pub translation_bound_px: f64,
+    /// Which pose the bounds are tested on ([`BoundCheck`]).
+    pub bound_check: BoundCheck,
     /// n of the nσ bounding regions.
     pub bound_sigma: f64,
     /// Floor of the bounding mixture's rotation σ, in template sampling steps.
@@ -317,6 +336,7 @@ impl Default for MoprParams {
             max_components: crate::mixture::salbgmm::DEFAULT_MAX_COMPONENTS,
             elite_fraction: DEFAULT_ELITE_FRACTION,
             translation_bound_px: DEFAULT_TRANSLATION_BOUND_PX,
+            bound_check: BoundCheck::default(),
             bound_sigma: DEFAULT_BOUND_SIGMA,
             bound_rotation_sigma_steps: DEFAULT_BOUND_ROTATION_SIGMA_STEPS,
             bound_translation_sigma_m: DEFAULT_BOUND_TRANSLATION_SIGMA_M,
@@ -429,7 +449,8 @@ mod tests {
         assert_eq!((p.elite_fraction, p.translation_bound_px), (0.3, 5.0));
         assert_eq!((p.gamma_c, p.gamma_b, p.gamma_d, p.gamma_l), (1e2, 1.0, 1e3, 0.01));
         assert_eq!(p.lambda, [1.0, 1.0, 0.3]);
-        assert_eq!(p.depth_threshold_m, 0.005);
+        assert_eq!(p.depth_threshold_m, 0.007, "ours, not the paper's 5 mm (depth.rs)");
+        assert_eq!(p.chamfer_clip_m, depth::PAPER_DEPTH_THRESHOLD_M);
         assert_eq!(p.icp.max_correspondence_distance_m, 0.004);
         assert_eq!(p.icp.method, IcpMethod::PointToPlane);
         for bad in [

@@ -4,12 +4,13 @@
 //!
 //! `Ẽ(T_i) = −γ_D·L_D(i) − γ_B·Σ_j L_B(i, j) − γ_C·Σ_j L_C(i, j)`
 //!
-//! subject to `R_i ∈ B({R*_i})` and the Δ_thr translation bound ([`super::pose_mixture`]).
+//! subject to `R_i ∈ B({R*_i})` and the Δ_thr translation bound ([`super::pose_mixture`]),
+//! tested on the sample before local ICP or on the refined candidate ([`super::BoundCheck`]).
 //! The terms of other pairs do not depend on T_i and are left out of the ranking. The
 //! original ELBO of the ablation (Eq. 14) adds L* = γ_L·R_lm(T_i) with the expected occlusion
 //! mask (the constant `ln p(u)` dropped) and no bounds. Candidates failing the paper's
 //! "conservative thresholds" are rejected: any collision beyond the tolerance (L_C > 0) and
-//! L_D above 5 mm.
+//! L_D above the depth threshold (the paper's 5 mm, ours 7 mm: [`super::depth::DEFAULT_DEPTH_THRESHOLD_M`]).
 //!
 //! One evaluation renders the candidate alone in the object's window and composites it with
 //! the other objects rendered once at T' (a z-test, identical to rendering them together), so
@@ -25,7 +26,7 @@ use super::collision::collision_loss;
 use super::depth::{chamfer, Chamfer};
 use super::pose_mixture::Bounds;
 use super::scene::{Instance, Pair, Scene};
-use super::{MoprError, MoprParams, Objective, PartModel};
+use super::{BoundCheck, MoprError, MoprParams, Objective, PartModel};
 use crate::geometry::{InstanceId, NO_INSTANCE};
 use crate::linemod::templates::TemplateSet;
 use crate::registration::icp::{self, IcpWorkspace};
@@ -430,7 +431,20 @@ impl<'a> Context<'a> {
         (sum, any)
     }
 
-    /// The objective of one (already refined) candidate (module docs).
+    /// The bounding constraints of Eq. 15 on a pose (softened objective only): which one it
+    /// breaks, `None` inside both (or without bounds).
+    pub fn outside_bounds(&self, cam_t_obj: &Isometry3<f64>) -> Option<Rejection> {
+        let b = self.bounds.filter(|_| self.params.ablation.objective == Objective::Softened)?;
+        if !b.contains_rotation(&cam_t_obj.rotation.to_rotation_matrix()) {
+            return Some(Rejection::RotationBound);
+        }
+        let (t, k) = (&cam_t_obj.translation.vector, &self.scene.intrinsics);
+        (!b.translation_ok(t, k, self.params.translation_bound_px))
+            .then_some(Rejection::TranslationBound)
+    }
+
+    /// The objective of one (already refined) candidate (module docs); the bounds are tested
+    /// here only under [`BoundCheck::Candidate`].
     ///
     /// # Errors
     /// Rendering or image errors.
@@ -448,19 +462,9 @@ impl<'a> Context<'a> {
             terms,
             rejected: Some(rejected),
         };
-        let softened = ab.objective == Objective::Softened;
-        if softened {
-            if let Some(b) = self.bounds {
-                if !b.contains_rotation(&cam_t_obj.rotation.to_rotation_matrix()) {
-                    return Ok(reject(Rejection::RotationBound, terms));
-                }
-                if !b.translation_ok(
-                    &cam_t_obj.translation.vector,
-                    &self.scene.intrinsics,
-                    p.translation_bound_px,
-                ) {
-                    return Ok(reject(Rejection::TranslationBound, terms));
-                }
+        if p.bound_check == BoundCheck::Candidate {
+            if let Some(r) = self.outside_bounds(cam_t_obj) {
+                return Ok(reject(r, terms));
             }
         }
         if ab.collision {

@@ -287,6 +287,8 @@ struct Hypotheses {
     occluders: Vec<usize>,
     start: Vec<Isometry3<f64>>,
     bounds: Option<super::pose_mixture::Bounds>,
+    /// Local ICP of `start` (filled by the first CEM from it).
+    refined: cem::RefinedStart,
     /// Carried over from the previous frame: kept whatever the occluders become.
     pinned: bool,
 }
@@ -329,10 +331,15 @@ fn reason_object(
             if fresh {
                 let start = hypotheses::top_k(scene, i, part, &occluders, params, ws)?;
                 let bounds = fit_bounds(&start, part, params, seed, ws);
-                cache[pi] =
-                    Some(Hypotheses { occluders: occluders.clone(), start, bounds, pinned: false });
+                cache[pi] = Some(Hypotheses {
+                    occluders: occluders.clone(),
+                    start,
+                    bounds,
+                    refined: Vec::new(),
+                    pinned: false,
+                });
             }
-            let Some(h) = &cache[pi] else { break };
+            let Some(h) = cache[pi].as_mut() else { break };
             let (start, bounds, pinned) = (&h.start, &h.bounds, h.pinned);
             if start.is_empty() {
                 break;
@@ -351,7 +358,7 @@ fn reason_object(
             )?;
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let inc = incumbent.filter(|(p, _)| *p == pi).map(|(_, pose)| pose);
-            let outcome = cem::run(&ctx, start, inc.as_ref(), &mut rng, seed, ws)?;
+            let outcome = cem::run(&ctx, start, &mut h.refined, inc.as_ref(), &mut rng, seed, ws)?;
             if pinned && outcome.best().is_none() {
                 if !escalate {
                     break;
@@ -510,7 +517,7 @@ fn warm_hypotheses(
 ) -> Hypotheses {
     let bounds = fit_bounds(&w.hypotheses, part, params, seed, ws);
     let start = w.candidates.iter().map(|c| c.cam_t_obj).collect();
-    Hypotheses { occluders: Vec::new(), start, bounds, pinned: true }
+    Hypotheses { occluders: Vec::new(), start, bounds, refined: Vec::new(), pinned: true }
 }
 
 /// Steps 1–9 on a prepared image as `plan` says (a full run: [`Plan::full`]); `start` is
