@@ -179,20 +179,13 @@ pub fn run(
             ws.seconds.salbgmm += t.elapsed().as_secs_f64();
         }
         let mut round: Vec<Scored> = Vec::with_capacity(samples.len() + 1);
-        for (k, s) in samples.iter().enumerate() {
+        if t2 == 1 && refined_start.is_empty() {
             // {T*} (the first round's first samples) is refined once per cache entry.
-            let from_start = t2 == 1 && k < start.len().min(p.samples);
-            let refined = match refined_start.get(k).filter(|_| from_start) {
-                Some(cached) => *cached,
-                None => {
-                    let r = refine_sample(ctx, s, ws);
-                    if from_start {
-                        refined_start.push(r);
-                    }
-                    r
-                }
-            };
-            let refined = match refined {
+            refined_start.extend(start.iter().take(p.samples).map(|s| refine_sample(ctx, s, ws)));
+        }
+        for (k, s) in samples.iter().enumerate() {
+            let cached = refined_start.get(k).filter(|_| t2 == 1).copied();
+            let refined = match cached.unwrap_or_else(|| refine_sample(ctx, s, ws)) {
                 Ok(pose) => pose,
                 Err(r) => {
                     evaluated += 1;

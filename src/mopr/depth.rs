@@ -30,8 +30,9 @@ pub const PAPER_DEPTH_THRESHOLD_M: f64 = 0.005;
 /// Default L_D threshold: 7 mm, looser than the paper's 5 mm ([`PAPER_DEPTH_THRESHOLD_M`]).
 /// On LC depth of shiny parts (mirror images, bleeding, holes) the right pose's L_D is often
 /// 5–6 mm, so at 5 mm every candidate of such an instance was rejected. Measured with `glint
-/// reason --min-score 0 --depth-threshold-mm 5|7` on the README's 40 totes (seed 0, chosen on)
-/// and on 40 held-out totes (seed 11), poses at the default minimum score 0.2: precision /
+/// reason --min-score 0 --depth-threshold-mm 5|7` and `bench/score_cut.sh … 0.2` on the
+/// README's 40 totes (seed 0, chosen on) and on 40 held-out totes (seed 11), poses at the
+/// default minimum score 0.2: precision /
 /// recall 92.0 / 71.6 → 91.3 / 78.3 (seed 0) and 90.9 / 72.5 → 90.7 / 81.2 (seed 11). The
 /// reliability score's depth factor `exp(−L_D / threshold)` scales with it.
 pub const DEFAULT_DEPTH_THRESHOLD_M: f64 = 0.007;
